@@ -1,0 +1,70 @@
+cmake_minimum_required(VERSION 3.25)
+# C is enabled because find_package(HDF5 COMPONENTS C CXX) needs it.
+project(pace VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(PACE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(PACE_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+find_package(Threads REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C CXX)
+find_package(Torch REQUIRED)
+# Debian's mujocoConfig.cmake names include paths of packages it does not depend on
+# (libqhull_r), so the library and header are found directly.
+find_library(MUJOCO_LIBRARY NAMES mujoco REQUIRED)
+find_path(MUJOCO_INCLUDE_DIR mujoco/mujoco.h REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(TOMLPLUSPLUS REQUIRED IMPORTED_TARGET tomlplusplus)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+
+# Warnings for our own code only.
+set(PACE_WARNINGS -Wall -Wextra)
+
+# Two object libraries make up libpace: code without LibTorch (core, data, targets, sim,
+# credit, statistics) compiles fast; learning code shares one precompiled <torch/torch.h>.
+add_library(pace_base OBJECT)
+add_library(pace_learning OBJECT)
+foreach(part pace_base pace_learning)
+  target_include_directories(${part} PUBLIC ${CMAKE_SOURCE_DIR}/src)
+  target_compile_options(${part} PRIVATE ${PACE_WARNINGS})
+  set_target_properties(${part} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+endforeach()
+target_include_directories(pace_base SYSTEM PUBLIC ${HDF5_INCLUDE_DIRS} ${MUJOCO_INCLUDE_DIR})
+target_link_libraries(pace_base PUBLIC
+  ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA
+  spdlog::spdlog nlohmann_json::nlohmann_json PkgConfig::TOMLPLUSPLUS Threads::Threads)
+target_link_libraries(pace_learning PUBLIC pace_base ${TORCH_LIBRARIES})
+target_include_directories(pace_learning SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
+target_precompile_headers(pace_learning PRIVATE src/nn/torch_pch.h)
+
+add_subdirectory(src)
+
+add_library(pace STATIC)
+set_target_properties(pace PROPERTIES LINKER_LANGUAGE CXX)
+target_link_libraries(pace PUBLIC pace_base pace_learning)
+
+add_executable(pace_cli)
+add_subdirectory(src/cli)
+target_link_libraries(pace_cli PRIVATE pace CLI11::CLI11)
+target_compile_options(pace_cli PRIVATE ${PACE_WARNINGS})
+set_target_properties(pace_cli PROPERTIES OUTPUT_NAME pace RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+if(PACE_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(PACE_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,3 @@
+target_sources(pace_cli PRIVATE
+  data_commands.cpp
+  main.cpp)

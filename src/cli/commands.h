@@ -1,0 +1,10 @@
+#pragma once
+// Each verb group of `pace` registers its subcommands here; main.cpp calls them in order.
+// A handler throws pace::Error for bad input; main turns it into one line and exit code 1.
+#include <CLI/CLI.hpp>
+
+namespace pace::cli {
+
+void add_data_commands(CLI::App& app);
+
+}  // namespace pace::cli

@@ -1,0 +1,7 @@
+target_sources(pace_base PRIVATE
+  atomic_file.cpp
+  config.cpp
+  error.cpp
+  log.cpp
+  progress.cpp
+  thread_pool.cpp)

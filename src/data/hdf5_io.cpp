@@ -1,0 +1,346 @@
+#include "data/hdf5_io.h"
+
+#include <filesystem>
+#include <mutex>
+
+#include "core/error.h"
+
+namespace pace::hdf5 {
+
+namespace {
+
+std::string object_name(const H5::H5Object& object) {
+  try {
+    return object.getObjName();
+  } catch (...) {
+    return "";
+  }
+}
+
+std::string file_name(const H5::H5Object& object) {
+  try {
+    return object.getFileName();
+  } catch (...) {
+    return "";
+  }
+}
+
+[[noreturn]] void fail(const H5::H5Object& object, const std::string& key, const std::string& message) {
+  std::string where = object_name(object);
+  if (!where.empty() && where[0] == '/') where = where.substr(1);
+  throw Error(message, {file_name(object), where, key});
+}
+
+template <class T>
+void read_all(const H5::DataSet& dataset, T* out, const H5::PredType& type) {
+  dataset.read(out, type);
+}
+
+}  // namespace
+
+void quiet() {
+  static std::once_flag once;
+  std::call_once(once, [] { H5::Exception::dontPrint(); });
+}
+
+H5::H5File open_read(const std::string& path) {
+  quiet();
+  if (!std::filesystem::exists(path)) throw Error("no such file", {path, "", ""});
+  if (!std::filesystem::is_regular_file(path)) throw Error("not a regular file", {path, "", ""});
+  try {
+    if (!H5::H5File::isHdf5(path)) throw Error("not an HDF5 file", {path, "", ""});
+    return H5::H5File(path, H5F_ACC_RDONLY);
+  } catch (const H5::Exception& e) {
+    throw Error("cannot open as HDF5 (truncated or corrupt?): " + e.getDetailMsg(), {path, "", ""});
+  }
+}
+
+H5::H5File create_truncate(const std::string& path) {
+  quiet();
+  try {
+    return H5::H5File(path, H5F_ACC_TRUNC);
+  } catch (const H5::Exception& e) {
+    throw Error("cannot create HDF5 file: " + e.getDetailMsg(), {path, "", ""});
+  }
+}
+
+H5::H5File open_read_write(const std::string& path) {
+  quiet();
+  try {
+    if (!H5::H5File::isHdf5(path)) throw Error("not an HDF5 file", {path, "", ""});
+    return H5::H5File(path, H5F_ACC_RDWR);
+  } catch (const H5::Exception& e) {
+    throw Error("cannot open HDF5 file for writing: " + e.getDetailMsg(), {path, "", ""});
+  }
+}
+
+bool has_child(const H5::Group& group, const std::string& name) {
+  // H5Lexists on each path component, so "obs/state" works when "obs" is missing.
+  std::string prefix;
+  size_t start = 0;
+  while (start <= name.size()) {
+    size_t slash = name.find('/', start);
+    std::string part = name.substr(start, slash == std::string::npos ? std::string::npos : slash - start);
+    prefix += (prefix.empty() ? "" : "/") + part;
+    if (H5Lexists(group.getId(), prefix.c_str(), H5P_DEFAULT) <= 0) return false;
+    if (slash == std::string::npos) break;
+    start = slash + 1;
+  }
+  return true;
+}
+
+std::vector<std::string> child_names(const H5::Group& group) {
+  std::vector<std::string> names;
+  hsize_t n = group.getNumObjs();
+  names.reserve(n);
+  for (hsize_t i = 0; i < n; ++i) names.push_back(group.getObjnameByIdx(i));
+  return names;
+}
+
+bool has_attr(const H5::H5Object& object, const std::string& name) { return object.attrExists(name); }
+
+std::optional<int64_t> read_int_attr(const H5::H5Object& object, const std::string& name) {
+  if (!object.attrExists(name)) return std::nullopt;
+  try {
+    H5::Attribute attr = object.openAttribute(name);
+    H5T_class_t cls = attr.getTypeClass();
+    if (attr.getSpace().getSimpleExtentNpoints() != 1) fail(object, name, "expected a scalar attribute");
+    if (cls == H5T_INTEGER) {
+      int64_t value = 0;
+      attr.read(H5::PredType::NATIVE_INT64, &value);
+      return value;
+    }
+    if (cls == H5T_ENUM) {  // h5py stores numpy bools as a 1-byte enum
+      H5::DataType type = attr.getDataType();
+      std::vector<unsigned char> raw(type.getSize(), 0);
+      attr.read(type, raw.data());
+      int64_t value = 0;
+      for (unsigned char b : raw) value |= b;
+      return value;
+    }
+    if (cls == H5T_FLOAT) {
+      double value = 0;
+      attr.read(H5::PredType::NATIVE_DOUBLE, &value);
+      return static_cast<int64_t>(value);
+    }
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot read attribute: " + e.getDetailMsg());
+  }
+  fail(object, name, "expected an integer attribute");
+}
+
+std::optional<double> read_double_attr(const H5::H5Object& object, const std::string& name) {
+  if (!object.attrExists(name)) return std::nullopt;
+  try {
+    H5::Attribute attr = object.openAttribute(name);
+    H5T_class_t cls = attr.getTypeClass();
+    if (cls != H5T_FLOAT && cls != H5T_INTEGER) fail(object, name, "expected a numeric attribute");
+    if (attr.getSpace().getSimpleExtentNpoints() != 1) fail(object, name, "expected a scalar attribute");
+    double value = 0;
+    attr.read(H5::PredType::NATIVE_DOUBLE, &value);
+    return value;
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot read attribute: " + e.getDetailMsg());
+  }
+}
+
+std::optional<std::string> read_string_attr(const H5::H5Object& object, const std::string& name) {
+  if (!object.attrExists(name)) return std::nullopt;
+  try {
+    H5::Attribute attr = object.openAttribute(name);
+    if (attr.getTypeClass() != H5T_STRING) fail(object, name, "expected a string attribute");
+    std::string value;
+    attr.read(attr.getStrType(), value);
+    // Fixed-length strings come back padded with NULs.
+    while (!value.empty() && value.back() == '\0') value.pop_back();
+    return value;
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot read attribute: " + e.getDetailMsg());
+  }
+}
+
+void write_int_attr(H5::H5Object& object, const std::string& name, int64_t value) {
+  if (object.attrExists(name)) object.removeAttr(name);
+  H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace(H5S_SCALAR));
+  attr.write(H5::PredType::NATIVE_INT64, &value);
+}
+
+void write_double_attr(H5::H5Object& object, const std::string& name, double value) {
+  if (object.attrExists(name)) object.removeAttr(name);
+  H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_DOUBLE, H5::DataSpace(H5S_SCALAR));
+  attr.write(H5::PredType::NATIVE_DOUBLE, &value);
+}
+
+void write_string_attr(H5::H5Object& object, const std::string& name, const std::string& value) {
+  if (object.attrExists(name)) object.removeAttr(name);
+  H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
+  type.setCset(H5T_CSET_UTF8);
+  H5::Attribute attr = object.createAttribute(name, type, H5::DataSpace(H5S_SCALAR));
+  attr.write(type, value);
+}
+
+std::vector<int64_t> dataset_shape(const H5::DataSet& dataset) {
+  H5::DataSpace space = dataset.getSpace();
+  int rank = space.getSimpleExtentNdims();
+  std::vector<hsize_t> dims(static_cast<size_t>(rank));
+  if (rank > 0) space.getSimpleExtentDims(dims.data());
+  return std::vector<int64_t>(dims.begin(), dims.end());
+}
+
+H5T_class_t dataset_class(const H5::DataSet& dataset) { return dataset.getTypeClass(); }
+
+namespace {
+
+H5::DataSet open_dataset(const H5::Group& group, const std::string& name) {
+  if (!has_child(group, name)) fail(group, name, "missing dataset");
+  try {
+    return group.openDataSet(name);
+  } catch (const H5::Exception& e) {
+    fail(group, name, "cannot open dataset: " + e.getDetailMsg());
+  }
+}
+
+template <class T>
+NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5::PredType& type,
+                      H5T_class_t expected, const char* expected_name) {
+  H5::DataSet dataset = open_dataset(group, name);
+  H5T_class_t cls = dataset.getTypeClass();
+  // Integers convert to float and back; strings or compounds do not.
+  bool ok = cls == expected || (cls == H5T_INTEGER && expected == H5T_FLOAT) ||
+            (cls == H5T_FLOAT && expected == H5T_INTEGER && false);
+  if (!ok) fail(group, name, std::string("expected ") + expected_name + " data");
+  NdArray<T> array;
+  array.shape = dataset_shape(dataset);
+  if (array.shape.empty()) fail(group, name, "expected an array, got a scalar");
+  array.values.resize(static_cast<size_t>(NdArray<T>::element_count(array.shape)));
+  try {
+    if (!array.values.empty()) dataset.read(array.values.data(), type);
+  } catch (const H5::Exception& e) {
+    fail(group, name, "cannot read dataset (truncated file?): " + e.getDetailMsg());
+  }
+  return array;
+}
+
+template <class T>
+void write_array(H5::Group& group, const std::string& name, const std::vector<int64_t>& shape,
+                 const T* data, const H5::PredType& type, int64_t chunk_rows, int level) {
+  std::vector<hsize_t> dims(shape.begin(), shape.end());
+  H5::DataSpace space(static_cast<int>(dims.size()), dims.data());
+  H5::DSetCreatPropList plist;
+  if (chunk_rows > 0 && !dims.empty() && dims[0] > 0) {
+    std::vector<hsize_t> chunk = dims;
+    chunk[0] = std::min<hsize_t>(dims[0], static_cast<hsize_t>(chunk_rows));
+    plist.setChunk(static_cast<int>(chunk.size()), chunk.data());
+    if (level > 0) plist.setDeflate(level);
+  }
+  try {
+    H5::DataSet dataset = group.createDataSet(name, type, space, plist);
+    if (NdArray<T>::element_count(shape) > 0) dataset.write(data, type);
+  } catch (const H5::Exception& e) {
+    fail(group, name, "cannot write dataset: " + e.getDetailMsg());
+  }
+}
+
+}  // namespace
+
+NdArray<float> read_float_array(const H5::Group& group, const std::string& name) {
+  return read_array<float>(group, name, H5::PredType::NATIVE_FLOAT, H5T_FLOAT, "floating-point");
+}
+
+NdArray<uint8_t> read_u8_array(const H5::Group& group, const std::string& name) {
+  H5::DataSet dataset = open_dataset(group, name);
+  if (dataset.getTypeClass() != H5T_INTEGER || dataset.getDataType().getSize() != 1) {
+    fail(group, name, "expected uint8 image data");
+  }
+  return read_array<uint8_t>(group, name, H5::PredType::NATIVE_UINT8, H5T_INTEGER, "uint8");
+}
+
+std::vector<int16_t> read_i16_vector(const H5::Group& group, const std::string& name) {
+  auto array = read_array<int16_t>(group, name, H5::PredType::NATIVE_INT16, H5T_INTEGER, "integer");
+  if (array.shape.size() != 1) fail(group, name, "expected a 1-D dataset, got " + shape_to_string(array.shape));
+  return std::move(array.values);
+}
+
+std::vector<float> read_float_vector(const H5::Group& group, const std::string& name) {
+  auto array = read_float_array(group, name);
+  if (array.shape.size() != 1) fail(group, name, "expected a 1-D dataset, got " + shape_to_string(array.shape));
+  return std::move(array.values);
+}
+
+void write_float_array(H5::Group& group, const std::string& name, const NdArray<float>& array,
+                       int64_t chunk_rows, int level) {
+  write_array(group, name, array.shape, array.values.data(), H5::PredType::NATIVE_FLOAT, chunk_rows, level);
+}
+
+void write_u8_array(H5::Group& group, const std::string& name, const NdArray<uint8_t>& array,
+                    int64_t chunk_rows, int level) {
+  write_array(group, name, array.shape, array.values.data(), H5::PredType::NATIVE_UINT8, chunk_rows, level);
+}
+
+void write_i16_vector(H5::Group& group, const std::string& name, const std::vector<int16_t>& v) {
+  write_array(group, name, {static_cast<int64_t>(v.size())}, v.data(), H5::PredType::NATIVE_INT16, 0, 0);
+}
+
+void write_float_vector(H5::Group& group, const std::string& name, const std::vector<float>& v) {
+  write_array(group, name, {static_cast<int64_t>(v.size())}, v.data(), H5::PredType::NATIVE_FLOAT, 0, 0);
+}
+
+void write_u8_vector(H5::Group& group, const std::string& name, const std::vector<uint8_t>& v) {
+  write_array(group, name, {static_cast<int64_t>(v.size())}, v.data(), H5::PredType::NATIVE_UINT8, 0, 0);
+}
+
+void write_string_list(H5::Group& group, const std::string& name, const std::vector<std::string>& v) {
+  size_t width = 1;
+  for (const auto& s : v) width = std::max(width, s.size());
+  std::vector<char> buffer(width * v.size(), '\0');
+  for (size_t i = 0; i < v.size(); ++i) std::copy(v[i].begin(), v[i].end(), buffer.begin() + i * width);
+  H5::StrType type(H5::PredType::C_S1, width);
+  type.setStrpad(H5T_STR_NULLPAD);
+  hsize_t dims[1] = {v.size()};
+  H5::DataSpace space(1, dims);
+  try {
+    if (has_child(group, name)) group.unlink(name);
+    H5::DataSet dataset = group.createDataSet(name, type, space);
+    if (!v.empty()) dataset.write(buffer.data(), type);
+  } catch (const H5::Exception& e) {
+    fail(group, name, "cannot write string list: " + e.getDetailMsg());
+  }
+}
+
+std::vector<std::string> read_string_list(const H5::Group& group, const std::string& name) {
+  H5::DataSet dataset = open_dataset(group, name);
+  if (dataset.getTypeClass() != H5T_STRING) fail(group, name, "expected a list of strings");
+  auto shape = dataset_shape(dataset);
+  if (shape.size() != 1) fail(group, name, "expected a 1-D list of strings");
+  size_t n = static_cast<size_t>(shape[0]);
+  std::vector<std::string> out;
+  out.reserve(n);
+  H5::StrType file_type = dataset.getStrType();
+  try {
+    if (file_type.isVariableStr()) {
+      H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
+      std::vector<char*> pointers(n, nullptr);
+      if (n) dataset.read(pointers.data(), type);
+      for (char* p : pointers) out.emplace_back(p ? p : "");
+      if (n) {
+        H5::DataSpace space = dataset.getSpace();
+        H5Dvlen_reclaim(type.getId(), space.getId(), H5P_DEFAULT, pointers.data());
+      }
+    } else {
+      size_t width = file_type.getSize();
+      H5::StrType type(H5::PredType::C_S1, width);
+      std::vector<char> buffer(width * n, '\0');
+      if (n) dataset.read(buffer.data(), type);
+      for (size_t i = 0; i < n; ++i) {
+        std::string s(buffer.data() + i * width, width);
+        while (!s.empty() && (s.back() == '\0' || s.back() == ' ')) s.pop_back();
+        out.push_back(s);
+      }
+    }
+  } catch (const H5::Exception& e) {
+    fail(group, name, "cannot read string list: " + e.getDetailMsg());
+  }
+  return out;
+}
+
+}  // namespace pace::hdf5

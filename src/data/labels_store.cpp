@@ -1,0 +1,105 @@
+#include "data/labels_store.h"
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "data/episode_store.h"
+#include "data/hdf5_io.h"
+
+namespace pace {
+
+int64_t EpisodeLabels::length() const {
+  if (!floats.empty()) return static_cast<int64_t>(floats.begin()->second.size());
+  if (!ints.empty()) return static_cast<int64_t>(ints.begin()->second.size());
+  return 0;
+}
+
+void write_labels(const std::string& path, const LabelsFile& labels) {
+  AtomicFile target(path);
+  {
+    H5::H5File file = hdf5::create_truncate(target.temp_path());
+    H5::Group data = file.createGroup("data");
+    for (const auto& [key, value] : labels.number_attrs) hdf5::write_double_attr(data, key, value);
+    for (const auto& [key, value] : labels.string_attrs) hdf5::write_string_attr(data, key, value);
+    for (const auto& [name, episode] : labels.episodes) {
+      const int64_t T = episode.length();
+      for (const auto& [key, column] : episode.floats) {
+        if (static_cast<int64_t>(column.size()) != T) throw Error("label columns differ in length", {path, name, key});
+      }
+      for (const auto& [key, column] : episode.ints) {
+        if (static_cast<int64_t>(column.size()) != T) throw Error("label columns differ in length", {path, name, key});
+      }
+      H5::Group demo = data.createGroup(name);
+      hdf5::write_int_attr(demo, "num_samples", T);
+      for (const auto& [key, column] : episode.floats) hdf5::write_float_vector(demo, key, column);
+      for (const auto& [key, column] : episode.ints) hdf5::write_i16_vector(demo, key, column);
+    }
+  }
+  target.commit();
+}
+
+LabelsFile read_labels(const std::string& path) {
+  H5::H5File file = hdf5::open_read(path);
+  if (!hdf5::has_child(file, "data")) throw Error("missing group", {path, "", "data"});
+  LabelsFile labels;
+  try {
+    H5::Group data = file.openGroup("data");
+    for (int i = 0; i < data.getNumAttrs(); ++i) {
+      H5::Attribute attr = data.openAttribute(static_cast<unsigned>(i));
+      std::string key = attr.getName();
+      if (attr.getTypeClass() == H5T_STRING) {
+        labels.string_attrs[key] = hdf5::read_string_attr(data, key).value_or("");
+      } else {
+        labels.number_attrs[key] = hdf5::read_double_attr(data, key).value_or(0.0);
+      }
+    }
+    for (const auto& name : hdf5::child_names(data)) {
+      if (data.childObjType(name) != H5O_TYPE_GROUP) continue;
+      H5::Group demo = data.openGroup(name);
+      EpisodeLabels episode;
+      for (const auto& key : hdf5::child_names(demo)) {
+        H5::DataSet dataset = demo.openDataSet(key);
+        if (dataset.getTypeClass() == H5T_FLOAT) {
+          episode.floats[key] = hdf5::read_float_vector(demo, key);
+        } else {
+          episode.ints[key] = hdf5::read_i16_vector(demo, key);
+        }
+      }
+      labels.episodes[name] = std::move(episode);
+    }
+  } catch (const H5::Exception& e) {
+    throw Error("cannot read labels: " + e.getDetailMsg(), {path, "", ""});
+  }
+  return labels;
+}
+
+void check_labels_match(const LabelsFile& labels, const std::string& labels_path, const EpisodeReader& data) {
+  for (const auto& info : data.episodes()) {
+    auto it = labels.episodes.find(info.name);
+    if (it == labels.episodes.end()) {
+      throw Error("no labels for demo of " + data.path(), {labels_path, info.name, ""});
+    }
+    for (const auto& [key, column] : it->second.floats) {
+      if (static_cast<int64_t>(column.size()) != info.num_samples) {
+        throw Error("has " + std::to_string(column.size()) + " frames but the demo in " + data.path() + " has " +
+                        std::to_string(info.num_samples),
+                    {labels_path, info.name, key});
+      }
+    }
+    for (const auto& [key, column] : it->second.ints) {
+      if (static_cast<int64_t>(column.size()) != info.num_samples) {
+        throw Error("has " + std::to_string(column.size()) + " frames but the demo in " + data.path() + " has " +
+                        std::to_string(info.num_samples),
+                    {labels_path, info.name, key});
+      }
+    }
+  }
+  if (labels.episodes.size() != data.episodes().size()) {
+    for (const auto& [name, episode] : labels.episodes) {
+      bool found = false;
+      for (const auto& info : data.episodes()) found = found || info.name == name;
+      if (!found) throw Error("labels a demo that " + data.path() + " does not have", {labels_path, name, ""});
+    }
+  }
+}
+
+}  // namespace pace

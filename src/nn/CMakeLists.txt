@@ -1,0 +1,2 @@
+target_sources(pace_learning PRIVATE
+  torch_runtime.cpp)

@@ -1,0 +1,3 @@
+#pragma once
+// Precompiled for every translation unit of pace_learning (see CMakeLists.txt).
+#include <torch/torch.h>
