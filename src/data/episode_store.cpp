@@ -227,7 +227,12 @@ EpisodeWriter EpisodeWriter::append(const std::string& path) {
 std::string EpisodeWriter::add(const Episode& episode) {
   if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
   const std::string name = "demo_" + std::to_string(impl_->next_index);
-  check_episode(episode, impl_->target->final_path());
+  try {
+    check_episode(episode, impl_->target->final_path());
+  } catch (const Error& e) {
+    // Name the demo as it would have been stored, whatever the in-memory name was.
+    throw Error(e.message(), {impl_->target->final_path(), name, e.context().key});
+  }
   const int64_t T = episode.length();
   try {
     H5::Group demo = impl_->data.createGroup(name);

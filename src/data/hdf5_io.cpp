@@ -329,6 +329,7 @@ std::vector<std::string> read_string_list(const H5::Group& group, const std::str
     } else {
       size_t width = file_type.getSize();
       H5::StrType type(H5::PredType::C_S1, width);
+      type.setStrpad(H5T_STR_NULLPAD);  // NULLTERM would drop the last character of a full-width name
       std::vector<char> buffer(width * n, '\0');
       if (n) dataset.read(buffer.data(), type);
       for (size_t i = 0; i < n; ++i) {

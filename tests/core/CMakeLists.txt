@@ -1,0 +1,5 @@
+pace_add_test(test_config test_config.cpp)
+pace_add_test(test_atomic_file test_atomic_file.cpp)
+pace_add_test(test_rng test_rng.cpp)
+pace_add_test(test_thread_pool test_thread_pool.cpp)
+pace_add_test(test_progress test_progress.cpp)

@@ -1,0 +1,40 @@
+#include "data/dataset_summary.h"
+
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "support/synthetic_episode.h"
+
+namespace pace {
+namespace {
+
+TEST(DatasetSummary, CountsTasksSourcesAndCoverage) {
+  const std::string path = (testing_support::scratch_dir("summary") / "s.h5").string();
+  {
+    EpisodeWriter writer = EpisodeWriter::create(path);
+    writer.add(testing_support::make_episode(10, 1, true, 0, 0));
+    writer.add(testing_support::make_episode(10, 2, false, 0, 0));
+    writer.add(testing_support::make_episode(6, 3, true, 4, 1));
+    writer.set_mask("valid", {"demo_2"});
+    writer.commit();
+  }
+  DatasetSummary s = summarize_store(path);
+  EXPECT_EQ(s.episodes, 3);
+  EXPECT_EQ(s.frames, 26);
+  ASSERT_EQ(s.tasks.size(), 2u);
+  EXPECT_DOUBLE_EQ(s.tasks[0].success_rate(), 0.5);
+  EXPECT_DOUBLE_EQ(s.tasks[1].success_rate(), 1.0);
+  EXPECT_EQ(s.sources.at("demo"), 2);
+  EXPECT_EQ(s.sources.at("rollout"), 1);
+  EXPECT_EQ(s.frames_with_phase, 26);
+  EXPECT_EQ(s.frames_with_progress, 26 - 3);  // the last frame of each is NaN
+  EXPECT_EQ(s.mask_sizes.at("valid"), 1);
+  auto j = nlohmann::json::parse(s.to_json());
+  EXPECT_EQ(j["episodes"], 3);
+  EXPECT_EQ(j["tasks"][1]["task_id"], 1);
+  EXPECT_NE(s.to_text().find("SR  50.0%"), std::string::npos) << s.to_text();
+}
+
+}  // namespace
+}  // namespace pace

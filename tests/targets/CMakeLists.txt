@@ -1,0 +1,5 @@
+pace_add_test(test_remaining_cost test_remaining_cost.cpp)
+pace_add_test(test_cost_normalizer test_cost_normalizer.cpp)
+pace_add_test(test_phase_progress test_phase_progress.cpp)
+pace_add_test(test_target_labels test_target_labels.cpp)
+target_include_directories(test_target_labels PRIVATE ${CMAKE_SOURCE_DIR}/tests)
