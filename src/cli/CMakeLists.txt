@@ -1,3 +1,4 @@
 target_sources(pace_cli PRIVATE
   data_commands.cpp
-  main.cpp)
+  main.cpp
+  stats_commands.cpp)

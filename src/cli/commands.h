@@ -6,5 +6,6 @@
 namespace pace::cli {
 
 void add_data_commands(CLI::App& app);
+void add_stats_commands(CLI::App& app);
 
 }  // namespace pace::cli

@@ -1,0 +1,2 @@
+target_sources(pace_base PRIVATE
+  credit_labels.cpp)

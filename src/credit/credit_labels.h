@@ -1,0 +1,95 @@
+#pragma once
+// Step-level credit (paper eq (10)) and its conditions: task-wise quantile thresholds,
+// the positive set of eq (13), and positive-sample protection. Torch-free: it works on the
+// critic's corrected costs in return units, so any critic (or a user's own values) can feed it.
+//
+// Shift property (paper, after eq (10)). Let C_hat' = C_hat + kappa on every frame of a task,
+// with the terminal cost unchanged (it is a fact of the outcome, not a critic output). Then
+//   - a frame whose window stays inside the episode (t + H < T) gets s' = s + (1 - gamma^H) kappa,
+//     a task-wise constant; with gamma = 1 it is unchanged;
+//   - a frame whose window reaches the end (t + H >= T, the last min(H, T) frames) gets
+//     s' = s + kappa, because its bootstrap term is the unshifted terminal cost.
+// If the terminal cost is shifted by the same kappa as well (a shift of the whole cost scale),
+// every frame gets s' = s + (1 - gamma^k) kappa with k = min(H, T - t): a constant, in fact 0,
+// when gamma = 1, and so the conditions are exactly unchanged. Task-wise quantile thresholds
+// move with any task-wise constant added to all of a task's credits, so such a constant never
+// changes the conditions (tests/credit/test_credit_labels.cpp checks each statement).
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "data/episode.h"
+
+namespace pace {
+
+enum class Condition : int16_t { kNone = 0, kPositive = 1, kNegative = 2 };
+
+struct CreditConfig {
+  int horizon = 10;          // H in eq (10); RLinf's RECAP lookahead is also 10
+  double q_pos = 0.3;        // top fraction of a task's frames that is positive, in (0, 1)
+  double q_neg = 0.3;        // bottom fraction that is negative, in (0, 1)
+  double rho_fail = 0.3;     // cap: failed-episode positives <= rho_fail * task positives, in [0, 1]
+  bool demos_positive = true;  // expert demonstrations always positive (protection)
+};
+
+// Throws pace::Error naming the offending key when a value is outside its range.
+void validate_credit_config(const CreditConfig& config);
+
+// eq (10): s_t = C_hat_t - [sum_{i<H} gamma^i c_{t+i} + gamma^H C_hat_{t+H}], c = 1 per step.
+// Past the episode's end the terminal cost (0 on success, c_fail on failure) stands in for
+// C_hat: a window that reaches frame T uses sum_{i<T-t} gamma^i + gamma^(T-t) c_term.
+// This matches the target of eq (2), y_T = c_term, so s_t = 0 for every frame when C_hat = y.
+std::vector<double> credit_scores(const std::vector<double>& cost_hat, bool success, double c_fail,
+                                  double gamma, int horizon);
+// The same with the terminal cost given directly (credit_scores uses eq (1) to get it).
+std::vector<double> credit_scores_from_terminal(const std::vector<double>& cost_hat, double terminal_cost,
+                                                double gamma, int horizon);
+
+// The q-quantile of values by linear interpolation between order statistics, numpy's default
+// ("linear", R's type 7): sort x, h = (n - 1) q, Q = x[floor h] + (h - floor h)(x[floor h + 1] - x[floor h]).
+// Throws pace::Error on an empty input or q outside [0, 1].
+double linear_quantile(std::vector<double> values, double q);
+
+struct EpisodeCredit {
+  std::string name;  // demo name
+  EpisodeInfo info;  // task_id, success, source used by thresholds and protection
+  std::vector<double> credit;  // s_t, [T]
+};
+
+struct TaskThresholds {
+  double tau_pos = 0.0;  // linear_quantile(all task credits, 1 - q_pos); s >= tau_pos is a positive candidate
+  double tau_neg = 0.0;  // linear_quantile(all task credits, q_neg); s <= tau_neg (and not positive) is negative
+  int64_t frames = 0;
+  int64_t positives = 0;  // final positives, eq (13) after protection
+  int64_t negatives = 0;
+  int64_t failed_positive_candidates = 0;  // failed-episode frames with s >= tau_pos
+  int64_t failed_positives_kept = 0;       // after the rho_fail cap
+  int64_t demo_frames = 0;                 // frames of expert demonstrations (source demo)
+  int64_t demo_frames_forced_positive = 0;  // demo frames with s < tau_pos made positive by protection
+};
+
+struct CreditLabels {
+  CreditConfig config;                                     // the configuration that produced the labels
+  std::map<std::string, std::vector<int16_t>> condition;  // by demo name, values of Condition
+  std::map<int64_t, TaskThresholds> thresholds;            // by task_id
+  // {"config": {...}, "tasks": {"<task_id>": {"tau_pos": .., "tau_neg": .., counts ..}}};
+  // stored as an attribute of the labels file.
+  std::string thresholds_json() const;
+};
+
+// Conditions for every frame of every episode, per task:
+//   1. tau_pos, tau_neg from all of the task's frames (demonstrations and failures included);
+//   2. with demos_positive, every frame of a demonstration (source demo) is positive;
+//   3. frames of other successful episodes: positive if s >= tau_pos, else negative if
+//      s <= tau_neg, else none;
+//   4. failed episodes (success false; demonstrations too when demos_positive is off):
+//      candidates s >= tau_pos enter the positive set in descending credit order (ties: input
+//      order of episodes, then frame index) while the kept count F satisfies
+//      F <= rho_fail * (P + F), P = positives of non-failed episodes (demonstrations included);
+//      the remaining candidates are none; non-candidates are negative if s <= tau_neg, else none.
+// Bad input (a duplicate demo name, a non-finite credit, credit length differing from
+// num_samples when that is set, a bad config) is a pace::Error naming the demo.
+CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const CreditConfig& config);
+
+}  // namespace pace

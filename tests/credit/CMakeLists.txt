@@ -1,0 +1,1 @@
+pace_add_test(test_credit_labels test_credit_labels.cpp)
