@@ -1,0 +1,2 @@
+pace_add_bench(bench_episode_store bench_episode_store.cpp)
+target_include_directories(bench_episode_store PRIVATE ${CMAKE_SOURCE_DIR}/tests)
