@@ -10,13 +10,13 @@
 
 namespace {
 
-struct Run {
+struct CommandRun {
   int exit_code = -1;
   std::string out;  // stdout and stderr together
 };
 
-Run run_pace(const std::string& args) {
-  Run run;
+CommandRun run_pace(const std::string& args) {
+  CommandRun run;
   const std::string command = std::string(PACE_BINARY) + " " + args + " 2>&1";
   FILE* pipe = popen(command.c_str(), "r");
   if (pipe == nullptr) return run;
@@ -29,7 +29,7 @@ Run run_pace(const std::string& args) {
 }
 
 nlohmann::json run_json(const std::string& args) {
-  const Run run = run_pace(args);
+  const CommandRun run = run_pace(args);
   EXPECT_EQ(run.exit_code, 0) << run.out;
   return nlohmann::json::parse(run.out);
 }
@@ -69,10 +69,10 @@ TEST(StatsCli, FisherJsonAndInfiniteOddsRatio) {
 }
 
 TEST(StatsCli, TextOutputAndHelpExample) {
-  const Run text = run_pace("stats wilcoxon --a 1,2,3 --b 0,0,0");
+  const CommandRun text = run_pace("stats wilcoxon --a 1,2,3 --b 0,0,0");
   EXPECT_EQ(text.exit_code, 0);
   EXPECT_NE(text.out.find("p = 0.25"), std::string::npos) << text.out;
-  const Run help = run_pace("stats fisher --help");
+  const CommandRun help = run_pace("stats fisher --help");
   EXPECT_EQ(help.exit_code, 0);
   EXPECT_NE(help.out.find("Example: pace stats fisher"), std::string::npos) << help.out;
 }
@@ -87,7 +87,7 @@ TEST(StatsCli, BadInputIsOneErrorLine) {
       "stats wilcoxon --a 1,,3 --b 1,2,3",       // empty value
   };
   for (const char* args : bad) {
-    const Run run = run_pace(args);
+    const CommandRun run = run_pace(args);
     EXPECT_NE(run.exit_code, 0) << args;
     EXPECT_EQ(count_lines(run.out), 1) << args << "\n" << run.out;
     EXPECT_EQ(run.out.rfind("pace: error: ", 0), 0u) << run.out;
