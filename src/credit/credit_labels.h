@@ -88,6 +88,8 @@ struct CreditLabels {
 //      order of episodes, then frame index) while the kept count F satisfies
 //      F <= rho_fail * (P + F), P = positives of non-failed episodes (demonstrations included);
 //      the remaining candidates are none; non-candidates are negative if s <= tau_neg, else none.
+//      So a task with neither a successful episode nor a demonstration has no positives unless
+//      rho_fail = 1 (the paper's supplementary fallback rules are not available to us).
 // Bad input (a duplicate demo name, a non-finite credit, credit length differing from
 // num_samples when that is set, a bad config) is a pace::Error naming the demo.
 CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const CreditConfig& config);

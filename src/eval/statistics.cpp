@@ -48,6 +48,11 @@ WilcoxonResult wilcoxon_signed_rank(const std::vector<double>& a, const std::vec
   if (diff.empty()) return result;  // nothing to rank: W = 0, p = 1
 
   const size_t n = diff.size();
+  // The distribution has n (n + 1) + 1 doubled-sum cells and 2^-n underflows past n = 1074.
+  if (n > 1000) {
+    throw Error("exact Wilcoxon distribution supports at most 1000 nonzero differences, got " + std::to_string(n),
+                {"", "", "--a"});
+  }
   std::vector<size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(),
@@ -164,23 +169,28 @@ FisherResult fisher_exact(int64_t a, int64_t b, int64_t c, int64_t d) {
   } else {
     result.odds_ratio = ad > 0.0 ? std::numeric_limits<double>::infinity() : std::numeric_limits<double>::quiet_NaN();
   }
-  const int64_t row1 = a + b, row2 = c + d, col1 = a + c, total = row1 + row2;
+  // Every table with these margins is visited; beyond 1e8 trials that is no longer quick (and
+  // the cell sums could overflow for absurd counts).
+  constexpr int64_t kMaxTotal = 100000000;
+  if (a > kMaxTotal || b > kMaxTotal || c > kMaxTotal || d > kMaxTotal || a + b + c + d > kMaxTotal) {
+    throw Error("table total exceeds " + std::to_string(kMaxTotal) + " trials", {"", "", "--table"});
+  }
+  const int64_t row1 = a + b, row2 = c + d, col1 = a + c;
   const int64_t lo = std::max<int64_t>(0, col1 - row2), hi = std::min(row1, col1);
   if (hi == lo) {
     result.p = 1.0;  // margins admit one table only
     return result;
   }
-  // Hypergeometric P(X = x) = C(row1, x) C(row2, col1 - x) / C(total, col1), scaled by its
-  // maximum so that the comparison with the observed table is relative.
-  std::vector<double> logp(static_cast<size_t>(hi - lo + 1));
-  for (int64_t x = lo; x <= hi; ++x) {
-    logp[static_cast<size_t>(x - lo)] = log_choose(row1, x) + log_choose(row2, col1 - x) - log_choose(total, col1);
-  }
-  const double peak = *std::max_element(logp.begin(), logp.end());
+  // Hypergeometric P(X = x) = C(row1, x) C(row2, col1 - x) / C(a + b + c + d, col1); the common
+  // denominator cancels in the ratio below, and probabilities are scaled by their maximum (at
+  // the mode) so that the comparison with the observed table is relative.
+  auto log_weight = [&](int64_t x) { return log_choose(row1, x) + log_choose(row2, col1 - x); };
+  double peak = -std::numeric_limits<double>::infinity();
+  for (int64_t x = lo; x <= hi; ++x) peak = std::max(peak, log_weight(x));
+  const double observed = std::exp(log_weight(a) - peak);
   double all = 0.0, tail = 0.0;
-  const double observed = std::exp(logp[static_cast<size_t>(a - lo)] - peak);
-  for (double lp : logp) {
-    const double prob = std::exp(lp - peak);
+  for (int64_t x = lo; x <= hi; ++x) {
+    const double prob = std::exp(log_weight(x) - peak);
     all += prob;
     if (prob <= observed * (1.0 + 1e-7)) tail += prob;  // R's fisher.test relErr
   }

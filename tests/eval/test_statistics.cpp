@@ -121,6 +121,7 @@ TEST(Wilcoxon, BadInput) {
   EXPECT_THROW(wilcoxon_signed_rank({1, 2}, {1}), Error);
   EXPECT_THROW(wilcoxon_signed_rank({}, {}), Error);
   EXPECT_THROW(wilcoxon_signed_rank({1, NAN}, {1, 2}), Error);
+  EXPECT_THROW(wilcoxon_signed_rank(std::vector<double>(1001, 1.0), std::vector<double>(1001, 0.0)), Error);
 }
 
 // The paper (real robot): all nine task-evaluation blocks positive: exact p = 2/512, the minimum
@@ -204,6 +205,7 @@ TEST(Fisher, SymmetriesAndDegenerateMargins) {
   EXPECT_EQ(fisher_exact(0, 0, 0, 0).p, 1.0);
   EXPECT_EQ(fisher_exact(5, 0, 7, 0).p, 1.0);  // one column empty: a single table
   EXPECT_THROW(fisher_exact(-1, 2, 3, 4), Error);
+  EXPECT_THROW(fisher_exact(int64_t{1} << 40, 2, 3, 4), Error);
 }
 
 // Expected values: statistics_reference.py, section "holm".
