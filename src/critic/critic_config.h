@@ -1,0 +1,101 @@
+#pragma once
+// Settings of the GLC-Critic (paper eq (3)-(9)) and its two-stage training: a plain struct
+// with defaults, a TOML overlay (section [critic]) and JSON for checkpoints. Torch-free.
+//
+// Size cuts: the paper's E_v is SigLIP + Gemma features; the defaults here are a 64-wide
+// frame encoder, a 2-layer / 4-head Transformer over a 17-frame window and 64-wide heads, so
+// that a few thousand frames train in minutes on a 2-core CPU. The paper does not state its
+// window radius, alpha_z, alpha_p or lambda; the defaults below are ours.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/config.h"
+#include "targets/remaining_cost.h"
+
+namespace pace {
+
+// Ablations by configuration, not by copies of the code (paper, Table "critic ablation").
+enum class CriticVariant {
+  kFull,        // everything: TempEnc + motion -> phase, progress -> scalar correction
+  kRaw,         // base critic F_theta only, C_hat = C_raw (the ReCAP critic)
+  kNoTemporal,  // h_temp replaced by the single frame f_t
+  kNoMotion,    // h_t = MLP_p(h_temp)
+  kNoPhase,     // no phase head: p = sigmoid(W_p h), G sees [l_raw; p]
+  kNoProgress,  // no progress head: G sees [l_raw; z]
+};
+std::string variant_name(CriticVariant variant);
+
+// A task the critic has heads for.
+struct CriticTask {
+  int64_t task_id = -1;
+  int64_t num_phases = 1;  // K_ph of this task
+  std::string name;
+};
+CriticVariant parse_variant(const std::string& name);  // pace::Error listing the valid names
+
+struct CriticConfig {
+  CriticVariant variant = CriticVariant::kFull;
+  CostConfig cost;                    // gamma and C_fail of the targets, eq (1)-(2)
+
+  // Frame encoder E_v.
+  std::vector<std::string> obs_keys;  // empty: every observation key of the data
+  bool instruction = true;            // embed the episode's instruction
+  int frame_dim = 64;                 // f_t width (also TempEnc's d_model)
+  int vector_hidden = 64;             // MLP hidden width for state-like keys
+  int key_embed = 64;                 // per-key embedding width
+  int image_channels = 32;            // widest CNN layer for *_rgb keys
+  int instruction_vocab = 1024;       // hashed word buckets
+  int instruction_dim = 16;
+  int max_words = 16;
+
+  // Local temporal evidence, eq (3)-(4), and the phase / progress heads, eq (5).
+  int window_radius = 8;      // r: the window is [f_{t-r} .. f_{t+r}]
+  int temporal_layers = 2;
+  int temporal_heads = 4;
+  int temporal_ff = 128;
+  int motion_dim = 64;        // MLP_m output
+  int hidden_dim = 64;        // h_t width (MLP_p output)
+  int phase_embed_dim = 8;    // E^(k) width
+  double dropout = 0.0;       // in TempEnc; 0 keeps small-data fits deterministic and sharp
+
+  // Base critic, eq (6), and scalar correction, eq (7).
+  int num_bins = 201;         // B shared bins on [0,1]
+  int base_hidden = 128;      // F_theta hidden width
+  int correction_hidden = 64; // G_psi hidden width ("a lightweight MLP")
+  double lambda = 1.0;        // C_hat = C_raw + lambda * Delta
+  bool learn_lambda = false;  // train lambda with G_psi in stage 2
+
+  // Training, eq (8)-(9).
+  double alpha_z = 0.5;       // phase cross-entropy weight
+  double alpha_p = 1.0;       // progress smooth-L1 weight
+  double lr = 1e-3;           // AdamW, stage 1
+  double stage2_lr = 1e-3;    // AdamW, stage 2
+  double weight_decay = 1e-4;
+  double grad_clip = 1.0;     // max gradient norm, 0 = off
+  int stage1_epochs = 40;
+  int stage2_epochs = 20;
+  int patience = 5;           // epochs without validation improvement before stopping
+  int chunk_len = 32;         // centres per training chunk (one contiguous piece of an episode)
+  int chunks_per_batch = 8;   // chunks per optimiser step: 256 frames
+  int eval_chunk_len = 128;   // centres per chunk when labelling
+  double valid_fraction = 0.2;  // seeded per-task episode split when the store has no mask/valid
+  int64_t seed = 0;
+  int threads = 1;            // LibTorch intra-op threads
+
+  bool uses_correction() const { return variant != CriticVariant::kRaw; }
+  bool uses_temporal() const { return uses_correction() && variant != CriticVariant::kNoTemporal; }
+  bool uses_motion() const { return uses_correction() && variant != CriticVariant::kNoMotion; }
+  bool uses_phase() const { return uses_correction() && variant != CriticVariant::kNoPhase; }
+  bool uses_progress() const { return uses_correction() && variant != CriticVariant::kNoProgress; }
+  // Frames a chunk needs on each side of its centres: r for TempEnc, 1 for the motion branch.
+  int context_radius() const;
+
+  // Reads [critic]; unknown keys and out-of-range values are pace::Errors naming the key.
+  void overlay(ConfigSection& section);
+  void validate() const;
+  std::string to_json() const;
+  static CriticConfig from_json(const std::string& json);
+};
+
+}  // namespace pace

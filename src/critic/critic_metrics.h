@@ -1,0 +1,49 @@
+#pragma once
+// Critic metrics of the paper's evaluation, in return units (predictions inverse-mapped
+// through the normaliser before they get here): Held-out MAE over all frames given,
+// Boundary MAE over frames within +-radius steps of a phase transition, and the boundary
+// ranking correlation (Spearman between predicted and target cost over boundary frames);
+// overall and per task, for the corrected cost C_hat and the raw expectation C_raw.
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace pace {
+
+struct CriticEpisodeResult {
+  int64_t task_id = -1;
+  std::vector<double> target;    // eq (2) target, return units
+  std::vector<double> cost_hat;  // corrected prediction, return units
+  std::vector<double> cost_raw;  // base-critic expectation, return units
+  std::vector<int16_t> phase;    // privileged phase labels, -1 unknown
+};
+
+struct CostErrorFigures {
+  double heldout_mae = 0.0;
+  double boundary_mae = 0.0;       // NaN when no frame is near a transition
+  double boundary_spearman = 0.0;  // NaN with fewer than 2 boundary frames or constant values
+};
+
+struct CriticMetricGroup {
+  int64_t episodes = 0;
+  int64_t frames = 0;
+  int64_t boundary_frames = 0;
+  CostErrorFigures hat;  // C_hat
+  CostErrorFigures raw;  // C_raw
+};
+
+struct CriticMetrics {
+  int64_t boundary_radius = 10;
+  CriticMetricGroup overall;
+  std::map<int64_t, CriticMetricGroup> per_task;
+  std::string to_json() const;  // NaN written as null
+  std::string to_text() const;
+};
+
+CriticMetrics compute_critic_metrics(const std::vector<CriticEpisodeResult>& episodes, int64_t boundary_radius = 10);
+
+// Spearman's rho with average ranks for ties (Pearson correlation of the ranks).
+double spearman_correlation(const std::vector<double>& a, const std::vector<double>& b);
+
+}  // namespace pace

@@ -1,0 +1,250 @@
+#include "critic/critic_trainer.h"
+
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "core/progress.h"
+
+namespace pace {
+
+namespace {
+
+constexpr int64_t kEvalChunksPerBatch = 16;
+
+torch::Tensor masked_mean_or_zero(const torch::Tensor& values) {
+  return values.numel() > 0 ? values.mean() : torch::zeros({}, values.options());
+}
+
+// Parameters and buffers, cloned: the best epoch's state for early stopping.
+std::vector<torch::Tensor> snapshot(torch::nn::Module& module) {
+  std::vector<torch::Tensor> state;
+  for (auto& p : module.parameters()) state.push_back(p.detach().clone());
+  for (auto& b : module.buffers()) state.push_back(b.detach().clone());
+  return state;
+}
+
+void restore(torch::nn::Module& module, const std::vector<torch::Tensor>& state) {
+  torch::NoGradGuard no_grad;
+  size_t i = 0;
+  for (auto& p : module.parameters()) p.copy_(state[i++]);
+  for (auto& b : module.buffers()) b.copy_(state[i++]);
+}
+
+}  // namespace
+
+Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config) {
+  Stage1Losses l;
+  // Rows are selected rather than weighted so that padding centres can never leak a NaN.
+  torch::Tensor valid = batch.valid.nonzero().squeeze(1);
+  torch::Tensor target = two_hot_targets(batch.cost_norm.index_select(0, valid), config.num_bins);
+  torch::Tensor log_p = torch::log_softmax(out.logits.index_select(0, valid), 1);
+  l.cost = -(target * log_p).sum(1).mean();  // eq (8) L_cost: categorical CE vs two-hot
+  l.total = l.cost;
+  l.phase = torch::zeros({}, l.cost.options());
+  l.progress = torch::zeros({}, l.cost.options());
+  if (out.phase_log_probs.defined()) {
+    torch::Tensor known = batch.valid.logical_and(batch.phase >= 0).nonzero().squeeze(1);
+    if (known.numel() > 0) {
+      l.phase = torch::nll_loss(out.phase_log_probs.index_select(0, known), batch.phase.index_select(0, known));
+    }
+    l.total = l.total + config.alpha_z * l.phase;  // eq (8) alpha_z L_phase
+  }
+  if (out.progress.defined()) {
+    torch::Tensor known = batch.valid.logical_and(torch::isfinite(batch.progress)).nonzero().squeeze(1);
+    if (known.numel() > 0) {
+      l.progress = torch::smooth_l1_loss(out.progress.index_select(0, known), batch.progress.index_select(0, known));
+    }
+    l.total = l.total + config.alpha_p * l.progress;  // eq (8) alpha_p L_progress
+  }
+  return l;
+}
+
+torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch) {
+  torch::Tensor valid = batch.valid.nonzero().squeeze(1);
+  // eq (9): (C_hat - C)^2 against the normalised target.
+  return masked_mean_or_zero((out.cost_hat.index_select(0, valid) - batch.cost_norm.index_select(0, valid)).pow(2));
+}
+
+CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
+                             std::vector<int64_t> valid_episodes, const CriticConfig& config)
+    : model_(std::move(model)),
+      frames_(frames),
+      train_(std::move(train_episodes)),
+      valid_(std::move(valid_episodes)),
+      config_(config),
+      rng_(Rng(static_cast<uint64_t>(config.seed)).split(2)) {
+  if (train_.empty()) throw Error("no training episodes for the critic");
+  optimizer_ = std::make_unique<torch::optim::AdamW>(
+      model_->stage1_parameters(), torch::optim::AdamWOptions(config_.lr).weight_decay(config_.weight_decay));
+}
+
+void CriticTrainer::check_finite(double loss, int stage, const char* where) const {
+  if (!std::isfinite(loss)) {
+    throw Error("non-finite loss in critic training (stage " + std::to_string(stage) + ", epoch " +
+                    std::to_string(epoch_) + ", " + where + "); nothing was written",
+                {"", "", "loss"});
+  }
+}
+
+double CriticTrainer::stage1_step(const CriticBatch& batch) {
+  model_->train();
+  optimizer_->zero_grad();
+  Stage1Losses l = stage1_losses(model_->forward(batch.input), batch, config_);
+  const double loss = l.total.item<double>();
+  check_finite(loss, 1, "training step");
+  l.total.backward();
+  if (config_.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(model_->stage1_parameters(), config_.grad_clip);
+  optimizer_->step();
+  return loss;
+}
+
+void CriticTrainer::begin_stage2() {
+  stage_ = 2;
+  // eq (9): base, phase, progress and backbone frozen; only G_psi (and lambda) learn.
+  for (auto& p : model_->stage1_parameters()) p.set_requires_grad(false);
+  std::vector<torch::Tensor> correction, lambda;
+  for (auto& p : model_->correction_parameters()) {
+    p.set_requires_grad(true);
+    (p.unsafeGetTensorImpl() == model_->lambda().unsafeGetTensorImpl() ? lambda : correction).push_back(p);
+  }
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  groups.emplace_back(correction, std::make_unique<torch::optim::AdamWOptions>(
+                                      torch::optim::AdamWOptions(config_.stage2_lr).weight_decay(config_.weight_decay)));
+  if (!lambda.empty()) {
+    // lambda is a scale, not a weight: no decay toward 0.
+    groups.emplace_back(lambda, std::make_unique<torch::optim::AdamWOptions>(
+                                    torch::optim::AdamWOptions(config_.stage2_lr).weight_decay(0.0)));
+  }
+  optimizer_ = std::make_unique<torch::optim::AdamW>(groups, torch::optim::AdamWOptions(config_.stage2_lr));
+}
+
+double CriticTrainer::stage2_step(const CriticBatch& batch) {
+  if (stage_ != 2) throw Error("stage2_step before begin_stage2");
+  // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
+  model_->eval();
+  optimizer_->zero_grad();
+  torch::Tensor loss_t = stage2_loss(model_->forward(batch.input), batch);
+  const double loss = loss_t.item<double>();
+  check_finite(loss, 2, "training step");
+  loss_t.backward();
+  if (config_.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(model_->correction_parameters(), config_.grad_clip);
+  optimizer_->step();
+  return loss;
+}
+
+std::vector<std::vector<FrameChunk>> CriticTrainer::epoch_batches() {
+  const int64_t L = config_.chunk_len;
+  std::vector<FrameChunk> chunks;
+  for (int64_t e : train_) {
+    // A random shift per episode and epoch moves chunk borders, so no frame is always at an edge.
+    auto c = frames_.chunks_of(e, L, rng_.integer(0, L - 1));
+    chunks.insert(chunks.end(), c.begin(), c.end());
+  }
+  rng_.shuffle(chunks);
+  std::vector<std::vector<FrameChunk>> batches;
+  for (size_t i = 0; i < chunks.size(); i += static_cast<size_t>(config_.chunks_per_batch)) {
+    size_t end = std::min(chunks.size(), i + static_cast<size_t>(config_.chunks_per_batch));
+    batches.emplace_back(chunks.begin() + static_cast<std::ptrdiff_t>(i), chunks.begin() + static_cast<std::ptrdiff_t>(end));
+  }
+  return batches;
+}
+
+std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<int64_t>& episodes) {
+  if (episodes.empty()) return {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::quiet_NaN()};
+  torch::NoGradGuard no_grad;
+  model_->eval();
+  const int64_t L = config_.eval_chunk_len;
+  std::vector<FrameChunk> chunks;
+  for (int64_t e : episodes) {
+    auto c = frames_.chunks_of(e, L, 0);
+    chunks.insert(chunks.end(), c.begin(), c.end());
+  }
+  torch::Tensor max_cost = frames_.max_cost_by_head();
+  double loss_sum = 0.0, abs_sum = 0.0;
+  int64_t frames = 0;
+  for (size_t i = 0; i < chunks.size(); i += kEvalChunksPerBatch) {
+    std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
+                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + kEvalChunksPerBatch)));
+    CriticBatch b = frames_.batch(part, L, config_.context_radius());
+    CriticOutput out = model_->forward(b.input);
+    const int64_t n = b.valid.sum().item<int64_t>();
+    torch::Tensor loss = stage == 1 ? stage1_losses(out, b, config_).total : stage2_loss(out, b);
+    loss_sum += loss.item<double>() * static_cast<double>(n);
+    torch::Tensor valid = b.valid.nonzero().squeeze(1);
+    torch::Tensor pred = (stage == 1 ? out.cost_raw : out.cost_hat).index_select(0, valid);
+    torch::Tensor scale = max_cost.index_select(0, b.input.head.index_select(0, valid));
+    abs_sum += ((pred - b.cost_norm.index_select(0, valid)).abs() * scale).sum().item<double>();
+    frames += n;
+  }
+  return {loss_sum / static_cast<double>(frames), abs_sum / static_cast<double>(frames)};
+}
+
+std::vector<CriticEpochLog> CriticTrainer::run_stage(int stage, int epochs, bool progress_bar) {
+  std::vector<CriticEpochLog> log_entries;
+  if (epochs <= 0) return log_entries;
+  const int64_t steps_per_epoch = static_cast<int64_t>(epoch_batches().size());
+  ProgressBar bar("critic stage " + std::to_string(stage), steps_per_epoch * epochs, progress_bar);
+  double best = std::numeric_limits<double>::infinity();
+  std::vector<torch::Tensor> best_state = snapshot(*model_);
+  int since_best = 0;
+  for (epoch_ = 1; epoch_ <= epochs; ++epoch_) {
+    double train_sum = 0.0;
+    int64_t steps = 0;
+    for (const auto& chunks : epoch_batches()) {
+      CriticBatch b = frames_.batch(chunks, config_.chunk_len, config_.context_radius());
+      train_sum += stage == 1 ? stage1_step(b) : stage2_step(b);
+      ++steps;
+      bar.advance();
+    }
+    CriticEpochLog entry;
+    entry.stage = stage;
+    entry.epoch = epoch_;
+    entry.train_loss = train_sum / static_cast<double>(std::max<int64_t>(steps, 1));
+    std::tie(entry.valid_loss, entry.valid_mae) = evaluate(stage, valid_);
+    // Without validation episodes, early stopping watches the training loss.
+    const double watched = std::isfinite(entry.valid_loss) ? entry.valid_loss : entry.train_loss;
+    check_finite(watched, stage, "validation");
+    entry.improved = watched < best;
+    if (entry.improved) {
+      best = watched;
+      best_state = snapshot(*model_);
+      since_best = 0;
+    } else {
+      ++since_best;
+    }
+    char figures[200];
+    std::snprintf(figures, sizeof figures, "ep %d train %.4f valid %.4f MAE %.2f", epoch_, entry.train_loss,
+                  entry.valid_loss, entry.valid_mae);
+    bar.set_postfix(figures);
+    log().info("critic stage {} epoch {}/{}: train loss {:.5f}, valid loss {:.5f}, valid MAE {:.3f} (return units){}",
+               stage, epoch_, epochs, entry.train_loss, entry.valid_loss, entry.valid_mae, entry.improved ? " *" : "");
+    log_entries.push_back(entry);
+    if (since_best >= config_.patience) {
+      bar.advance(steps_per_epoch * (epochs - epoch_));
+      log().info("critic stage {}: early stop after epoch {} (no improvement for {} epochs)", stage, epoch_, since_best);
+      break;
+    }
+  }
+  bar.finish();
+  restore(*model_, best_state);
+  return log_entries;
+}
+
+std::vector<CriticEpochLog> CriticTrainer::run(bool progress_bar) {
+  std::vector<CriticEpochLog> all = run_stage(1, config_.stage1_epochs, progress_bar);
+  if (config_.uses_correction() && config_.stage2_epochs > 0) {
+    begin_stage2();
+    auto stage2 = run_stage(2, config_.stage2_epochs, progress_bar);
+    all.insert(all.end(), stage2.begin(), stage2.end());
+  }
+  // A weight that went non-finite in the last step must not reach a checkpoint.
+  for (const auto& p : model_->parameters()) {
+    if (!torch::isfinite(p).all().item<bool>()) throw Error("non-finite critic weights after training; nothing was written");
+  }
+  return all;
+}
+
+}  // namespace pace

@@ -1,0 +1,60 @@
+#pragma once
+// Two-stage training of the GLC-Critic. Learning code only (includes LibTorch).
+//   Stage 1, eq (8): L = CE(softmax(l_raw), two-hot(C)) + alpha_z CE(z, phase)
+//                        + alpha_p smoothL1(p, progress), unknown labels masked out;
+//                    trains E_v, TempEnc, MLP_m, MLP_p, F_theta and the phase / progress heads.
+//   Stage 2, eq (9): L = (C_hat - C)^2 with everything of stage 1 frozen; trains G_psi (and
+//                    lambda when learned).
+// AdamW, seeded chunk order, early stopping on the validation loss (the best epoch's weights
+// are restored), a non-finite loss is a pace::Error before anything is written.
+#include <torch/torch.h>
+
+#include <vector>
+
+#include "core/rng.h"
+#include "critic/critic.h"
+#include "critic/critic_frames.h"
+#include "critic/glc_critic.h"
+
+namespace pace {
+
+struct Stage1Losses {
+  torch::Tensor total, cost, phase, progress;  // scalars; phase / progress 0 when masked out entirely
+};
+Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config);
+torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch);
+
+class CriticTrainer {
+ public:
+  CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
+                std::vector<int64_t> valid_episodes, const CriticConfig& config);
+
+  // One optimiser step on one batch; returns the loss.
+  double stage1_step(const CriticBatch& batch);
+  // Freezes everything but G_psi (+ lambda) and sets up the stage-2 optimiser.
+  void begin_stage2();
+  double stage2_step(const CriticBatch& batch);
+
+  // Both stages with early stopping; one log entry per epoch.
+  std::vector<CriticEpochLog> run(bool progress_bar);
+  // Mean loss of a stage and MAE in return units (C_raw in stage 1, C_hat in stage 2) over
+  // the given episodes, without gradients.
+  std::pair<double, double> evaluate(int stage, const std::vector<int64_t>& episodes);
+  // The shuffled training batches of one epoch.
+  std::vector<std::vector<FrameChunk>> epoch_batches();
+
+ private:
+  std::vector<CriticEpochLog> run_stage(int stage, int epochs, bool progress_bar);
+  void check_finite(double loss, int stage, const char* where) const;
+
+  GlcCritic model_;
+  const CriticFrames& frames_;
+  std::vector<int64_t> train_, valid_;
+  CriticConfig config_;
+  Rng rng_;
+  std::unique_ptr<torch::optim::AdamW> optimizer_;
+  int stage_ = 1;
+  int epoch_ = 0;
+};
+
+}  // namespace pace

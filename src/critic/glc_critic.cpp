@@ -1,0 +1,204 @@
+#include "critic/glc_critic.h"
+
+#include <set>
+
+#include "core/error.h"
+
+namespace pace {
+
+namespace {
+constexpr double kMissingPhaseLogProb = -1e4;  // padding beyond a task's phases: exp() == 0
+}
+
+TaskHeadsImpl::TaskHeadsImpl(const CriticConfig& config, int64_t num_phases) : num_phases_(num_phases) {
+  const int64_t h = config.hidden_dim;
+  int64_t correction_in = config.num_bins;  // l_raw
+  if (config.uses_phase()) {
+    phase = register_module("phase", torch::nn::Linear(h, num_phases));
+    correction_in += num_phases;  // z
+  }
+  if (config.uses_progress()) {
+    int64_t progress_in = h;
+    if (config.uses_phase()) {
+      phase_embed = register_module("phase_embed",
+                                    torch::nn::Linear(torch::nn::LinearOptions(num_phases, config.phase_embed_dim).bias(false)));
+      progress_in += config.phase_embed_dim;  // [h; E^T z]
+    }
+    progress = register_module("progress", torch::nn::Linear(progress_in, 1));
+    correction_in += 1;  // p
+  }
+  correction = register_module("correction", nn::Mlp(correction_in, std::vector<int64_t>{config.correction_hidden}, 1));
+  // Delta starts at 0, so stage 2 starts from C_hat = C_raw.
+  correction->zero_init_output();
+}
+
+GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLayout& layout,
+                             const std::vector<CriticTask>& tasks)
+    : config_(config), tasks_(tasks) {
+  config_.validate();
+  if (tasks_.empty()) throw Error("a critic needs at least one task");
+  nn::ObservationEncoderOptions enc;
+  enc.layout = layout;
+  enc.out_dim = config_.frame_dim;
+  enc.vector_hidden = config_.vector_hidden;
+  enc.key_embed = config_.key_embed;
+  enc.image_channels = config_.image_channels;
+  enc.instruction_vocab = config_.instruction_vocab;
+  enc.instruction_dim = config_.instruction_dim;
+  enc.max_words = config_.max_words;
+  encoder_ = register_module("encoder", nn::ObservationEncoder(enc));
+  const int64_t F = config_.frame_dim;
+  base_ = register_module("base", nn::Mlp(F, std::vector<int64_t>{config_.base_hidden}, config_.num_bins));
+  // Bin centres b_j = j / (B-1), as CostBins.
+  centres_ = register_buffer("bin_centres", torch::linspace(0.0, 1.0, config_.num_bins));
+  if (config_.learn_lambda) {
+    lambda_ = register_parameter("lambda", torch::full({}, config_.lambda));
+  } else {
+    lambda_ = register_buffer("lambda", torch::full({}, config_.lambda));
+  }
+  if (!config_.uses_correction()) return;
+
+  int64_t fused_in = 0;
+  if (config_.uses_temporal()) {
+    const int64_t W = 2 * config_.window_radius + 1;
+    torch::Tensor offsets = torch::arange(-config_.window_radius, config_.window_radius + 1, torch::kFloat32);
+    positions_ = register_parameter("positions", nn::sinusoidal_embedding(offsets, F % 2 == 0 ? F : F + 1)
+                                                     .narrow(1, 0, F)
+                                                     .clone()
+                                                     .reshape({W, F}));
+    auto layer = torch::nn::TransformerEncoderLayer(torch::nn::TransformerEncoderLayerOptions(F, config_.temporal_heads)
+                                                        .dim_feedforward(config_.temporal_ff)
+                                                        .dropout(config_.dropout)
+                                                        .activation(torch::kGELU));
+    temporal_ = register_module("temporal",
+                                torch::nn::TransformerEncoder(torch::nn::TransformerEncoderOptions(layer, config_.temporal_layers)));
+  }
+  fused_in += F;  // h_temp, or f_t itself without temporal aggregation
+  if (config_.uses_motion()) {
+    motion_ = register_module("motion", nn::Mlp(3 * F, std::vector<int64_t>{config_.motion_dim}, config_.motion_dim));
+    fused_in += config_.motion_dim;
+  }
+  fuse_ = register_module("fuse", nn::Mlp(fused_in, std::vector<int64_t>{config_.hidden_dim}, config_.hidden_dim));
+  heads_ = register_module("heads", torch::nn::ModuleList());
+  for (const auto& task : tasks_) {
+    if (task.num_phases < 1) throw Error("task " + std::to_string(task.task_id) + " needs at least one phase");
+    TaskHeads heads(config_, task.num_phases);
+    heads_->push_back(heads);
+    task_heads_.push_back(heads);
+  }
+}
+
+std::vector<torch::Tensor> GlcCriticImpl::correction_parameters() {
+  std::vector<torch::Tensor> params;
+  for (auto& heads : task_heads_) {
+    for (auto& p : heads->correction->parameters()) params.push_back(p);
+  }
+  if (config_.learn_lambda) params.push_back(lambda_);
+  return params;
+}
+
+std::vector<torch::Tensor> GlcCriticImpl::stage1_parameters() {
+  std::set<const void*> correction;
+  for (auto& p : correction_parameters()) correction.insert(p.unsafeGetTensorImpl());
+  std::vector<torch::Tensor> params;
+  for (auto& p : parameters()) {
+    if (!correction.count(p.unsafeGetTensorImpl())) params.push_back(p);
+  }
+  return params;
+}
+
+CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
+  const int64_t C = input.chunks, L = input.chunk_len, ctx = input.context;
+  const int64_t N = C * L;
+  if (ctx < config_.context_radius()) {
+    throw Error("critic input has " + std::to_string(ctx) + " context frames, the model needs " +
+                std::to_string(config_.context_radius()));
+  }
+  torch::Tensor f_all = encoder_->forward(input.frames);  // [C*(L+2ctx), F]
+  const int64_t F = f_all.size(1);
+  f_all = f_all.reshape({C, L + 2 * ctx, F});
+  torch::Tensor f_t = f_all.narrow(1, ctx, L).reshape({N, F});
+
+  CriticOutput out;
+  out.logits = base_->forward(f_t);  // eq (6): single frame only
+  out.cost_raw = torch::softmax(out.logits, 1).matmul(centres_);
+  if (!config_.uses_correction()) {
+    out.delta = torch::zeros_like(out.cost_raw);
+    out.cost_hat = out.cost_raw;
+    return out;
+  }
+
+  std::vector<torch::Tensor> fused;
+  if (config_.uses_temporal()) {
+    // eq (3): windows of 2r+1 positions around every centre, built by unfold (no copies per frame).
+    const int64_t r = config_.window_radius, W = 2 * r + 1;
+    torch::Tensor span = f_all.narrow(1, ctx - r, L + 2 * r);                          // [C, L+2r, F]
+    torch::Tensor windows = span.unfold(1, W, 1).permute({0, 1, 3, 2}).reshape({N, W, F});  // [N, W, F]
+    torch::Tensor pad = input.outside.narrow(1, ctx - r, L + 2 * r).unfold(1, W, 1).reshape({N, W}).clone();
+    // The centre token is never masked: a centre past the episode's end (its loss is masked
+    // by the caller) would otherwise attend to nothing and produce NaN.
+    pad.select(1, r).fill_(false);
+    torch::Tensor src = (windows + positions_.unsqueeze(0)).transpose(0, 1);  // [W, N, F]
+    torch::Tensor encoded = temporal_->forward(src, /*src_mask=*/{}, /*src_key_padding_mask=*/pad);
+    fused.push_back(encoded.select(0, r));  // h_temp: the centre token
+  } else {
+    fused.push_back(f_t);
+  }
+  if (config_.uses_motion()) {
+    // eq (4): [f_t; f_t - f_{t-1}; f_{t+1} - f_t].
+    // A neighbour outside the episode stands in as f_t itself: zero motion at the edges,
+    // whatever the padding holds.
+    torch::Tensor prev_out = input.outside.narrow(1, ctx - 1, L).reshape({N, 1});
+    torch::Tensor next_out = input.outside.narrow(1, ctx + 1, L).reshape({N, 1});
+    torch::Tensor prev = torch::where(prev_out, f_t, f_all.narrow(1, ctx - 1, L).reshape({N, F}));
+    torch::Tensor next = torch::where(next_out, f_t, f_all.narrow(1, ctx + 1, L).reshape({N, F}));
+    fused.push_back(motion_->forward(torch::cat({f_t, f_t - prev, next - f_t}, 1)));
+  }
+  torch::Tensor h = fuse_->forward(torch::cat(fused, 1));  // h_t = MLP_p([h_temp; h_motion])
+
+  int64_t max_phases = 1;
+  for (const auto& t : tasks_) max_phases = std::max(max_phases, t.num_phases);
+  out.delta = torch::zeros({N}, f_t.options());
+  if (config_.uses_phase()) out.phase_log_probs = torch::full({N, max_phases}, kMissingPhaseLogProb, f_t.options());
+  if (config_.uses_progress()) out.progress = torch::zeros({N}, f_t.options());
+  for (size_t k = 0; k < task_heads_.size(); ++k) {
+    torch::Tensor idx = (input.head == static_cast<int64_t>(k)).nonzero().squeeze(1);
+    if (idx.numel() == 0) continue;
+    TaskHeads& heads = task_heads_[k];
+    torch::Tensor hk = h.index_select(0, idx);
+    std::vector<torch::Tensor> g_in{out.logits.index_select(0, idx)};  // l_raw
+    torch::Tensor z;
+    if (config_.uses_phase()) {
+      torch::Tensor log_z = torch::log_softmax(heads->phase->forward(hk), 1);  // eq (5), z = softmax(W_z h)
+      z = log_z.exp();
+      const int64_t K = heads->num_phases();
+      torch::Tensor padded =
+          K < max_phases ? torch::cat({log_z, torch::full({idx.size(0), max_phases - K}, kMissingPhaseLogProb, hk.options())}, 1)
+                         : log_z;
+      out.phase_log_probs = out.phase_log_probs.index_copy(0, idx, padded);
+      g_in.push_back(z);
+    }
+    if (config_.uses_progress()) {
+      torch::Tensor p_in = config_.uses_phase() ? torch::cat({hk, heads->phase_embed->forward(z)}, 1) : hk;
+      torch::Tensor pk = torch::sigmoid(heads->progress->forward(p_in)).squeeze(1);  // eq (5), p = sigmoid(W_p [h; E^T z])
+      out.progress = out.progress.index_copy(0, idx, pk);
+      g_in.push_back(pk.unsqueeze(1));
+    }
+    torch::Tensor dk = heads->correction->forward(torch::cat(g_in, 1)).squeeze(1);  // eq (7), Delta = G([l_raw; z; p])
+    out.delta = out.delta.index_copy(0, idx, dk);
+  }
+  out.cost_hat = out.cost_raw + lambda_ * out.delta;  // eq (7)
+  return out;
+}
+
+torch::Tensor two_hot_targets(const torch::Tensor& cost_norm, int64_t num_bins) {
+  torch::Tensor x = cost_norm.to(torch::kFloat32).clamp(0.0, 1.0) * static_cast<double>(num_bins - 1);
+  torch::Tensor lower = x.floor().clamp_max(static_cast<double>(num_bins - 2)).to(torch::kInt64);
+  torch::Tensor upper_weight = x - lower.to(torch::kFloat32);
+  torch::Tensor target = torch::zeros({x.size(0), num_bins}, x.options());
+  target.scatter_(1, lower.unsqueeze(1), (1.0 - upper_weight).unsqueeze(1));
+  target.scatter_(1, (lower + 1).unsqueeze(1), upper_weight.unsqueeze(1));
+  return target;
+}
+
+}  // namespace pace

@@ -1,0 +1,94 @@
+#pragma once
+// The GLC-Critic module, paper eq (3)-(7). Learning code only (includes LibTorch).
+//
+//   f = E_v(o)                                  frame encoder (nn/observation_encoder.h)
+//   h_temp = TempEnc([f_{t-r} .. f_{t+r}] + pos)  eq (3), centre token's output
+//   h_motion = MLP_m([f_t; f_t - f_{t-1}; f_{t+1} - f_t])   eq (4)
+//   h = MLP_p([h_temp; h_motion])
+//   z = softmax(W_z^k h),  p = sigmoid(W_p^k [h; E^k z])    eq (5), per task k
+//   l_raw = F_theta(f_t),  C_raw = sum_j b_j softmax(l_raw)_j   eq (6), shared bins
+//   C_hat = C_raw + lambda G_psi^k([l_raw; z; p])            eq (7), per task k
+//
+// Input is a batch of chunks: each chunk is L consecutive centres of one episode plus
+// `context` frames on each side, gathered with clamped indices (so a missing neighbour at an
+// episode edge repeats the edge frame and its motion difference is zero) and flagged
+// `outside` so TempEnc masks them as padding keys.
+#include <torch/torch.h>
+
+#include <vector>
+
+#include "critic/critic_config.h"
+#include "nn/mlp.h"
+#include "nn/observation_encoder.h"
+
+namespace pace {
+
+struct CriticInput {
+  nn::ObsBatch frames;    // chunks * (chunk_len + 2 context) frames, chunk-major
+  torch::Tensor outside;  // [chunks, chunk_len + 2 context] bool: position outside its episode
+  torch::Tensor head;     // [chunks * chunk_len] int64: task-head index of each centre
+  int64_t chunks = 0;
+  int64_t chunk_len = 0;
+  int64_t context = 0;
+};
+
+struct CriticOutput {
+  torch::Tensor logits;           // [N, B] l_raw
+  torch::Tensor cost_raw;         // [N] normalised C_raw
+  torch::Tensor delta;            // [N] G_psi output (zeros for the raw variant)
+  torch::Tensor cost_hat;         // [N] normalised C_hat
+  torch::Tensor phase_log_probs;  // [N, K_max] log z, -1e4 beyond a task's phases; undefined without a phase head
+  torch::Tensor progress;         // [N] p; undefined without a progress head
+};
+
+// One task's heads: W_z, E, W_p and G_psi.
+class TaskHeadsImpl : public torch::nn::Module {
+ public:
+  TaskHeadsImpl(const CriticConfig& config, int64_t num_phases);
+  int64_t num_phases() const { return num_phases_; }
+  torch::nn::Linear phase{nullptr};        // W_z^k
+  torch::nn::Linear phase_embed{nullptr};  // E^k (no bias: E^T z)
+  torch::nn::Linear progress{nullptr};     // W_p^k
+  nn::Mlp correction{nullptr};             // G_psi^k
+
+ private:
+  int64_t num_phases_;
+};
+TORCH_MODULE(TaskHeads);
+
+class GlcCriticImpl : public torch::nn::Module {
+ public:
+  GlcCriticImpl(const CriticConfig& config, const nn::ObservationLayout& layout, const std::vector<CriticTask>& tasks);
+  CriticOutput forward(const CriticInput& input);
+
+  const CriticConfig& config() const { return config_; }
+  const std::vector<CriticTask>& tasks() const { return tasks_; }
+  nn::ObservationEncoder encoder() { return encoder_; }
+  torch::Tensor bin_centres() const { return centres_; }
+  // What stage 2 (eq 9) trains: every task's G_psi, plus lambda when it is learned.
+  std::vector<torch::Tensor> correction_parameters();
+  // Everything else: E_v, TempEnc, MLP_m, MLP_p, F_theta, phase and progress heads.
+  std::vector<torch::Tensor> stage1_parameters();
+  torch::Tensor lambda() const { return lambda_; }
+
+ private:
+  CriticConfig config_;
+  std::vector<CriticTask> tasks_;
+  nn::ObservationEncoder encoder_{nullptr};
+  torch::Tensor positions_;  // [2r+1, F] learned positional embeddings, sinusoidal init
+  torch::nn::TransformerEncoder temporal_{nullptr};
+  nn::Mlp motion_{nullptr};
+  nn::Mlp fuse_{nullptr};  // MLP_p
+  nn::Mlp base_{nullptr};  // F_theta
+  torch::nn::ModuleList heads_{nullptr};
+  std::vector<TaskHeads> task_heads_;
+  torch::Tensor centres_;  // [B] bin centres b_j
+  torch::Tensor lambda_;   // scalar, parameter iff learn_lambda
+};
+TORCH_MODULE(GlcCritic);
+
+// Two-hot categorical targets over B bins on [0,1] (the same split as CostBins::two_hot):
+// [N] normalised costs -> [N, B].
+torch::Tensor two_hot_targets(const torch::Tensor& cost_norm, int64_t num_bins);
+
+}  // namespace pace

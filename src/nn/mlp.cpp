@@ -1,0 +1,47 @@
+#include "nn/mlp.h"
+
+#include <cmath>
+
+#include "core/error.h"
+
+namespace pace::nn {
+
+MlpImpl::MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_dim, bool layer_norm, double dropout)
+    : in_dim_(in_dim), out_dim_(out_dim) {
+  if (in_dim <= 0 || out_dim <= 0) {
+    throw Error("MLP dimensions must be positive, got in " + std::to_string(in_dim) + " out " + std::to_string(out_dim));
+  }
+  torch::nn::Sequential seq;
+  int64_t prev = in_dim;
+  for (int64_t h : hidden_dims) {
+    if (h <= 0) throw Error("MLP hidden dimension must be positive, got " + std::to_string(h));
+    seq->push_back(torch::nn::Linear(prev, h));
+    if (layer_norm) seq->push_back(torch::nn::LayerNorm(torch::nn::LayerNormOptions({h})));
+    seq->push_back(torch::nn::GELU());
+    if (dropout > 0.0) seq->push_back(torch::nn::Dropout(dropout));
+    prev = h;
+  }
+  seq->push_back(torch::nn::Linear(prev, out_dim));
+  layers_ = register_module("layers", seq);
+}
+
+torch::Tensor MlpImpl::forward(torch::Tensor x) { return layers_->forward(x); }
+
+void MlpImpl::zero_init_output() {
+  torch::NoGradGuard no_grad;
+  auto last = layers_->ptr(layers_->size() - 1)->as<torch::nn::Linear>();
+  last->weight.zero_();
+  last->bias.zero_();
+}
+
+torch::Tensor sinusoidal_embedding(const torch::Tensor& positions, int64_t dim, double max_period) {
+  if (dim <= 0 || dim % 2 != 0) throw Error("sinusoidal embedding dimension must be even, got " + std::to_string(dim));
+  const int64_t half = dim / 2;
+  auto options = torch::TensorOptions().dtype(torch::kFloat32).device(positions.device());
+  // freq_i = max_period^(-i/half), i = 0..half-1 (Vaswani et al. 2017).
+  torch::Tensor freqs = torch::exp(-std::log(max_period) * torch::arange(half, options) / static_cast<double>(half));
+  torch::Tensor angles = positions.to(torch::kFloat32).reshape({-1, 1}) * freqs.reshape({1, -1});
+  return torch::cat({torch::sin(angles), torch::cos(angles)}, 1);
+}
+
+}  // namespace pace::nn

@@ -1,0 +1,36 @@
+#pragma once
+// A plain multi-layer perceptron: Linear -> GELU -> ... -> Linear. Shared by the critic's
+// branches and heads and, later, by the policy. Learning code only (includes LibTorch).
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <vector>
+
+namespace pace::nn {
+
+class MlpImpl : public torch::nn::Module {
+ public:
+  // hidden_dims may be empty (a single Linear). layer_norm adds a LayerNorm after each hidden
+  // Linear, which keeps small-batch training stable without BatchNorm's batch dependence.
+  MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_dim, bool layer_norm = false,
+          double dropout = 0.0);
+  torch::Tensor forward(torch::Tensor x);
+  // Zeroes the output layer, so the MLP starts as the constant 0: a residual branch added
+  // this way begins as the identity of what it corrects.
+  void zero_init_output();
+  int64_t in_dim() const { return in_dim_; }
+  int64_t out_dim() const { return out_dim_; }
+
+ private:
+  int64_t in_dim_;
+  int64_t out_dim_;
+  torch::nn::Sequential layers_{nullptr};
+};
+TORCH_MODULE(Mlp);
+
+// Sinusoidal embedding of scalar positions (Transformer positional encoding, also the flow
+// policy's time embedding): [N] float -> [N, dim], half sines, half cosines, frequencies
+// geometric from 1 to 1/max_period. dim must be even.
+torch::Tensor sinusoidal_embedding(const torch::Tensor& positions, int64_t dim, double max_period = 10000.0);
+
+}  // namespace pace::nn

@@ -1,0 +1,5 @@
+pace_add_test(test_critic_metrics test_critic_metrics.cpp)
+pace_add_test(test_critic_model test_critic_model.cpp)
+foreach(t test_critic_metrics test_critic_model)
+  target_include_directories(${t} PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+endforeach()

@@ -1,0 +1,341 @@
+// GLC-Critic model and trainer units: two-hot targets, the softmax-shift property, output
+// shapes per variant, padding masks, frozen parameters in stage 2, NaN handling, config,
+// checkpoints and compatibility checks.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "core/error.h"
+#include "critic/critic.h"
+#include "critic/critic_frames.h"
+#include "critic/critic_trainer.h"
+#include "critic/glc_critic.h"
+#include "critic_test_data.h"
+#include "support/synthetic_episode.h"
+#include "targets/cost_normalizer.h"
+
+namespace pace {
+namespace {
+
+using critic_test::small_config;
+
+std::vector<Episode> two_task_episodes(int per_task, uint64_t seed) {
+  Rng rng(seed);
+  std::vector<Episode> eps;
+  for (int i = 0; i < per_task; ++i) {
+    for (int64_t task : {0, 1}) eps.push_back(critic_test::progress_task(task, i % 3 != 0, rng));
+  }
+  // Task 1 gets 4 phases so the heads differ in width.
+  for (auto& e : eps) {
+    if (e.info.task_id == 1) e.info.num_phases = 4;
+  }
+  return eps;
+}
+
+struct Fixture {
+  std::vector<Episode> episodes;
+  std::vector<const Episode*> pointers;
+  nn::ObservationLayout layout;
+  RemainingCostModel costs;
+  std::map<int64_t, int64_t> heads{{0, 0}, {1, 1}};
+  std::vector<CriticTask> tasks{{0, 3, "task_0"}, {1, 4, "task_1"}};
+  explicit Fixture(int per_task = 4) : episodes(two_task_episodes(per_task, 11)) {
+    std::vector<EpisodeInfo> infos;
+    for (auto& e : episodes) {
+      pointers.push_back(&e);
+      infos.push_back(e.info);
+    }
+    layout.keys = {{"state", {3}, false}};
+    layout.instruction = true;
+    costs = RemainingCostModel::fit(infos, CostConfig{});
+  }
+};
+
+TEST(TwoHot, MatchesCostBins) {
+  CostBins bins(11);
+  torch::Tensor v = torch::tensor({0.0f, 0.03f, 0.5f, 0.97f, 1.0f, 1.3f, -0.2f});
+  torch::Tensor t = two_hot_targets(v, 11);
+  for (int64_t i = 0; i < v.size(0); ++i) {
+    std::vector<float> ref = bins.two_hot(v[i].item<float>());
+    for (int64_t j = 0; j < 11; ++j) EXPECT_NEAR(t[i][j].item<float>(), ref[static_cast<size_t>(j)], 1e-6);
+    EXPECT_NEAR(t[i].sum().item<float>(), 1.0f, 1e-6);
+  }
+}
+
+TEST(GlcCritic, SoftmaxShiftDoesNotMoveTheRawExpectation) {
+  // Paper, after eq (7): softmax(l + k 1) = softmax(l), so a shared scalar logit shift cannot
+  // correct C_raw; the correction has to act on the expectation.
+  Fixture fx;
+  torch::manual_seed(0);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  GlcCritic model(cfg, fx.layout, fx.tasks);
+  CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+  CriticBatch b = frames.batch(frames.chunks_of(0, 16), 16, cfg.context_radius());
+  torch::NoGradGuard no_grad;
+  CriticOutput before = model->forward(b.input);
+  for (auto& item : model->named_parameters()) {
+    if (item.key() == "base.layers.2.bias") item.value().add_(37.5);  // F_theta's output layer
+  }
+  CriticOutput after = model->forward(b.input);
+  EXPECT_FALSE(torch::allclose(before.logits, after.logits));
+  EXPECT_TRUE(torch::allclose(before.cost_raw, after.cost_raw, 1e-5, 1e-6));
+  torch::Tensor l = torch::randn({4, 9});
+  EXPECT_TRUE(torch::allclose(torch::softmax(l, 1), torch::softmax(l + 3.0, 1), 1e-6, 1e-7));
+}
+
+TEST(GlcCritic, OutputShapesPerVariant) {
+  Fixture fx;
+  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal, CriticVariant::kNoMotion,
+                          CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
+    SCOPED_TRACE(variant_name(v));
+    torch::manual_seed(0);
+    CriticConfig cfg = small_config(v);
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+    std::vector<FrameChunk> chunks = frames.chunks_of(0, 16);
+    auto more = frames.chunks_of(1, 16);  // task 1
+    chunks.insert(chunks.end(), more.begin(), more.end());
+    CriticBatch b = frames.batch(chunks, 16, cfg.context_radius());
+    const int64_t N = static_cast<int64_t>(chunks.size()) * 16;
+    torch::NoGradGuard no_grad;
+    CriticOutput out = model->forward(b.input);
+    EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{N, cfg.num_bins}));
+    EXPECT_EQ(out.cost_raw.sizes(), (std::vector<int64_t>{N}));
+    EXPECT_EQ(out.cost_hat.sizes(), (std::vector<int64_t>{N}));
+    EXPECT_TRUE(torch::isfinite(out.cost_hat).all().item<bool>());
+    EXPECT_GE(out.cost_raw.min().item<float>(), 0.0f);
+    EXPECT_LE(out.cost_raw.max().item<float>(), 1.0f);
+    // G_psi starts at zero: C_hat = C_raw before stage 2.
+    EXPECT_TRUE(torch::allclose(out.cost_hat, out.cost_raw));
+    EXPECT_EQ(out.phase_log_probs.defined(), cfg.uses_phase());
+    EXPECT_EQ(out.progress.defined(), cfg.uses_progress());
+    if (out.phase_log_probs.defined()) {
+      ASSERT_EQ(out.phase_log_probs.sizes(), (std::vector<int64_t>{N, 4}));
+      // A task-0 centre has 3 phases: z sums to 1 over them, the padded 4th has no mass.
+      torch::Tensor z = out.phase_log_probs.exp();
+      const int64_t first_task1 = static_cast<int64_t>(frames.chunks_of(0, 16).size()) * 16;
+      EXPECT_NEAR(z[0].narrow(0, 0, 3).sum().item<float>(), 1.0f, 1e-5);
+      EXPECT_EQ(z[0][3].item<float>(), 0.0f);
+      EXPECT_NEAR(z[first_task1].sum().item<float>(), 1.0f, 1e-5);
+    }
+    if (out.progress.defined()) {
+      EXPECT_GT(out.progress.min().item<float>(), 0.0f);
+      EXPECT_LT(out.progress.max().item<float>(), 1.0f);
+    }
+  }
+}
+
+TEST(GlcCritic, PaddingIsMaskedAndChunkingDoesNotMatter) {
+  Fixture fx;
+  torch::manual_seed(0);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  GlcCritic model(cfg, fx.layout, fx.tasks);
+  // Make the correction non-zero so C_hat depends on the temporal branch too.
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& p : model->correction_parameters()) p.normal_(0.0, 0.3);
+  }
+  model->eval();
+  CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+  torch::NoGradGuard no_grad;
+  const int64_t ctx = cfg.context_radius();
+  // Content at padded positions must not reach any real centre.
+  CriticBatch b = frames.batch({{0, -3}}, 16, ctx);
+  CriticOutput clean = model->forward(b.input);
+  CriticInput noisy = b.input;
+  torch::Tensor outside = b.input.outside.reshape({-1}).nonzero().squeeze(1);
+  ASSERT_GT(outside.numel(), 0);
+  noisy.frames.obs["state"] = b.input.frames.obs["state"].clone();
+  noisy.frames.obs["state"].index_fill_(0, outside, 123.0f);
+  CriticOutput perturbed = model->forward(noisy);
+  torch::Tensor valid = b.valid.nonzero().squeeze(1);
+  EXPECT_EQ(valid.numel(), 13);
+  EXPECT_TRUE(torch::allclose(clean.cost_hat.index_select(0, valid), perturbed.cost_hat.index_select(0, valid), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(clean.progress.index_select(0, valid), perturbed.progress.index_select(0, valid), 1e-5, 1e-6));
+  // The same frame in differently cut chunks gets the same prediction.
+  const int64_t T = frames.length(0);
+  CriticBatch whole = frames.batch(frames.chunks_of(0, 128), 128, ctx);
+  CriticBatch pieces = frames.batch(frames.chunks_of(0, 8, 5), 8, ctx);
+  CriticOutput a = model->forward(whole.input), c = model->forward(pieces.input);
+  torch::Tensor pa = a.cost_hat.narrow(0, 0, T);
+  torch::Tensor pc = c.cost_hat.index_select(0, pieces.valid.nonzero().squeeze(1));
+  EXPECT_TRUE(torch::allclose(pa, pc, 1e-5, 1e-6));
+  // But a real neighbour does matter (the window is not ignored).
+  CriticInput moved = whole.input;
+  moved.frames.obs["state"] = whole.input.frames.obs["state"].clone();
+  moved.frames.obs["state"][ctx + 10][0] += 0.5f;
+  CriticOutput m = model->forward(moved);
+  EXPECT_GT((m.cost_hat[8] - a.cost_hat[8]).abs().item<float>(), 1e-6);
+  EXPECT_EQ(m.cost_raw[8].item<float>(), a.cost_raw[8].item<float>());  // C_raw is single-frame
+}
+
+TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
+  Fixture fx;
+  for (bool learn_lambda : {false, true}) {
+    SCOPED_TRACE(learn_lambda);
+    torch::manual_seed(0);
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.learn_lambda = learn_lambda;
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+    std::vector<int64_t> train;
+    for (int64_t i = 0; i < frames.num_episodes(); ++i) train.push_back(i);
+    CriticTrainer trainer(model, frames, train, {}, cfg);
+    for (const auto& chunks : trainer.epoch_batches()) trainer.stage1_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
+    std::map<std::string, torch::Tensor> before;
+    for (const auto& item : model->named_parameters()) before[item.key()] = item.value().detach().clone();
+    for (const auto& item : model->named_buffers()) before["buffer:" + item.key()] = item.value().detach().clone();
+    std::set<const void*> correction;
+    for (auto& p : model->correction_parameters()) correction.insert(p.unsafeGetTensorImpl());
+    trainer.begin_stage2();
+    for (int round = 0; round < 2; ++round) {
+      for (const auto& chunks : trainer.epoch_batches()) trainer.stage2_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
+    }
+    int moved = 0, frozen = 0;
+    for (const auto& item : model->named_parameters()) {
+      const bool is_correction = correction.count(item.value().unsafeGetTensorImpl()) != 0;
+      const bool same = torch::equal(before.at(item.key()), item.value());
+      if (is_correction) {
+        moved += same ? 0 : 1;
+      } else {
+        ++frozen;
+        EXPECT_TRUE(same) << item.key() << " moved in stage 2";
+      }
+    }
+    for (const auto& item : model->named_buffers()) EXPECT_TRUE(torch::equal(before.at("buffer:" + item.key()), item.value()));
+    EXPECT_GT(frozen, 10);
+    EXPECT_GE(moved, 4);  // both tasks' G_psi (weights and biases of both layers)
+    if (learn_lambda) EXPECT_NE(model->lambda().item<float>(), 1.0f);
+    if (!learn_lambda) EXPECT_EQ(model->lambda().item<float>(), 1.0f);
+  }
+}
+
+TEST(CriticTrainer, StageOneLossesAreMasked) {
+  Fixture fx;
+  torch::manual_seed(0);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  GlcCritic model(cfg, fx.layout, fx.tasks);
+  CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+  CriticBatch b = frames.batch({{0, -5}, {1, 30}}, 32, cfg.context_radius());
+  torch::NoGradGuard no_grad;
+  CriticOutput out = model->forward(b.input);
+  Stage1Losses l = stage1_losses(out, b, cfg);
+  // By hand over the valid centres only.
+  torch::Tensor valid = b.valid.nonzero().squeeze(1);
+  torch::Tensor ce = -(two_hot_targets(b.cost_norm.index_select(0, valid), cfg.num_bins) *
+                       torch::log_softmax(out.logits.index_select(0, valid), 1))
+                          .sum(1)
+                          .mean();
+  EXPECT_NEAR(l.cost.item<float>(), ce.item<float>(), 1e-5);
+  torch::Tensor known = b.valid.logical_and(torch::isfinite(b.progress)).nonzero().squeeze(1);
+  ASSERT_LT(known.numel(), valid.numel());  // the failed episode's last phase has no progress label
+  EXPECT_TRUE(torch::isfinite(l.total).item<bool>());
+  EXPECT_NEAR(l.total.item<float>(), (l.cost + cfg.alpha_z * l.phase + cfg.alpha_p * l.progress).item<float>(), 1e-5);
+}
+
+TEST(Critic, NonFiniteTrainingIsAnErrorBeforeAnyWrite) {
+  Fixture fx;
+  CriticConfig cfg = small_config(CriticVariant::kRaw);
+  cfg.stage1_epochs = 2;
+  Dataset data;
+  data.episodes = fx.episodes;
+  data.episodes[1].float_obs["state"].at(3, 0) = std::numeric_limits<float>::quiet_NaN();
+  try {
+    Critic::train({{"bad.h5", data}}, cfg);
+    FAIL() << "training on NaN observations must fail";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("non-finite"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Critic, VariantNeedsPhaseLabels) {
+  Fixture fx;
+  Dataset data;
+  data.episodes = fx.episodes;
+  for (auto& e : data.episodes) e.phase.assign(e.phase.size(), -1);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  EXPECT_THROW(Critic::train({{"nophase.h5", data}}, cfg), Error);
+}
+
+TEST(Critic, CheckpointRoundTripAndCompatibility) {
+  Fixture fx(3);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  cfg.stage1_epochs = 2;
+  cfg.stage2_epochs = 2;
+  Dataset data;
+  data.episodes = fx.episodes;
+  for (size_t i = 0; i < data.episodes.size(); ++i) data.episodes[i].info.name = "demo_" + std::to_string(i);
+  data.info.masks["valid"] = {"demo_0", "demo_1"};
+  Critic critic = Critic::train({{"mem.h5", data}}, cfg);
+  EXPECT_EQ(critic.validation_episodes(), (std::vector<std::string>{"mem.h5#demo_0", "mem.h5#demo_1"}));
+  ASSERT_EQ(critic.tasks().size(), 2u);
+  EXPECT_EQ(critic.tasks()[1].num_phases, 4);
+  EXPECT_EQ(critic.training_log().front().stage, 1);
+  EXPECT_EQ(critic.training_log().back().stage, 2);
+  auto dir = testing_support::scratch_dir("critic_ckpt");
+  const std::string path = (dir / "critic.pt").string();
+  critic.save(path);
+  Critic loaded = Critic::load(path);
+  EXPECT_EQ(loaded.config().to_json(), critic.config().to_json());
+  EXPECT_EQ(loaded.cost_model().to_json(), critic.cost_model().to_json());
+  CriticPrediction a = critic.predict(data.episodes[2]);
+  CriticPrediction b = loaded.predict(data.episodes[2]);
+  EXPECT_EQ(a.cost_hat, b.cost_hat);
+  EXPECT_EQ(a.phase_pred, b.phase_pred);
+  ASSERT_EQ(a.cost_hat.size(), static_cast<size_t>(data.episodes[2].length()));
+  // Return units: the inverse map of the normalised prediction.
+  const double scale = critic.cost_model().normalizer().max_cost(data.episodes[2].info.task_id);
+  EXPECT_NEAR(a.cost_hat[5], a.cost_hat_norm[5] * scale, 1e-6 * scale);
+
+  Episode unknown_task = data.episodes[0];
+  unknown_task.info.task_id = 9;
+  EXPECT_THROW(loaded.predict(unknown_task), Error);
+  Episode wrong_dim = data.episodes[0];
+  wrong_dim.float_obs["state"] = NdArray<float>({wrong_dim.length(), 4}, 0.0f);
+  try {
+    loaded.predict(wrong_dim);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.context().key, "obs/state");
+  }
+  Episode missing = data.episodes[0];
+  missing.float_obs.clear();
+  missing.float_obs["proprio"] = NdArray<float>({missing.length(), 3}, 0.0f);
+  EXPECT_THROW(loaded.predict(missing), Error);
+  EXPECT_THROW(Critic::load((dir / "nothing.pt").string()), Error);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CriticConfig, TomlOverlayAndJson) {
+  ConfigDocument doc = ConfigDocument::from_string("[critic]\nvariant = \"no-motion\"\nwindow_radius = 4\nlambda = 0.5\n");
+  ConfigSection s = doc.section("critic");
+  CriticConfig c;
+  c.overlay(s);
+  EXPECT_EQ(c.variant, CriticVariant::kNoMotion);
+  EXPECT_EQ(c.window_radius, 4);
+  EXPECT_EQ(c.context_radius(), 4);
+  EXPECT_DOUBLE_EQ(c.lambda, 0.5);
+  CriticConfig back = CriticConfig::from_json(c.to_json());
+  EXPECT_EQ(back.to_json(), c.to_json());
+  ConfigDocument typo = ConfigDocument::from_string("[critic]\nwindow_radus = 4\n", "typo.toml");
+  ConfigSection t = typo.section("critic");
+  try {
+    CriticConfig d;
+    d.overlay(t);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.context().file, "typo.toml");
+    EXPECT_EQ(e.context().key, "critic.window_radus");
+  }
+  EXPECT_THROW(parse_variant("fancy"), Error);
+  CriticConfig raw;
+  raw.variant = CriticVariant::kRaw;
+  EXPECT_EQ(raw.context_radius(), 0);
+  CriticConfig no_temporal;
+  no_temporal.variant = CriticVariant::kNoTemporal;
+  EXPECT_EQ(no_temporal.context_radius(), 1);
+}
+
+}  // namespace
+}  // namespace pace

@@ -1,0 +1,2 @@
+pace_add_test(test_nn test_nn.cpp)
+target_include_directories(test_nn PRIVATE ${CMAKE_SOURCE_DIR}/tests)
