@@ -1,0 +1,1 @@
+pace_add_bench(bench_credit_labels bench_credit_labels.cpp)
