@@ -1,0 +1,10 @@
+# Torch-free parts (configuration, router) build with the fast library; the flow policy,
+# objectives, chunks and the checkpointed Policy with LibTorch.
+target_sources(pace_base PRIVATE
+  policy_config.cpp
+  router.cpp)
+target_sources(pace_learning PRIVATE
+  flow_policy.cpp
+  objectives.cpp
+  policy.cpp
+  policy_chunks.cpp)

@@ -1,0 +1,133 @@
+#include "policy/flow_policy.h"
+
+#include "core/error.h"
+
+namespace pace {
+
+namespace {
+// tau in [0, 1] is scaled before the sinusoidal embedding so that its frequencies (1 down to
+// 1 / 10000) resolve the unit interval, as diffusion models embed t * 1000.
+constexpr double kTimeScale = 1000.0;
+constexpr double kTimeMaxPeriod = 10000.0;
+// A dimension whose training actions are constant (e.g. an unused gripper) keeps std 1.
+constexpr double kMinActionStd = 1e-6;
+}  // namespace
+
+nn::ObservationEncoderOptions policy_encoder_options(const PolicyConfig& config, const nn::ObservationLayout& layout) {
+  nn::ObservationEncoderOptions o;
+  o.layout = layout;
+  o.out_dim = config.obs_dim;
+  o.vector_hidden = config.vector_hidden;
+  o.key_embed = config.key_embed;
+  o.image_channels = config.image_channels;
+  o.instruction_vocab = config.instruction_vocab;
+  o.instruction_dim = config.instruction_dim;
+  o.max_words = config.max_words;
+  return o;
+}
+
+FlowPolicyImpl::FlowPolicyImpl(const PolicyConfig& config, const nn::ObservationLayout& layout) : config_(config) {
+  config_.validate();
+  encoder_ = register_module("encoder", nn::ObservationEncoder(policy_encoder_options(config_, layout)));
+  condition_embedding_ = register_module("condition_embedding", torch::nn::Embedding(3, config_.condition_embed_dim));
+  const int64_t chunk = static_cast<int64_t>(config_.chunk_len) * config_.action_dim;
+  const int64_t in = config_.obs_dim + config_.time_embed_dim + config_.condition_embed_dim + chunk;
+  head_ = register_module("head", nn::Mlp(in, config_.hidden, chunk));
+  action_mean_ = register_buffer("action_mean", torch::zeros({config_.action_dim}));
+  action_std_ = register_buffer("action_std", torch::ones({config_.action_dim}));
+  set_encoder_frozen(config_.freeze_encoder);
+}
+
+torch::Tensor FlowPolicyImpl::encode(const nn::ObsBatch& obs) {
+  if (encoder_frozen_) {
+    torch::NoGradGuard no_grad;
+    return encoder_->forward(obs);
+  }
+  return encoder_->forward(obs);
+}
+
+torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torch::Tensor& a_tau, const torch::Tensor& tau,
+                                       const torch::Tensor& condition) {
+  const int64_t n = a_tau.size(0);
+  torch::Tensor t_emb = nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
+  torch::Tensor g_emb = condition_embedding_->forward(condition.reshape({-1}).to(torch::kInt64));
+  torch::Tensor x = torch::cat({features, t_emb, g_emb, a_tau.reshape({n, -1})}, 1);
+  return head_->forward(x).reshape({n, config_.chunk_len, config_.action_dim});
+}
+
+torch::Tensor FlowPolicyImpl::guided_velocity(const torch::Tensor& features, const torch::Tensor& a_tau,
+                                              const torch::Tensor& tau, const GuidanceRule& rule) {
+  const int64_t n = a_tau.size(0);
+  std::vector<int64_t> branches{kBranchNone};
+  if (rule.kind == GuidanceKind::kPositive || rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchPositive);
+  if (rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchNegative);
+  const int64_t b = static_cast<int64_t>(branches.size());
+  if (b == 1) return velocity(features, a_tau, tau, torch::full({n}, kBranchNone, torch::kInt64));
+  // Branch-major stacking: rows [k n, (k+1) n) are branch k. One forward pass for all of them.
+  torch::Tensor cond = torch::tensor(branches, torch::kInt64).repeat_interleave(n);
+  torch::Tensor v = velocity(features.repeat({b, 1}), a_tau.repeat({b, 1, 1}), tau.reshape({-1}).repeat({b}), cond);
+  torch::Tensor v_unc = v.narrow(0, 0, n);
+  torch::Tensor v_pos = v.narrow(0, n, n);
+  if (rule.kind == GuidanceKind::kPositive) return v_unc + rule.eta * (v_pos - v_unc);  // eq (15)
+  torch::Tensor v_neg = v.narrow(0, 2 * n, n);
+  return v_unc + rule.eta_plus * (v_pos - v_unc) - rule.eta_minus * (v_neg - v_unc);  // eq (17)
+}
+
+torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, const torch::Tensor& noise,
+                                                const GuidanceRule& rule, int steps) {
+  if (steps <= 0) throw Error("flow steps must be positive, got " + std::to_string(steps), {"", "", "flow_steps"});
+  torch::NoGradGuard no_grad;
+  const int64_t n = noise.size(0);
+  const double dt = 1.0 / steps;
+  // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
+  torch::Tensor a = noise.clone();
+  for (int k = 0; k < steps; ++k) {
+    torch::Tensor tau = torch::full({n}, k * dt, torch::kFloat32);
+    a = a + dt * guided_velocity(features, a, tau, rule);
+  }
+  return a;
+}
+
+torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps, at::Generator& generator) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor features = encode(obs);
+  torch::Tensor noise = torch::randn({features.size(0), config_.chunk_len, config_.action_dim}, generator,
+                                     torch::TensorOptions().dtype(torch::kFloat32));
+  return denormalize_actions(sample_from_noise(features, noise, rule, steps));
+}
+
+void FlowPolicyImpl::fit_action_normalization(const torch::Tensor& actions) {
+  if (actions.dim() != 2 || actions.size(1) != config_.action_dim || actions.size(0) == 0) {
+    throw Error("action statistics need a non-empty [M, " + std::to_string(config_.action_dim) + "] tensor", {"", "", "actions"});
+  }
+  torch::NoGradGuard no_grad;
+  torch::Tensor a = actions.to(torch::kFloat64);
+  torch::Tensor mean = a.mean(0);
+  torch::Tensor std = (a - mean).pow(2).mean(0).sqrt();  // population std
+  std = torch::where(std > kMinActionStd, std, torch::ones_like(std));
+  action_mean_.copy_(mean.to(torch::kFloat32));
+  action_std_.copy_(std.to(torch::kFloat32));
+}
+
+torch::Tensor FlowPolicyImpl::normalize_actions(const torch::Tensor& actions) const {
+  return (actions - action_mean_) / action_std_;
+}
+
+torch::Tensor FlowPolicyImpl::denormalize_actions(const torch::Tensor& actions) const {
+  return actions * action_std_ + action_mean_;
+}
+
+void FlowPolicyImpl::set_encoder_frozen(bool frozen) {
+  encoder_frozen_ = frozen;
+  for (auto& p : encoder_->parameters()) p.set_requires_grad(!frozen);
+}
+
+std::vector<torch::Tensor> FlowPolicyImpl::trainable_parameters() {
+  std::vector<torch::Tensor> out;
+  for (auto& p : parameters()) {
+    if (p.requires_grad()) out.push_back(p);
+  }
+  return out;
+}
+
+}  // namespace pace

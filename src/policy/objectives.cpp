@@ -1,0 +1,102 @@
+#include "policy/objectives.h"
+
+#include <cmath>
+#include <limits>
+
+#include "core/error.h"
+
+namespace pace {
+
+torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                  const torch::Tensor& mask, const torch::Tensor& condition, at::Generator& generator) {
+  const int64_t m = actions.size(0);
+  auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
+  torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
+  torch::Tensor tau = torch::rand({m}, generator, f32);                        // tau ~ U(0, 1)
+  torch::Tensor t = tau.reshape({m, 1, 1});
+  torch::Tensor a_tau = (1.0 - t) * eps + t * actions;                         // eq (11)
+  torch::Tensor v = policy->velocity(features, a_tau, tau, condition);
+  torch::Tensor sq = (v - (actions - eps)).pow(2).mean(2);                     // eq (12), [M, H]
+  return (sq * mask).sum(1) / mask.sum(1).clamp_min(1.0);
+}
+
+torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo) {
+  torch::Tensor positive = (condition == kBranchPositive).logical_or(demo);
+  return torch::where(positive, torch::full_like(condition, kBranchPositive), torch::full_like(condition, kBranchNegative));
+}
+
+namespace {
+double mean_or_nan(const torch::Tensor& values) {
+  if (values.numel() == 0) return std::numeric_limits<double>::quiet_NaN();
+  return values.mean().item<double>();
+}
+
+// Drops each condition to none with probability p (classifier-free guidance's dropout).
+torch::Tensor drop_conditions(const torch::Tensor& condition, double p, at::Generator& generator) {
+  torch::Tensor keep = torch::rand({condition.size(0)}, generator, torch::TensorOptions().dtype(torch::kFloat32)) >= p;
+  return torch::where(keep, condition, torch::zeros_like(condition));
+}
+}  // namespace
+
+ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
+                             const PolicyConfig& config, at::Generator& generator) {
+  const int64_t n = batch.actions.size(0);
+  if (n == 0) throw Error("empty policy batch");
+  torch::Tensor all = torch::arange(n, torch::kInt64);
+  torch::Tensor none = torch::zeros({n}, torch::kInt64);
+  const double inv_n = 1.0 / static_cast<double>(n);
+
+  // Each term is (row of the batch, condition fed to v_theta, weight in the loss).
+  torch::Tensor rows, cond, weight;
+  switch (objective) {
+    case PolicyObjective::kSft: {  // eq (12), g = none
+      rows = all;
+      cond = none;
+      weight = torch::full({n}, inv_n);
+      break;
+    }
+    case PolicyObjective::kPrcfg: {  // eq (14)
+      torch::Tensor pos_rows = (batch.condition == kBranchPositive).nonzero().reshape({-1});
+      torch::Tensor pos_weight = torch::empty({0});
+      if (pos_rows.numel() > 0) {
+        // E_k E_{i in P^(k)}: each task with positives in the batch weighs 1 / K, shared by its positives.
+        torch::Tensor pos_task = batch.task.index_select(0, pos_rows);
+        torch::Tensor counts = torch::bincount(pos_task).to(torch::kFloat32);
+        const double tasks_present = (counts > 0).sum().item<double>();
+        pos_weight = config.beta_pos / (tasks_present * counts.index_select(0, pos_task));
+      }
+      rows = torch::cat({all, pos_rows});
+      cond = torch::cat({none, torch::full({pos_rows.numel()}, kBranchPositive, torch::kInt64)});
+      weight = torch::cat({torch::full({n}, inv_n), pos_weight});
+      break;
+    }
+    case PolicyObjective::kFacd: {  // eq (16), w = facd_w
+      torch::Tensor dropped = drop_conditions(batch.condition, config.drop_prob, generator);
+      torch::Tensor cond_rows = (dropped != kBranchNone).nonzero().reshape({-1});
+      rows = torch::cat({all, cond_rows});
+      cond = torch::cat({none, dropped.index_select(0, cond_rows)});
+      weight = torch::cat({torch::full({n}, inv_n), torch::full({cond_rows.numel()}, config.facd_w * inv_n)});
+      break;
+    }
+    case PolicyObjective::kRecap: {  // one term per sample with the dropped indicator
+      rows = all;
+      cond = drop_conditions(recap_indicator(batch.condition, batch.demo), config.drop_prob, generator);
+      weight = torch::full({n}, inv_n);
+      break;
+    }
+  }
+
+  torch::Tensor features = policy->encode(batch.obs);
+  torch::Tensor terms = flow_matching_terms(policy, features.index_select(0, rows), batch.actions.index_select(0, rows),
+                                            batch.mask.index_select(0, rows), cond, generator);
+  ObjectiveLoss out;
+  out.loss = (terms * weight).sum();
+  torch::Tensor detached = terms.detach();
+  torch::Tensor is_unc = cond == kBranchNone;
+  out.unconditional = mean_or_nan(detached.masked_select(is_unc));
+  out.conditional = mean_or_nan(detached.masked_select(is_unc.logical_not()));
+  out.conditional_terms = is_unc.logical_not().sum().item<int64_t>();
+  return out;
+}
+
+}  // namespace pace

@@ -1,0 +1,46 @@
+#pragma once
+// The four distillation objectives over one batch of action chunks, paper eq (12)-(16):
+//   sft    eq (12): L_FM(o, a, none) on all data;
+//   prcfg  eq (14): E_D[L_FM(o, a, none)] + beta_pos E_k E_{i in P^(k)}[L_FM(o, a, pos)];
+//   facd   eq (16): E_D[L_FM(o, a, none) + w 1{g~ != none} L_FM(o, a, g~)], g~ = g dropped to
+//                   none with probability p_drop;
+//   recap  the ReCAP baseline (pi*0.6's RECAP as RLinf and lerobot do it): a binary indicator
+//          (labels' positive, or a demonstration -> positive; anything else -> negative),
+//          dropped to none with probability p_drop, one term E_D[L_FM(o, a, g~)].
+// Every term of a batch (unconditional and conditional) is evaluated in ONE velocity pass.
+// Learning code only.
+#include <torch/torch.h>
+
+#include "policy/flow_policy.h"
+
+namespace pace {
+
+struct PolicyBatch {
+  nn::ObsBatch obs;
+  torch::Tensor actions;    // [N, H, A] standardised action chunks
+  torch::Tensor mask;       // [N, H] float: 1 for real steps, 0 for the padding past an episode's end
+  torch::Tensor condition;  // [N] int64: the labels' condition (Condition ids), 0 without labels
+  torch::Tensor task;       // [N] int64: dense task index, for the task-wise mean of eq (14)
+  torch::Tensor demo;       // [N] bool: the chunk comes from an expert demonstration
+};
+
+struct ObjectiveLoss {
+  torch::Tensor loss;                // scalar, differentiable
+  double unconditional = 0.0;        // mean L_FM of the g = none terms (NaN if none)
+  double conditional = 0.0;          // mean L_FM of the g != none terms (NaN if none)
+  int64_t conditional_terms = 0;
+};
+
+// eq (11)-(12) per term: a^tau = (1 - tau) eps + tau a, loss ||v - (a - eps)||^2 averaged over
+// the real steps of the chunk (mask) and the action dimensions. Returns [M].
+torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                  const torch::Tensor& mask, const torch::Tensor& condition, at::Generator& generator);
+
+// ReCAP's binary indicator from a labels' condition column: positive stays positive, and so
+// does every demonstration frame; anything else (none or negative) is negative.
+torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo);
+
+ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
+                             const PolicyConfig& config, at::Generator& generator);
+
+}  // namespace pace

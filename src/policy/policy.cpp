@@ -1,0 +1,306 @@
+#include "policy/policy.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <cmath>
+#include <cstdio>
+#include <set>
+
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "core/progress.h"
+#include "core/rng.h"
+#include "nn/checkpoint.h"
+#include "nn/torch_runtime.h"
+#include "policy/flow_policy.h"
+#include "policy/objectives.h"
+#include "policy/policy_chunks.h"
+
+namespace pace {
+
+namespace {
+constexpr const char* kCheckpointKind = "pace_flow_policy";
+
+// The architecture of `from` replaces that of `into`: a continued policy keeps its shape.
+void copy_architecture(const PolicyConfig& from, PolicyConfig& into) {
+  into.obs_keys = from.obs_keys;
+  into.instruction = from.instruction;
+  into.obs_dim = from.obs_dim;
+  into.vector_hidden = from.vector_hidden;
+  into.key_embed = from.key_embed;
+  into.image_channels = from.image_channels;
+  into.instruction_vocab = from.instruction_vocab;
+  into.instruction_dim = from.instruction_dim;
+  into.max_words = from.max_words;
+  into.chunk_len = from.chunk_len;
+  into.action_dim = from.action_dim;
+  into.time_embed_dim = from.time_embed_dim;
+  into.condition_embed_dim = from.condition_embed_dim;
+  into.hidden = from.hidden;
+  if (into.execute_steps > into.chunk_len) into.execute_steps = into.chunk_len;
+}
+
+std::vector<ObsKeyInfo> episode_obs_keys(const Episode& e) {
+  std::vector<ObsKeyInfo> keys;
+  for (const auto& [key, arr] : e.float_obs) keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
+  for (const auto& [key, arr] : e.image_obs) keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
+  return keys;
+}
+
+std::vector<float> tensor_values(const torch::Tensor& t) {
+  torch::Tensor c = t.detach().to(torch::kFloat32).contiguous();
+  return std::vector<float>(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+}
+}  // namespace
+
+struct Policy::Impl {
+  PolicyConfig config;
+  nn::ObservationLayout layout;
+  ConditionBranches trained;
+  std::vector<std::string> history;
+  FlowPolicy model{nullptr};
+
+  std::string to_json() const {
+    nlohmann::json j;
+    j["kind"] = kCheckpointKind;
+    j["objective"] = objective_name(config.objective);
+    j["config"] = nlohmann::json::parse(config.to_json());
+    j["layout"] = nlohmann::json::parse(layout.to_json());
+    j["chunk_len"] = config.chunk_len;
+    j["action_dim"] = config.action_dim;
+    j["action_mean"] = tensor_values(model->action_mean());
+    j["action_std"] = tensor_values(model->action_std());
+    j["trained_branches"] = trained.to_string();
+    j["objective_history"] = history;
+    return j.dump();
+  }
+};
+
+Policy Policy::train_files(const PolicyTrainRequest& request, PolicyTrainSummary* summary) {
+  const PolicyConfig& config = request.config;
+  config.validate();
+  if (objective_needs_labels(config.objective) && request.labels_path.empty()) {
+    throw Error("objective '" + objective_name(config.objective) + "' needs credit labels: pass --labels (from `pace credit label`)",
+                {request.data_path, "", "labels"});
+  }
+  EpisodeReader reader(request.data_path);
+  LabelsFile labels;
+  const bool has_labels = !request.labels_path.empty();
+  if (has_labels) {
+    labels = read_labels(request.labels_path);
+    check_labels_match(labels, request.labels_path, reader);
+  }
+  std::unique_ptr<Policy> init;
+  ReadOptions options;
+  if (!request.init_path.empty()) {
+    init = std::make_unique<Policy>(Policy::load(request.init_path));
+    init->check_compatible(reader);
+    options = init->read_options();
+  } else if (!config.obs_keys.empty()) {
+    options.only_obs_keys = std::set<std::string>(config.obs_keys.begin(), config.obs_keys.end());
+  }
+  Dataset data = load_dataset(request.data_path, options);
+  return train(data, request.data_path, has_labels ? &labels : nullptr, request.labels_path, config, init.get(),
+               request.progress_bar, summary, request.log_every);
+}
+
+Policy Policy::train(const Dataset& data, const std::string& data_file, const LabelsFile* labels,
+                     const std::string& labels_file, const PolicyConfig& requested, const Policy* init, bool progress_bar,
+                     PolicyTrainSummary* summary, int log_every) {
+  PolicyConfig config = requested;
+  if (init) copy_architecture(init->config(), config);
+  config.validate();
+  if (objective_needs_labels(config.objective) && !labels) {
+    throw Error("objective '" + objective_name(config.objective) + "' needs credit labels", {data_file, "", "labels"});
+  }
+  if (config.action_dim != kActionDim) {
+    throw Error("the policy's action_dim is " + std::to_string(config.action_dim) + ", the data's actions have " +
+                    std::to_string(kActionDim),
+                {init ? std::string("--init") : data_file, "", "action_dim"});
+  }
+  if (data.episodes.empty()) throw Error("no episodes to train the policy on", {data_file, "", ""});
+  set_torch_threads(config.threads);
+
+  auto impl = std::make_shared<Impl>();
+  std::vector<const Episode*> episodes;
+  for (const auto& e : data.episodes) episodes.push_back(&e);
+  if (init) {
+    impl->layout = init->layout();
+    for (const Episode* e : episodes) init->check_compatible(*e, data_file);
+  } else {
+    impl->layout = nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.obs_keys, config.instruction,
+                                                 {data_file, episodes.front()->info.name, ""});
+    for (const Episode* e : episodes) nn::check_observation_layout(impl->layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
+  }
+
+  // Conditions from the labels' `condition` column; sft ignores labels.
+  std::map<std::string, std::vector<int16_t>> conditions;
+  if (labels && config.objective != PolicyObjective::kSft) {
+    for (const Episode* e : episodes) {
+      auto it = labels->episodes.find(e->info.name);
+      if (it == labels->episodes.end()) throw Error("labels have no entry for this demo", {labels_file, e->info.name, ""});
+      auto col = it->second.ints.find("condition");
+      if (col == it->second.ints.end()) {
+        throw Error("labels have no condition column (run `pace credit label`)", {labels_file, e->info.name, "condition"});
+      }
+      conditions[e->info.name] = col->second;
+    }
+  }
+  PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.instruction_vocab, config.max_words, conditions,
+                      labels_file.empty() ? data_file : labels_file);
+
+  torch::manual_seed(static_cast<uint64_t>(config.seed));
+  impl->model = FlowPolicy(config, impl->layout);
+  if (init) {
+    // Start from the incoming policy: every parameter and buffer, normalisation included.
+    torch::NoGradGuard no_grad;
+    auto src_params = init->impl_->model->named_parameters();
+    for (auto& p : impl->model->named_parameters()) p.value().copy_(src_params[p.key()]);
+    auto src_buffers = init->impl_->model->named_buffers();
+    for (auto& b : impl->model->named_buffers()) b.value().copy_(src_buffers[b.key()]);
+    impl->trained = init->trained();
+    impl->history = init->objective_history();
+  } else {
+    impl->model->fit_action_normalization(chunks.actions());
+    impl->model->encoder()->fit_normalization(chunks.vector_obs());
+  }
+  impl->model->set_encoder_frozen(config.freeze_encoder);
+  const ConditionBranches now = trained_branches(config.objective);
+  impl->trained.none = impl->trained.none || now.none;
+  impl->trained.positive = impl->trained.positive || now.positive;
+  impl->trained.negative = impl->trained.negative || now.negative;
+  impl->history.push_back(objective_name(config.objective));
+  impl->config = config;
+
+  PolicyTrainSummary local;
+  PolicyTrainSummary& sum = summary ? *summary : local;
+  sum = PolicyTrainSummary{};
+  sum.frames = chunks.num_frames();
+  sum.episodes = static_cast<int64_t>(episodes.size());
+  sum.positive_frames = chunks.count_condition(kBranchPositive);
+  sum.negative_frames = chunks.count_condition(kBranchNegative);
+  if (config.objective == PolicyObjective::kPrcfg && sum.positive_frames == 0) {
+    throw Error("PR-CFG needs positive frames (eq (13)), the labels have none", {labels_file, "", "condition"});
+  }
+
+  torch::optim::AdamW optimizer(impl->model->trainable_parameters(),
+                                torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
+  at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
+  Rng rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
+  std::vector<int64_t> order(static_cast<size_t>(chunks.num_frames()));
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int64_t>(i);
+  size_t cursor = order.size();  // forces a shuffle before the first batch
+  const size_t batch_size = std::min(order.size(), static_cast<size_t>(config.batch_size));
+
+  impl->model->train();
+  ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
+  for (int step = 1; step <= config.steps; ++step) {
+    // Epochs over a seeded permutation of all chunk starts.
+    if (cursor + batch_size > order.size()) {
+      rng.shuffle(order);
+      cursor = 0;
+    }
+    torch::Tensor frames = torch::tensor(std::vector<int64_t>(order.begin() + static_cast<std::ptrdiff_t>(cursor),
+                                                              order.begin() + static_cast<std::ptrdiff_t>(cursor + batch_size)),
+                                         torch::kInt64);
+    cursor += batch_size;
+    PolicyBatch batch = chunks.batch(frames);
+    batch.actions = impl->model->normalize_actions(batch.actions);
+    ObjectiveLoss loss = objective_loss(impl->model, config.objective, batch, config, generator);
+    optimizer.zero_grad();
+    loss.loss.backward();
+    if (config.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(impl->model->trainable_parameters(), config.grad_clip);
+    optimizer.step();
+    const double value = loss.loss.item<double>();
+    if (!std::isfinite(value)) throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
+    if (step % std::max(log_every, 1) == 0 || step == config.steps) {
+      sum.log.push_back({step, value, loss.unconditional, loss.conditional});
+    }
+    char postfix[64];
+    std::snprintf(postfix, sizeof(postfix), "loss %.4f", value);
+    bar.set_postfix(postfix);
+    bar.advance();
+  }
+  bar.finish();
+  impl->model->eval();
+  return Policy(impl);
+}
+
+void Policy::save(const std::string& path) const { nn::save_checkpoint(path, *impl_->model, impl_->to_json()); }
+
+Policy Policy::load(const std::string& path) {
+  const std::string text = nn::read_checkpoint_config(path);
+  auto impl = std::make_shared<Impl>();
+  try {
+    auto j = nlohmann::json::parse(text);
+    if (j.value("kind", std::string()) != kCheckpointKind) {
+      throw Error("not a policy checkpoint (kind '" + j.value("kind", std::string()) + "')", {path, "", "pace_config"});
+    }
+    impl->config = PolicyConfig::from_json(j.at("config").dump());
+    impl->layout = nn::ObservationLayout::from_json(j.at("layout").dump());
+    impl->trained = ConditionBranches::from_string(j.at("trained_branches").get<std::string>());
+    impl->history = j.at("objective_history").get<std::vector<std::string>>();
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("policy checkpoint config is malformed: ") + e.what(), {path, "", "pace_config"});
+  } catch (const Error& e) {
+    throw Error(e.message(), {path, e.context().episode, e.context().key});
+  }
+  impl->model = FlowPolicy(impl->config, impl->layout);
+  nn::load_checkpoint_weights(path, *impl->model);
+  impl->model->set_encoder_frozen(impl->config.freeze_encoder);
+  impl->model->eval();
+  return Policy(impl);
+}
+
+const PolicyConfig& Policy::config() const { return impl_->config; }
+const nn::ObservationLayout& Policy::layout() const { return impl_->layout; }
+const ConditionBranches& Policy::trained() const { return impl_->trained; }
+const std::vector<std::string>& Policy::objective_history() const { return impl_->history; }
+std::vector<float> Policy::action_mean() const { return tensor_values(impl_->model->action_mean()); }
+std::vector<float> Policy::action_std() const { return tensor_values(impl_->model->action_std()); }
+std::string Policy::to_json() const { return impl_->to_json(); }
+
+ReadOptions Policy::read_options() const {
+  ReadOptions options;
+  options.images = false;
+  for (const auto& k : impl_->layout.keys) {
+    options.only_obs_keys.insert(k.key);
+    if (k.is_image) options.images = true;
+  }
+  return options;
+}
+
+void Policy::check_compatible(const EpisodeReader& reader) const {
+  for (const auto& info : reader.episodes()) {
+    nn::check_observation_layout(impl_->layout, reader.obs_keys(info.name), {reader.path(), info.name, ""});
+  }
+}
+
+void Policy::check_compatible(const Episode& episode, const std::string& file) const {
+  nn::check_observation_layout(impl_->layout, episode_obs_keys(episode), {file, episode.info.name, ""});
+}
+
+std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::vector<int64_t>& frames,
+                                            const GuidanceRule& rule, uint64_t seed) const {
+  check_guidance_supported(impl_->trained, rule, "");
+  check_compatible(episode);
+  for (int64_t f : frames) {
+    if (f < 0 || f >= episode.length()) {
+      throw Error("frame " + std::to_string(f) + " is outside the episode (" + std::to_string(episode.length()) + " frames)",
+                  {"", episode.info.name, ""});
+    }
+  }
+  std::vector<std::vector<float>> out;
+  if (frames.empty()) return out;
+  PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.instruction_vocab,
+                      impl_->config.max_words, {});
+  at::Generator generator = at::detail::createCPUGenerator(seed);
+  torch::Tensor actions =
+      impl_->model->act(chunks.observations(torch::tensor(frames, torch::kInt64)), rule, impl_->config.flow_steps, generator);
+  actions = actions.reshape({static_cast<int64_t>(frames.size()), -1}).contiguous();
+  for (int64_t i = 0; i < actions.size(0); ++i) out.push_back(tensor_values(actions[i]));
+  return out;
+}
+
+}  // namespace pace

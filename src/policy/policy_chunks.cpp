@@ -1,0 +1,147 @@
+#include "policy/policy_chunks.h"
+
+#include <cstring>
+
+#include "core/error.h"
+
+namespace pace {
+
+PolicyChunks::PolicyChunks(const std::vector<const Episode*>& episodes, const nn::ObservationLayout& layout,
+                           int64_t chunk_len, int64_t instruction_vocab, int64_t max_words,
+                           const std::map<std::string, std::vector<int16_t>>& conditions, const std::string& file)
+    : layout_(layout), chunk_len_(chunk_len) {
+  if (episodes.empty()) throw Error("no episodes to train the policy on", {file, "", ""});
+  if (chunk_len <= 0) throw Error("chunk_len must be positive", {file, "", "chunk_len"});
+  std::vector<int64_t> offsets;
+  std::map<int64_t, int64_t> dense_task;
+  for (const Episode* e : episodes) {
+    offsets.push_back(total_);
+    total_ += e->length();
+    if (!dense_task.count(e->info.task_id)) {
+      dense_task[e->info.task_id] = static_cast<int64_t>(task_ids_.size());
+      task_ids_.push_back(e->info.task_id);
+    }
+  }
+  const int64_t E = static_cast<int64_t>(episodes.size());
+
+  // Observations and actions: one contiguous block per key, one memcpy per episode.
+  for (const auto& k : layout_.keys) {
+    std::vector<int64_t> shape{total_};
+    shape.insert(shape.end(), k.shape.begin(), k.shape.end());
+    torch::Tensor table = torch::empty(shape, k.is_image ? torch::kUInt8 : torch::kFloat32);
+    const size_t elem = k.is_image ? 1 : sizeof(float);
+    const int64_t row = table.numel() / std::max<int64_t>(total_, 1);
+    for (int64_t i = 0; i < E; ++i) {
+      const Episode& e = *episodes[static_cast<size_t>(i)];
+      const std::vector<int64_t>* got = nullptr;
+      const void* src = nullptr;
+      if (k.is_image) {
+        auto it = e.image_obs.find(k.key);
+        if (it != e.image_obs.end()) got = &it->second.shape, src = it->second.values.data();
+      } else {
+        auto it = e.float_obs.find(k.key);
+        if (it != e.float_obs.end()) got = &it->second.shape, src = it->second.values.data();
+      }
+      if (!got) throw Error("episode lacks an observation key the policy reads", {file, e.info.name, "obs/" + k.key});
+      std::vector<int64_t> expect{e.length()};
+      expect.insert(expect.end(), k.shape.begin(), k.shape.end());
+      if (*got != expect) {
+        throw Error("observation shape " + shape_to_string(*got) + " does not match the policy's " + shape_to_string(expect),
+                    {file, e.info.name, "obs/" + k.key});
+      }
+      std::memcpy(static_cast<char*>(table.data_ptr()) + offsets[static_cast<size_t>(i)] * row * elem, src,
+                  static_cast<size_t>(e.length() * row) * elem);
+    }
+    obs_[k.key] = table;
+  }
+  actions_ = torch::empty({total_, kActionDim}, torch::kFloat32);
+  std::vector<int64_t> last(static_cast<size_t>(total_)), episode(static_cast<size_t>(total_)),
+      task(static_cast<size_t>(total_));
+  std::vector<int64_t> condition(static_cast<size_t>(total_), 0);
+  std::vector<uint8_t> demo(static_cast<size_t>(total_), 0);
+  for (int64_t i = 0; i < E; ++i) {
+    const Episode& e = *episodes[static_cast<size_t>(i)];
+    const int64_t off = offsets[static_cast<size_t>(i)];
+    const int64_t T = e.length();
+    if (e.actions.shape != std::vector<int64_t>{T, kActionDim}) {
+      throw Error("actions must be [T, 7], got " + shape_to_string(e.actions.shape), {file, e.info.name, "actions"});
+    }
+    std::memcpy(actions_.data_ptr<float>() + off * kActionDim, e.actions.values.data(),
+                static_cast<size_t>(T * kActionDim) * sizeof(float));
+    const std::vector<int16_t>* cond = nullptr;
+    if (!conditions.empty()) {
+      auto it = conditions.find(e.info.name);
+      if (it == conditions.end()) throw Error("labels have no condition column for this demo", {file, e.info.name, "condition"});
+      if (static_cast<int64_t>(it->second.size()) != T) {
+        throw Error("condition has " + std::to_string(it->second.size()) + " frames, the demo " + std::to_string(T),
+                    {file, e.info.name, "condition"});
+      }
+      cond = &it->second;
+    }
+    for (int64_t t = 0; t < T; ++t) {
+      const size_t g = static_cast<size_t>(off + t);
+      last[g] = off + T - 1;
+      episode[g] = i;
+      task[g] = dense_task.at(e.info.task_id);
+      demo[g] = e.info.source == EpisodeSource::kDemo ? 1 : 0;
+      if (cond) {
+        const int16_t c = (*cond)[static_cast<size_t>(t)];
+        if (c < 0 || c > 2) {
+          throw Error("condition " + std::to_string(c) + " at frame " + std::to_string(t) + " is not 0, 1 or 2",
+                      {file, e.info.name, "condition"});
+        }
+        condition[g] = c;
+      }
+    }
+  }
+  last_frame_ = torch::tensor(last, torch::kInt64);
+  episode_of_frame_ = torch::tensor(episode, torch::kInt64);
+  task_ = torch::tensor(task, torch::kInt64);
+  condition_ = torch::tensor(condition, torch::kInt64);
+  demo_ = torch::from_blob(demo.data(), {total_}, torch::kUInt8).to(torch::kBool);
+
+  if (layout_.instruction) {
+    instruction_table_ = torch::zeros({E, max_words}, torch::kInt64);
+    for (int64_t i = 0; i < E; ++i) {
+      std::vector<int64_t> ids =
+          nn::instruction_word_ids(episodes[static_cast<size_t>(i)]->info.instruction, instruction_vocab, max_words);
+      instruction_table_[i].copy_(torch::tensor(ids, torch::kInt64));
+    }
+  }
+}
+
+int64_t PolicyChunks::count_condition(int64_t condition) const { return (condition_ == condition).sum().item<int64_t>(); }
+
+nn::ObsBatch PolicyChunks::observations(const torch::Tensor& frames) const {
+  nn::ObsBatch obs;
+  for (const auto& [key, table] : obs_) obs.obs[key] = table.index_select(0, frames);
+  if (layout_.instruction) {
+    obs.instruction_words = instruction_table_.index_select(0, episode_of_frame_.index_select(0, frames));
+  }
+  return obs;
+}
+
+PolicyBatch PolicyChunks::batch(const torch::Tensor& frames) const {
+  PolicyBatch b;
+  b.obs = observations(frames);
+  // Step k of the chunk at frame g is frame min(g + k, last): the last action repeats.
+  torch::Tensor steps = frames.unsqueeze(1) + torch::arange(chunk_len_, torch::kInt64).unsqueeze(0);  // [N, H]
+  torch::Tensor last = last_frame_.index_select(0, frames).unsqueeze(1);
+  b.mask = (steps <= last).to(torch::kFloat32);
+  torch::Tensor index = torch::minimum(steps, last).reshape({-1});
+  b.actions = actions_.index_select(0, index).reshape({frames.size(0), chunk_len_, kActionDim});
+  b.condition = condition_.index_select(0, frames);
+  b.task = task_.index_select(0, frames);
+  b.demo = demo_.index_select(0, frames);
+  return b;
+}
+
+std::map<std::string, torch::Tensor> PolicyChunks::vector_obs() const {
+  std::map<std::string, torch::Tensor> out;
+  for (const auto& k : layout_.keys) {
+    if (!k.is_image) out[k.key] = obs_.at(k.key);
+  }
+  return out;
+}
+
+}  // namespace pace

@@ -1,0 +1,54 @@
+#pragma once
+// Training samples of the policy: one action chunk starting at every frame of every episode,
+// a_t .. a_{t+H-1}, padded past the episode's end by repeating its last action, with a mask
+// that marks the padding (the loss skips it). Observations are those of the chunk's first
+// frame. Everything lives in concatenated tensors; a batch is a handful of index_selects.
+// Learning code only.
+#include <torch/torch.h>
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "data/episode.h"
+#include "nn/observation_layout.h"
+#include "policy/objectives.h"
+
+namespace pace {
+
+class PolicyChunks {
+ public:
+  // conditions: per demo name, the labels' `condition` column (values of Condition), or empty
+  // (all none). Episodes must offer every key of the layout with its shape; `file` names the
+  // data in errors.
+  PolicyChunks(const std::vector<const Episode*>& episodes, const nn::ObservationLayout& layout, int64_t chunk_len,
+               int64_t instruction_vocab, int64_t max_words,
+               const std::map<std::string, std::vector<int16_t>>& conditions, const std::string& file = "");
+
+  int64_t num_frames() const { return total_; }
+  int64_t num_tasks() const { return static_cast<int64_t>(task_ids_.size()); }
+  const std::vector<int64_t>& task_ids() const { return task_ids_; }  // dense index -> task_id
+  int64_t count_condition(int64_t condition) const;
+
+  // Chunks starting at the given global frames; actions are raw (not standardised).
+  PolicyBatch batch(const torch::Tensor& frames) const;
+  // Observations of the given global frames (for sampling from data states).
+  nn::ObsBatch observations(const torch::Tensor& frames) const;
+  const torch::Tensor& actions() const { return actions_; }  // [N_total, A]
+  // Vector observations of every frame, [N_total, D] per key: for the encoder's standardisation.
+  std::map<std::string, torch::Tensor> vector_obs() const;
+
+ private:
+  nn::ObservationLayout layout_;
+  int64_t chunk_len_ = 0;
+  int64_t total_ = 0;
+  std::vector<int64_t> task_ids_;
+  std::map<std::string, torch::Tensor> obs_;  // [N_total, ...]
+  torch::Tensor actions_;                      // [N_total, A] float
+  torch::Tensor last_frame_;                   // [N_total] int64: global index of the episode's last frame
+  torch::Tensor episode_of_frame_;             // [N_total] int64
+  torch::Tensor instruction_table_;            // [E, max_words] int64 (defined iff the layout reads it)
+  torch::Tensor condition_, task_, demo_;      // [N_total]
+};
+
+}  // namespace pace
