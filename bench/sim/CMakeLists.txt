@@ -1,0 +1,1 @@
+pace_add_bench(bench_sim bench_sim.cpp)

@@ -1,0 +1,151 @@
+// `pace sim ...`: list, collect, render (the embedded MuJoCo benchmark).
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <iostream>
+
+#include "cli/commands.h"
+#include "core/error.h"
+#include "core/log.h"
+#include "core/progress.h"
+#include "data/episode_store.h"
+#include "sim/collect.h"
+#include "sim/env.h"
+#include "sim/png.h"
+#include "sim/tasks/tasks.h"
+
+namespace pace::cli {
+
+namespace {
+
+void add_list(CLI::App& sim) {
+  auto* cmd = sim.add_subcommand("list", "List the benchmark's tasks: id, name, instruction, phases, step limit.\n"
+                                         "Example: pace sim list --json");
+  auto json = std::make_shared<bool>(false);
+  cmd->add_flag("--json", *json, "print JSON instead of text");
+  cmd->callback([json] {
+    const auto tasks = sim::make_tasks();
+    nlohmann::json out = nlohmann::json::array();
+    for (size_t id = 0; id < tasks.size(); ++id) {
+      const auto& t = *tasks[id];
+      if (*json) {
+        out.push_back({{"id", id},
+                       {"name", t.name()},
+                       {"instruction", t.instruction()},
+                       {"num_phases", t.num_phases()},
+                       {"phases", t.phase_names()},
+                       {"step_limit", t.step_limit()}});
+      } else {
+        std::printf("%2zu  %-24s %d phases, %3lld steps  \"%s\"\n", id, t.name().c_str(), t.num_phases(),
+                    static_cast<long long>(t.step_limit()), t.instruction().c_str());
+      }
+    }
+    if (*json) std::cout << out.dump(2) << "\n";
+  });
+}
+
+sim::EnvOptions parse_obs(const std::string& obs, int image_size) {
+  sim::EnvOptions o;
+  o.image_size = image_size;
+  if (obs == "state") {
+    o.state = true;
+  } else if (obs == "rgb" || obs == "state+rgb") {
+    o.state = obs == "state+rgb";
+    o.agentview_rgb = o.eye_in_hand_rgb = true;
+  } else {
+    throw Error("--obs must be state, rgb or state+rgb, got '" + obs + "'");
+  }
+  if (image_size < 8 || image_size > 128) throw Error("--image-size must be in 8..128");
+  return o;
+}
+
+void add_collect(CLI::App& sim) {
+  auto* cmd = sim.add_subcommand("collect", "Run a policy on the tasks and record the episodes to a store.\n"
+                                            "Example: pace sim collect --tasks all --episodes 50 --policy expert "
+                                            "--noise 0.3 --seed 1 --obs state --out demos.h5");
+  struct Args {
+    std::string tasks = "all", policy = "expert", obs = "state", out;
+    int64_t episodes = 10, first_init_state = 0;
+    double noise = 0.0;
+    uint64_t seed = 0;
+    int image_size = 64;
+    size_t threads = 0;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
+  cmd->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
+  cmd->add_option("--policy", a->policy, "expert (a policy checkpoint needs the policy layer)")->capture_default_str();
+  cmd->add_option("--noise", a->noise, "expert noise, 0 = noiseless")->capture_default_str();
+  cmd->add_option("--seed", a->seed, "seed of the episodes' noise")->capture_default_str();
+  cmd->add_option("--obs", a->obs, "state, rgb or state+rgb")->capture_default_str();
+  cmd->add_option("--image-size", a->image_size, "square image size for rgb, 8..128")->capture_default_str();
+  cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first episode")
+      ->capture_default_str();
+  cmd->add_option("--threads", a->threads, "worker threads, 0 = all cores")->capture_default_str();
+  cmd->add_option("--out", a->out, "output store (.h5), written atomically")->required();
+  cmd->callback([a] {
+    if (a->policy != "expert") {
+      throw Error("--policy '" + a->policy + "' is not available: only 'expert' is built in; running a policy "
+                  "checkpoint needs the policy layer");
+    }
+    if (a->noise < 0 || !(a->noise <= 10)) throw Error("--noise must be in [0, 10]");
+    sim::CollectOptions options;
+    options.task_ids = sim::parse_task_list(a->tasks);
+    options.episodes_per_task = a->episodes;
+    options.first_init_state = a->first_init_state;
+    options.seed = a->seed;
+    options.env = parse_obs(a->obs, a->image_size);
+    options.num_threads = a->threads;
+    sim::ExpertSettings settings;
+    settings.noise = a->noise;
+    auto factory = [settings](const std::vector<const sim::Env*>& envs) {
+      return std::make_unique<sim::ExpertActionSource>(envs, settings);
+    };
+    EpisodeWriter writer = EpisodeWriter::create(a->out, sim::sim_env_args(options.env));
+    ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
+    auto summary = sim::collect_episodes(options, factory, [&writer](const Episode& e) { writer.add(e); }, &bar);
+    bar.finish();
+    writer.commit();
+    std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),
+                static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
+                static_cast<long long>(summary.successes));
+  });
+}
+
+void add_render(CLI::App& sim) {
+  auto* cmd = sim.add_subcommand("render", "Render a task's initial scene to a PNG.\n"
+                                           "Example: pace sim render --task 0 --init-state 3 --out scene.png");
+  struct Args {
+    int64_t task = 0, init_state = 0;
+    std::string out, camera = "agentview";
+    int size = 128;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--task", a->task, "task id")->required();
+  cmd->add_option("--init-state", a->init_state, "initial state index")->capture_default_str();
+  cmd->add_option("--camera", a->camera, "agentview or eye_in_hand")->capture_default_str();
+  cmd->add_option("--size", a->size, "square image size, 8..128")->capture_default_str();
+  cmd->add_option("--out", a->out, "PNG file, written atomically")->required();
+  cmd->callback([a] {
+    if (a->size < 8 || a->size > 128) throw Error("--size must be in 8..128");
+    sim::Env env(sim::make_task(a->task), a->task);
+    env.reset(a->init_state);
+    std::vector<uint8_t> rgb;
+    env.render(a->camera, a->size, rgb);
+    sim::write_png(a->out, a->size, a->size, rgb);
+    std::printf("%s: task %lld (%s), init state %lld, %dx%d\n", a->out.c_str(), static_cast<long long>(a->task),
+                env.task().name().c_str(), static_cast<long long>(a->init_state), a->size, a->size);
+  });
+}
+
+}  // namespace
+
+void add_sim_commands(CLI::App& app) {
+  auto* sim = app.add_subcommand("sim", "The embedded MuJoCo benchmark: list, collect, render");
+  sim->require_subcommand(1);
+  add_list(*sim);
+  add_collect(*sim);
+  add_render(*sim);
+}
+
+}  // namespace pace::cli

@@ -1,0 +1,68 @@
+#pragma once
+// Episode recording and batched collection: runs an ActionSource on a VecEnv per task and
+// writes pace::Episode records (phase from the task's predicates, progress from
+// pace::progress_labels, progress_external from the task's privileged estimate).
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "data/episode.h"
+#include "sim/action_source.h"
+#include "sim/env.h"
+
+namespace pace {
+class EpisodeWriter;
+class ProgressBar;
+}  // namespace pace
+
+namespace pace::sim {
+
+// Accumulates one episode frame by frame.
+class EpisodeRecorder {
+ public:
+  // Starts an episode of env's task; call after env.reset().
+  void begin(const Env& env, EpisodeSource source, int64_t seed);
+  // Records the current observation of env with the action about to be applied.
+  void record(const Env& env, const float* action);
+  // Finishes with env's success; fills phase-derived progress.
+  Episode finish(const Env& env);
+  int64_t length() const { return static_cast<int64_t>(episode_.actions.rows()); }
+
+ private:
+  Episode episode_;
+};
+
+struct CollectOptions {
+  std::vector<int64_t> task_ids;
+  int64_t episodes_per_task = 10;
+  int64_t first_init_state = 0;  // episode e of a task starts from init state first + e
+  uint64_t seed = 0;             // each episode's seed is derived from (seed, task, episode)
+  EnvOptions env;                // which observations to record
+  size_t num_envs = 0;           // environments per task, 0: as many as threads
+  size_t num_threads = 0;        // 0: all cores
+};
+
+struct CollectSummary {
+  int64_t episodes = 0;
+  int64_t successes = 0;
+  int64_t frames = 0;
+  std::vector<int64_t> task_successes;  // per entry of CollectOptions::task_ids
+};
+
+// Builds the action source for one task's VecEnv (envs[slot] stays valid while it runs).
+using ActionSourceFactory = std::function<std::unique_ptr<ActionSource>(const std::vector<const Env*>& envs)>;
+
+// Episode seed for (seed, task, episode): the same numbers always give the same episode.
+uint64_t episode_seed(uint64_t seed, int64_t task_id, int64_t episode);
+
+// Runs all episodes and hands each finished one to `sink` in a fixed order (task by task,
+// episode by episode), independent of the number of threads.
+CollectSummary collect_episodes(const CollectOptions& options, const ActionSourceFactory& make_source,
+                                const std::function<void(const Episode&)>& sink, ProgressBar* progress = nullptr);
+
+// The JSON kept in data/env_args of a store written by collect.
+std::string sim_env_args(const EnvOptions& options);
+
+}  // namespace pace::sim

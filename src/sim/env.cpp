@@ -1,0 +1,158 @@
+#include "sim/env.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "core/error.h"
+#include "sim/renderer.h"
+
+namespace pace::sim {
+
+mjModel* compile_mjcf(const std::string& xml) {
+  auto vfs = std::make_unique<mjVFS>();
+  mj_defaultVFS(vfs.get());
+  if (mj_makeEmptyFileVFS(vfs.get(), "scene.xml", static_cast<int>(xml.size())) != 0) {
+    throw Error("could not make MuJoCo's in-memory file for the scene");
+  }
+  const int index = mj_findFileVFS(vfs.get(), "scene.xml");
+  std::memcpy(vfs->filedata[index], xml.data(), xml.size());
+  char error[1000] = "";
+  mjModel* model = mj_loadXML("scene.xml", vfs.get(), error, sizeof(error));
+  mj_deleteVFS(vfs.get());
+  if (!model) throw Error(std::string("MuJoCo could not compile the scene: ") + error);
+  return model;
+}
+
+Env::Env(std::shared_ptr<const Task> task, int64_t task_id, EnvOptions options)
+    : task_(std::move(task)), task_id_(task_id), options_(options) {
+  if (!task_) throw Error("Env needs a task");
+  if (options_.image_size < 8 || options_.image_size > 128) {
+    throw Error("image size " + std::to_string(options_.image_size) + " is outside 8..128");
+  }
+  SceneBuilder scene;
+  task_->build_scene(scene);
+  xml_ = scene.xml(128);
+  model_ = compile_mjcf(xml_);
+  data_ = mj_makeData(model_);
+  world_ = std::make_unique<World>(model_, data_, scene.entities());
+  for (const char* name : {"finger_left", "finger_right"}) {
+    finger_actuators_.push_back(mj_name2id(model_, mjOBJ_ACTUATOR, name));
+  }
+  hand_mocap_ = model_->body_mocapid[mj_name2id(model_, mjOBJ_BODY, "hand_target")];
+  reset(0);
+}
+
+Env::~Env() {
+  renderer_.reset();
+  if (data_) mj_deleteData(data_);
+  if (model_) mj_deleteModel(model_);
+}
+
+void Env::reset(int64_t init_state) {
+  if (init_state < 0) throw Error("init_state must be >= 0, got " + std::to_string(init_state));
+  mj_resetData(model_, data_);
+  task_->set_initial_state(*world_, init_state);
+  for (int a : finger_actuators_) data_->ctrl[a] = geom::kFingerOpen_m;
+  const int left = mj_name2id(model_, mjOBJ_JOINT, "finger_left");
+  const int right = mj_name2id(model_, mjOBJ_JOINT, "finger_right");
+  data_->qpos[model_->jnt_qposadr[left]] = geom::kFingerOpen_m;
+  data_->qpos[model_->jnt_qposadr[right]] = geom::kFingerOpen_m;
+  mj_forward(model_, data_);
+  init_state_ = init_state;
+  steps_ = 0;
+  phase_ = 0;
+  refresh();
+}
+
+void Env::refresh() {
+  phase_ = task_->transition(*world_, phase_);
+  success_ = task_->success(*world_);
+  if (success_) phase_ = task_->num_phases() - 1;
+  phase_progress_ = success_ ? 1.0f : task_->phase_progress(*world_, phase_);
+  observe();
+}
+
+StepResult Env::step(const float* action, size_t size) {
+  if (size != static_cast<size_t>(kActionSize)) {
+    throw Error("action has " + std::to_string(size) + " values, expected " + std::to_string(kActionSize));
+  }
+  for (size_t i = 0; i < size; ++i) {
+    if (!std::isfinite(action[i])) throw Error("action value " + std::to_string(i) + " is NaN or Inf");
+  }
+  using namespace geom;
+  double* mocap = data_->mocap_pos + 3 * hand_mocap_;
+  const Vec3 hand = world_->hand_pos();
+  Vec3 target;
+  for (int i = 0; i < 3; ++i) {
+    double d = std::clamp(static_cast<double>(action[i]), -kMaxDeltaPos_m, kMaxDeltaPos_m);
+    target[static_cast<size_t>(i)] =
+        std::clamp(mocap[i] + d, kWorkspaceLo[static_cast<size_t>(i)], kWorkspaceHi[static_cast<size_t>(i)]);
+  }
+  // A blocked hand must not let the target run away (that would store a huge spring force).
+  Vec3 lead = sub(target, hand);
+  const double lead_norm = norm(lead);
+  if (lead_norm > kMaxMocapLead_m) {
+    for (int i = 0; i < 3; ++i) target[static_cast<size_t>(i)] = hand[static_cast<size_t>(i)] + lead[static_cast<size_t>(i)] * kMaxMocapLead_m / lead_norm;
+  }
+  mju_copy3(mocap, target.data());
+  double rot[3] = {action[3], action[4], action[5]};
+  const double angle = mju_norm3(rot);
+  if (angle > 1e-12) {
+    double axis[3] = {rot[0] / angle, rot[1] / angle, rot[2] / angle}, dq[4], q[4];
+    mju_axisAngle2Quat(dq, axis, std::min(angle, kMaxDeltaRot_rad));
+    mju_mulQuat(q, dq, data_->mocap_quat + 4 * hand_mocap_);
+    mju_normalize4(q);
+    mju_copy4(data_->mocap_quat + 4 * hand_mocap_, q);
+  }
+  const double grip = std::clamp(static_cast<double>(action[6]), -1.0, 1.0);
+  for (int a : finger_actuators_) {
+    data_->ctrl[a] = kFingerOpen_m + (kFingerClosedTarget_m - kFingerOpen_m) * (grip + 1.0) / 2.0;
+  }
+  for (int s = 0; s < kSubsteps; ++s) mj_step(model_, data_);
+  ++steps_;
+  refresh();
+  return {phase_, phase_progress_, success_, done()};
+}
+
+void Env::observe() {
+  Observation& o = observation_;
+  if (options_.state) {
+    o.proprio.assign(kProprioSize, 0.0f);
+    const Vec3 hand = world_->hand_pos();
+    double q[4];
+    world_->hand_quat(q);
+    for (int i = 0; i < 3; ++i) o.proprio[static_cast<size_t>(i)] = static_cast<float>(hand[static_cast<size_t>(i)]);
+    for (int i = 0; i < 4; ++i) o.proprio[static_cast<size_t>(3 + i)] = static_cast<float>(q[i]);
+    o.proprio[7] = static_cast<float>(world_->finger_width());
+    o.state.assign(kStateSize, 0.0f);
+    std::copy(o.proprio.begin(), o.proprio.end(), o.state.begin());
+    const auto& entities = world_->entities();
+    bool drawer_done = false, knob_done = false;
+    for (size_t e = 0; e < entities.size(); ++e) {
+      const Vec3 p = world_->pos(static_cast<int>(e));
+      world_->quat(static_cast<int>(e), q);
+      float* slot = o.state.data() + kProprioSize + 7 * e;
+      for (int i = 0; i < 3; ++i) slot[i] = static_cast<float>(p[static_cast<size_t>(i)]);
+      for (int i = 0; i < 4; ++i) slot[3 + i] = static_cast<float>(q[i]);
+      if (entities[e].kind == EntityKind::kCabinet && !drawer_done) {
+        o.state[kStateSize - 2] = static_cast<float>(world_->drawer_opening(static_cast<int>(e)));
+        drawer_done = true;
+      }
+      if (entities[e].kind == EntityKind::kStove && !knob_done) {
+        o.state[kStateSize - 1] = static_cast<float>(world_->knob_angle(static_cast<int>(e)));
+        knob_done = true;
+      }
+    }
+  }
+  o.image_size = (options_.agentview_rgb || options_.eye_in_hand_rgb) ? options_.image_size : 0;
+  if (options_.agentview_rgb) render("agentview", options_.image_size, o.agentview_rgb);
+  if (options_.eye_in_hand_rgb) render("eye_in_hand", options_.image_size, o.eye_in_hand_rgb);
+}
+
+void Env::render(const std::string& camera, int size, std::vector<uint8_t>& rgb) {
+  if (!renderer_) renderer_ = std::make_unique<Renderer>(model_, 128);
+  renderer_->render(model_, data_, camera, size, rgb);
+}
+
+}  // namespace pace::sim

@@ -1,0 +1,22 @@
+#pragma once
+// Task "drawer_open_place_close": open the drawer, put the blue block inside and close it.
+#include "sim/task.h"
+
+namespace pace::sim {
+
+class DrawerOpenPlaceClose : public Task {
+ public:
+  std::string name() const override { return "drawer_open_place_close"; }
+  std::string instruction() const override { return "open the drawer, put the blue block inside and close it"; }
+  int64_t step_limit() const override { return 520; }
+  void build_scene(SceneBuilder& scene) const override;
+  void set_initial_state(World& world, int64_t init_state) const override;
+  std::vector<Subgoal> subgoals() const override;
+
+ private:
+  // Entity indices, in the order build_scene adds them.
+  static constexpr int kCabinet = 0;
+  static constexpr int kBlue = 1;
+};
+
+}  // namespace pace::sim

@@ -1,0 +1,4 @@
+pace_add_test(test_sim_expert test_sim_expert.cpp)
+pace_add_test(test_sim_env test_sim_env.cpp)
+pace_add_test(test_sim_collect test_sim_collect.cpp)
+pace_add_test(test_sim_render test_sim_render.cpp)

@@ -1,0 +1,46 @@
+// Offscreen rendering on OSMesa: images have the asked size and show the scene.
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+#include "sim/env.h"
+#include "sim/tasks/tasks.h"
+
+namespace pace::sim {
+namespace {
+
+TEST(SimRender, ObservationImagesAtTheAskedSize) {
+  EnvOptions options;
+  options.agentview_rgb = true;
+  options.eye_in_hand_rgb = true;
+  options.image_size = 32;
+  Env env(make_task(0), 0, options);
+  const Observation& o = env.observation();
+  ASSERT_EQ(o.agentview_rgb.size(), 32u * 32u * 3u);
+  ASSERT_EQ(o.eye_in_hand_rgb.size(), 32u * 32u * 3u);
+  EXPECT_EQ(o.image_size, 32);
+  // Not a blank picture: some variation between pixels.
+  uint8_t lo = 255, hi = 0;
+  for (uint8_t v : o.agentview_rgb) lo = std::min(lo, v), hi = std::max(hi, v);
+  EXPECT_GT(hi - lo, 40);
+}
+
+TEST(SimRender, SameStateSamePixels) {
+  Env env(make_task(3), 3);
+  std::vector<uint8_t> a, b, big;
+  env.render("agentview", 64, a);
+  env.render("agentview", 64, b);
+  EXPECT_EQ(a, b);
+  env.render("agentview", 128, big);
+  EXPECT_EQ(big.size(), 128u * 128u * 3u);
+  EXPECT_THROW(env.render("no_camera", 64, a), Error);
+  EXPECT_THROW(env.render("agentview", 256, a), Error);
+}
+
+TEST(SimRender, ImageSizeOutOfRangeIsAnError) {
+  EnvOptions options;
+  options.image_size = 512;
+  EXPECT_THROW(Env(make_task(0), 0, options), Error);
+}
+
+}  // namespace
+}  // namespace pace::sim
