@@ -1,0 +1,4 @@
+pace_add_test(test_policy_router test_policy_router.cpp)
+pace_add_test(test_flow_policy test_flow_policy.cpp)
+pace_add_test(test_policy_cli test_policy_cli.cpp)
+target_include_directories(test_policy_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)

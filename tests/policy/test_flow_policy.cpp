@@ -1,0 +1,283 @@
+// The flow policy and its objectives on synthetic problems with known answers: a two-mode
+// distribution in one dimension (eq (11)-(12)), credit conditions that select a mode
+// (eq (14)-(17)), the batched guided sampler against separate passes, and chunk building.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include "core/error.h"
+#include "data/episode.h"
+#include "policy/flow_policy.h"
+#include "policy/objectives.h"
+#include "policy/policy_chunks.h"
+
+namespace pace {
+namespace {
+
+constexpr double kModeLeft = -2.0;
+constexpr double kModeRight = 2.0;
+constexpr double kModeStd = 0.25;
+
+nn::ObservationLayout constant_layout() {
+  nn::ObservationLayout layout;
+  layout.keys = {{"state", {1}, false}};
+  layout.instruction = false;
+  return layout;
+}
+
+PolicyConfig small_config(PolicyObjective objective) {
+  PolicyConfig c;
+  c.objective = objective;
+  c.chunk_len = 1;
+  c.action_dim = 1;
+  c.execute_steps = 1;
+  c.obs_dim = 16;
+  c.vector_hidden = 16;
+  c.key_embed = 16;
+  c.hidden = {128, 128};
+  c.flow_steps = 20;
+  return c;
+}
+
+nn::ObsBatch constant_obs(int64_t n) {
+  nn::ObsBatch obs;
+  obs.obs["state"] = torch::zeros({n, 1});
+  return obs;
+}
+
+// A batch of 1-D actions from the right mode with probability p_right, else the left mode;
+// condition: right samples get `right_condition`, left ones `left_condition`.
+PolicyBatch mixture_batch(FlowPolicy& policy, int64_t n, double p_right, int64_t right_condition, int64_t left_condition,
+                          at::Generator& gen) {
+  torch::Tensor right = torch::rand({n}, gen) < p_right;
+  torch::Tensor x = torch::where(right, torch::full({n}, kModeRight), torch::full({n}, kModeLeft)) +
+                    kModeStd * torch::randn({n}, gen, torch::TensorOptions().dtype(torch::kFloat32));
+  PolicyBatch b;
+  b.obs = constant_obs(n);
+  b.actions = policy->normalize_actions(x.reshape({n, 1})).reshape({n, 1, 1});
+  b.mask = torch::ones({n, 1});
+  b.condition = torch::where(right, torch::full({n}, right_condition, torch::kInt64), torch::full({n}, left_condition, torch::kInt64));
+  b.task = torch::zeros({n}, torch::kInt64);
+  b.demo = torch::zeros({n}, torch::kBool);
+  return b;
+}
+
+FlowPolicy train_mixture(PolicyObjective objective, double p_right, int64_t right_condition, int64_t left_condition,
+                         int steps, uint64_t seed) {
+  torch::manual_seed(seed);
+  PolicyConfig config = small_config(objective);
+  FlowPolicy policy(config, constant_layout());
+  at::Generator gen = at::detail::createCPUGenerator(seed);
+  {
+    PolicyBatch fit = mixture_batch(policy, 4096, p_right, right_condition, left_condition, gen);
+    policy->fit_action_normalization(fit.actions.reshape({-1, 1}));  // still raw: stats start at 0 / 1
+  }
+  torch::optim::AdamW opt(policy->trainable_parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(1e-4));
+  for (int step = 0; step < steps; ++step) {
+    PolicyBatch b = mixture_batch(policy, 256, p_right, right_condition, left_condition, gen);
+    ObjectiveLoss loss = objective_loss(policy, objective, b, config, gen);
+    opt.zero_grad();
+    loss.loss.backward();
+    opt.step();
+  }
+  return policy;
+}
+
+struct SampleStats {
+  double mean = 0.0;
+  double right = 0.0;       // fraction of samples nearer the right mode
+  double near_mode = 0.0;   // fraction within 0.75 of either mode
+};
+
+SampleStats sample_stats(FlowPolicy& policy, const GuidanceRule& rule, uint64_t seed, int64_t n = 4000) {
+  at::Generator gen = at::detail::createCPUGenerator(seed);
+  torch::Tensor x = policy->act(constant_obs(n), rule, policy->config().flow_steps, gen).reshape({-1});
+  SampleStats s;
+  s.mean = x.mean().item<double>();
+  s.right = (x > 0).to(torch::kFloat64).mean().item<double>();
+  torch::Tensor d = torch::minimum((x - kModeLeft).abs(), (x - kModeRight).abs());
+  s.near_mode = (d < 0.75).to(torch::kFloat64).mean().item<double>();
+  return s;
+}
+
+TEST(FlowPolicy, LearnsATwoModeDistribution) {
+  torch::set_num_threads(1);
+  // 30% at -2, 70% at +2: mean 0.8.
+  FlowPolicy policy = train_mixture(PolicyObjective::kSft, 0.7, 0, 0, 1500, 7);
+  SampleStats s = sample_stats(policy, GuidanceRule{}, 11);
+  EXPECT_NEAR(s.right, 0.7, 0.06);
+  EXPECT_NEAR(s.mean, 0.8, 0.3);
+  EXPECT_GT(s.near_mode, 0.85);  // two modes, not one blur around the mean
+}
+
+TEST(FlowPolicy, PositiveGuidanceMovesTowardThePositiveMode) {
+  torch::set_num_threads(1);
+  // PR-CFG, eq (14): the right mode is the positive set, everything is also trained unconditionally.
+  FlowPolicy policy = train_mixture(PolicyObjective::kPrcfg, 0.5, kBranchPositive, kBranchNone, 1500, 3);
+  SampleStats unguided = sample_stats(policy, GuidanceRule{}, 5);
+  GuidanceRule rule;
+  rule.kind = GuidanceKind::kPositive;
+  rule.eta = 1.5;
+  SampleStats guided = sample_stats(policy, rule, 5);
+  EXPECT_NEAR(unguided.right, 0.5, 0.08);
+  EXPECT_GT(guided.right, 0.9);
+  EXPECT_GT(guided.mean, unguided.mean + 1.0);
+}
+
+TEST(FlowPolicy, FacdNegativeTermMovesAwayFromTheNegativeMode) {
+  torch::set_num_threads(1);
+  // FACD, eq (16): right mode positive, left mode negative, conditions dropped with p = 0.3.
+  FlowPolicy policy = train_mixture(PolicyObjective::kFacd, 0.5, kBranchPositive, kBranchNegative, 1500, 4);
+  SampleStats unguided = sample_stats(policy, GuidanceRule{}, 9);
+  GuidanceRule repel;  // eq (17) with the positive term off: only the repulsion from negative
+  repel.kind = GuidanceKind::kFacd;
+  repel.eta_plus = 0.0;
+  repel.eta_minus = 1.0;
+  SampleStats repelled = sample_stats(policy, repel, 9);
+  GuidanceRule both;
+  both.kind = GuidanceKind::kFacd;
+  both.eta_plus = 1.0;
+  both.eta_minus = 0.5;
+  SampleStats attracted = sample_stats(policy, both, 9);
+  EXPECT_NEAR(unguided.right, 0.5, 0.08);
+  EXPECT_LT(1.0 - repelled.right, (1.0 - unguided.right) - 0.25);  // far less mass at the negative mode
+  EXPECT_GT(repelled.mean, unguided.mean + 0.8);
+  EXPECT_GT(attracted.right, 0.9);
+}
+
+TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
+  torch::set_num_threads(1);
+  torch::manual_seed(1);
+  PolicyConfig config;  // the default 10 x 7 chunk
+  nn::ObservationLayout layout;
+  layout.keys = {{"state", {5}, false}};
+  layout.instruction = false;
+  FlowPolicy policy(config, layout);
+  const int64_t n = 6;
+  nn::ObsBatch obs;
+  obs.obs["state"] = torch::randn({n, 5});
+  torch::NoGradGuard no_grad;
+  torch::Tensor f = policy->encode(obs);
+  torch::Tensor a = torch::randn({n, config.chunk_len, config.action_dim});
+  torch::Tensor tau = torch::rand({n});
+  auto branch = [&](int64_t g, const torch::Tensor& x, const torch::Tensor& t) {
+    return policy->velocity(f, x, t, torch::full({n}, g, torch::kInt64));
+  };
+  GuidanceRule facd;
+  facd.kind = GuidanceKind::kFacd;
+  facd.eta_plus = 1.3;
+  facd.eta_minus = 0.7;
+  torch::Tensor u = branch(kBranchNone, a, tau), p = branch(kBranchPositive, a, tau), g = branch(kBranchNegative, a, tau);
+  EXPECT_TRUE(torch::allclose(policy->guided_velocity(f, a, tau, facd), u + 1.3 * (p - u) - 0.7 * (g - u), 1e-5, 1e-5));
+  GuidanceRule pos;
+  pos.kind = GuidanceKind::kPositive;
+  pos.eta = 2.0;
+  EXPECT_TRUE(torch::allclose(policy->guided_velocity(f, a, tau, pos), u + 2.0 * (p - u), 1e-5, 1e-5));
+  EXPECT_TRUE(torch::allclose(policy->guided_velocity(f, a, tau, GuidanceRule{}), u, 1e-6, 1e-6));
+  // The whole sampler: K Euler steps of the batched rule against K steps of separate passes.
+  torch::Tensor noise = torch::randn({n, config.chunk_len, config.action_dim});
+  torch::Tensor batched = policy->sample_from_noise(f, noise, facd, 10);
+  torch::Tensor x = noise.clone();
+  for (int k = 0; k < 10; ++k) {
+    torch::Tensor t = torch::full({n}, k / 10.0);
+    torch::Tensor vu = branch(kBranchNone, x, t), vp = branch(kBranchPositive, x, t), vn = branch(kBranchNegative, x, t);
+    x = x + 0.1 * (vu + 1.3 * (vp - vu) - 0.7 * (vn - vu));
+  }
+  EXPECT_TRUE(torch::allclose(batched, x, 1e-4, 1e-5));
+  EXPECT_GT((batched - noise).abs().max().item<double>(), 1e-3);  // it did integrate something
+}
+
+TEST(FlowPolicy, ActionStatisticsStandardiseAndRestore) {
+  PolicyConfig config = small_config(PolicyObjective::kSft);
+  config.action_dim = 2;
+  FlowPolicy policy(config, constant_layout());
+  torch::Tensor actions = torch::stack({torch::tensor({1.0f, 3.0f, 5.0f}), torch::tensor({2.0f, 2.0f, 2.0f})}, 1);
+  policy->fit_action_normalization(actions);
+  EXPECT_NEAR(policy->action_mean()[0].item<double>(), 3.0, 1e-6);
+  EXPECT_NEAR(policy->action_std()[0].item<double>(), std::sqrt(8.0 / 3.0), 1e-5);
+  EXPECT_NEAR(policy->action_std()[1].item<double>(), 1.0, 1e-6);  // constant dimension keeps scale 1
+  EXPECT_TRUE(torch::allclose(policy->denormalize_actions(policy->normalize_actions(actions)), actions, 1e-5, 1e-5));
+}
+
+TEST(FlowPolicy, FrozenEncoderGetsNoGradient) {
+  torch::manual_seed(2);
+  PolicyConfig config = small_config(PolicyObjective::kSft);
+  config.freeze_encoder = true;
+  FlowPolicy policy(config, constant_layout());
+  const size_t all = policy->parameters().size();
+  EXPECT_EQ(policy->trainable_parameters().size(), all - policy->encoder()->parameters().size());
+  at::Generator gen = at::detail::createCPUGenerator(1);
+  PolicyBatch b = mixture_batch(policy, 32, 0.5, 0, 0, gen);
+  b.obs.obs["state"] = torch::randn({32, 1});
+  objective_loss(policy, PolicyObjective::kSft, b, config, gen).loss.backward();
+  for (auto& p : policy->encoder()->parameters()) EXPECT_FALSE(p.grad().defined());
+}
+
+TEST(PolicyObjectives, RecapIndicatorMakesEverythingNotPositiveNegative) {
+  torch::Tensor condition = torch::tensor(std::vector<int64_t>{0, 1, 2, 0, 2});
+  torch::Tensor demo = torch::tensor(std::vector<int64_t>{0, 0, 0, 1, 1}).to(torch::kBool);
+  torch::Tensor got = recap_indicator(condition, demo);
+  EXPECT_TRUE(torch::equal(got, torch::tensor(std::vector<int64_t>{2, 1, 2, 1, 1})));
+}
+
+TEST(PolicyObjectives, TermsPerObjective) {
+  torch::manual_seed(3);
+  PolicyConfig config = small_config(PolicyObjective::kSft);
+  FlowPolicy policy(config, constant_layout());
+  at::Generator gen = at::detail::createCPUGenerator(5);
+  PolicyBatch b = mixture_batch(policy, 200, 0.5, kBranchPositive, kBranchNegative, gen);
+  const int64_t positives = (b.condition == kBranchPositive).sum().item<int64_t>();
+  EXPECT_EQ(objective_loss(policy, PolicyObjective::kSft, b, config, gen).conditional_terms, 0);
+  // PR-CFG: one positive term per positive sample; negatives are not used.
+  EXPECT_EQ(objective_loss(policy, PolicyObjective::kPrcfg, b, config, gen).conditional_terms, positives);
+  // FACD: about 70% of the 200 labelled samples keep their condition.
+  const int64_t facd = objective_loss(policy, PolicyObjective::kFacd, b, config, gen).conditional_terms;
+  EXPECT_GT(facd, 110);
+  EXPECT_LT(facd, 170);
+  config.drop_prob = 0.0;
+  EXPECT_EQ(objective_loss(policy, PolicyObjective::kFacd, b, config, gen).conditional_terms, 200);
+  EXPECT_EQ(objective_loss(policy, PolicyObjective::kRecap, b, config, gen).conditional_terms, 200);
+}
+
+TEST(PolicyChunks, PadsWithTheLastActionAndMasksThePadding) {
+  Episode e;
+  e.info.name = "demo_0";
+  e.info.num_samples = 4;
+  e.info.task_id = 5;
+  e.info.source = EpisodeSource::kRollout;
+  e.actions = NdArray<float>({4, kActionDim});
+  e.float_obs["state"] = NdArray<float>({4, 1});
+  for (int64_t t = 0; t < 4; ++t) {
+    for (int64_t j = 0; j < kActionDim; ++j) e.actions.at(t, j) = static_cast<float>(10 * t + j);
+    e.float_obs["state"].at(t, 0) = static_cast<float>(t);
+  }
+  Episode d = e;
+  d.info.name = "demo_1";
+  d.info.source = EpisodeSource::kDemo;
+  d.info.task_id = 9;
+  std::map<std::string, std::vector<int16_t>> cond = {{"demo_0", {0, 1, 2, 1}}, {"demo_1", {2, 2, 2, 2}}};
+  PolicyChunks chunks({&e, &d}, constant_layout(), 3, 1024, 16, cond);
+  EXPECT_EQ(chunks.num_frames(), 8);
+  EXPECT_EQ(chunks.num_tasks(), 2);
+  EXPECT_EQ(chunks.count_condition(kBranchNegative), 5);
+  PolicyBatch b = chunks.batch(torch::tensor(std::vector<int64_t>{2, 3, 4}));
+  // Frame 2 of demo_0: actions of frames 2, 3, 3 (repeat), mask 1, 1, 0.
+  EXPECT_FLOAT_EQ(b.actions[0][0][0].item<float>(), 20.0f);
+  EXPECT_FLOAT_EQ(b.actions[0][1][6].item<float>(), 36.0f);
+  EXPECT_FLOAT_EQ(b.actions[0][2][6].item<float>(), 36.0f);
+  EXPECT_TRUE(torch::equal(b.mask[0], torch::tensor({1.0f, 1.0f, 0.0f})));
+  EXPECT_TRUE(torch::equal(b.mask[1], torch::tensor({1.0f, 0.0f, 0.0f})));
+  // Frame 4 is demo_1's first frame: a full chunk of its own actions, never demo_0's.
+  EXPECT_TRUE(torch::equal(b.mask[2], torch::tensor({1.0f, 1.0f, 1.0f})));
+  EXPECT_FLOAT_EQ(b.actions[2][2][0].item<float>(), 20.0f);
+  EXPECT_FLOAT_EQ(b.obs.obs.at("state")[1][0].item<float>(), 3.0f);
+  EXPECT_TRUE(torch::equal(b.condition, torch::tensor(std::vector<int64_t>{2, 1, 2})));
+  EXPECT_TRUE(torch::equal(b.task, torch::tensor(std::vector<int64_t>{0, 0, 1})));
+  EXPECT_TRUE(torch::equal(b.demo.to(torch::kInt64), torch::tensor(std::vector<int64_t>{0, 0, 1})));
+  std::map<std::string, std::vector<int16_t>> bad = {{"demo_0", {0, 1, 7, 1}}, {"demo_1", {0, 0, 0, 0}}};
+  EXPECT_THROW(PolicyChunks({&e, &d}, constant_layout(), 3, 1024, 16, bad), Error);
+}
+
+}  // namespace
+}  // namespace pace
