@@ -47,8 +47,9 @@ inline Episode out_and_back(int64_t P, Rng& rng) {
 }
 
 // Two tasks with three phases each; successes move along a path to its end, failures stall
-// partway and run into the step limit (C_fail = step limit). The state shows the position
-// and the task; outcome and remaining time are learnable from the position and its context.
+// partway and run into the step limit (C_fail = step limit). The state shows the position,
+// the task and a visible sign of the coming failure (e.g. a badly seated grasp), so outcome
+// and remaining time are learnable from the observations and their context.
 inline Episode progress_task(int64_t task_id, bool success, Rng& rng) {
   const int64_t step_limit = 80;
   const int64_t T = success ? rng.integer(40, 70) : step_limit;
@@ -59,7 +60,7 @@ inline Episode progress_task(int64_t task_id, bool success, Rng& rng) {
     const double x = t < moving ? stall_at * static_cast<double>(t) / moving : stall_at;
     e.float_obs[kObsState].at(t, 0) = static_cast<float>(x + rng.normal(0.0, 0.005));
     e.float_obs[kObsState].at(t, 1) = static_cast<float>(task_id);
-    e.float_obs[kObsState].at(t, 2) = static_cast<float>(rng.normal(0.0, 0.1));
+    e.float_obs[kObsState].at(t, 2) = static_cast<float>((success ? 0.0 : 1.0) + rng.normal(0.0, 0.1));
     e.phase[static_cast<size_t>(t)] = static_cast<int16_t>(std::min(2.0, std::floor(3.0 * x)));
   }
   finish_labels(e);
