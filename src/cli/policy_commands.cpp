@@ -1,0 +1,120 @@
+// `pace policy ...`: train a flow-matching action policy (SFT, PR-CFG, FACD, ReCAP) and
+// route the next round's objective. Evaluation in the benchmark (`pace policy eval`) comes
+// with the simulator's policy hook.
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "cli/commands.h"
+#include "core/config.h"
+#include "core/error.h"
+#include "core/log.h"
+#include "policy/policy.h"
+#include "policy/router.h"
+
+namespace pace::cli {
+
+namespace {
+
+struct TrainArgs {
+  std::string data, labels, objective, init, out, config;
+  int64_t seed = -1;
+  int steps = 0;
+  bool freeze_encoder = false;
+  bool json = false;
+};
+
+void add_train(CLI::App& policy) {
+  auto* cmd = policy.add_subcommand(
+      "train", "Train a flow-matching action-chunk policy on a store (eq (11)-(16)).\n"
+               "Example: pace policy train --data round1.h5 --labels labels.h5 --objective prcfg "
+               "--init sft.pt --out policy.pt --config configs/quick.toml");
+  auto a = std::make_shared<TrainArgs>();
+  cmd->add_option("--data", a->data, "episode store (.h5)")->required();
+  cmd->add_option("--labels", a->labels, "labels file with a `condition` column (pace credit label)");
+  cmd->add_option("--objective", a->objective, "sft, prcfg, facd or recap")->required();
+  cmd->add_option("--init", a->init, "continue from this policy checkpoint");
+  cmd->add_option("--out", a->out, "output checkpoint (.pt)")->required();
+  cmd->add_option("--config", a->config, "TOML file; its [policy] table overlays the defaults");
+  cmd->add_option("--seed", a->seed, "overrides policy.seed");
+  cmd->add_option("--steps", a->steps, "overrides policy.steps");
+  cmd->add_flag("--freeze-encoder", a->freeze_encoder, "keep the observation encoder fixed (paper: frozen backbone)");
+  cmd->add_flag("--json", a->json, "print the training summary as JSON");
+  cmd->callback([a] {
+    PolicyTrainRequest request;
+    request.data_path = a->data;
+    request.labels_path = a->labels;
+    request.init_path = a->init;
+    request.progress_bar = true;
+    if (!a->config.empty()) {
+      ConfigDocument doc = ConfigDocument::from_file(a->config);
+      ConfigSection section = doc.section("policy");
+      request.config.overlay(section);
+    }
+    request.config.objective = parse_objective(a->objective);
+    if (a->seed >= 0) request.config.seed = a->seed;
+    if (a->steps < 0) throw Error("--steps must be positive", {"", "", "--steps"});
+    if (a->steps > 0) request.config.steps = a->steps;
+    if (a->freeze_encoder) request.config.freeze_encoder = true;
+    PolicyTrainSummary summary;
+    Policy policy = Policy::train_files(request, &summary);
+    policy.save(a->out);
+    const PolicyTrainLog last = summary.log.empty() ? PolicyTrainLog{} : summary.log.back();
+    if (a->json) {
+      nlohmann::json j;
+      j["out"] = a->out;
+      j["objective"] = objective_name(policy.config().objective);
+      j["trained_branches"] = policy.trained().to_string();
+      j["objective_history"] = policy.objective_history();
+      j["episodes"] = summary.episodes;
+      j["frames"] = summary.frames;
+      j["positive_frames"] = summary.positive_frames;
+      j["negative_frames"] = summary.negative_frames;
+      j["steps"] = last.step;
+      j["final_loss"] = last.loss;
+      std::cout << j.dump() << "\n";
+    } else {
+      std::printf("%s: %s policy, %lld episodes, %lld frames (%lld positive, %lld negative), %d steps, loss %.4f, "
+                  "branches {%s}\n",
+                  a->out.c_str(), objective_name(policy.config().objective).c_str(),
+                  static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
+                  static_cast<long long>(summary.positive_frames), static_cast<long long>(summary.negative_frames),
+                  last.step, last.loss, policy.trained().to_string().c_str());
+    }
+  });
+}
+
+void add_route(CLI::App& policy) {
+  auto* cmd = policy.add_subcommand(
+      "route", "Choose the next round's objective from the incoming policy's success rate (PPD router).\n"
+               "Example: pace policy route --success 0.42 --boundary 0.5 --json");
+  auto success = std::make_shared<double>(0.0);
+  auto boundary = std::make_shared<double>(0.5);
+  auto round = std::make_shared<int64_t>(0);
+  auto json = std::make_shared<bool>(false);
+  cmd->add_option("--success", *success, "average rollout success rate over tasks, in [0, 1]")->required();
+  cmd->add_option("--boundary", *boundary, "prcfg at or below, facd above")->capture_default_str();
+  cmd->add_option("--round", *round, "round number recorded with the decision")->capture_default_str();
+  cmd->add_flag("--json", *json, "print the decision record as JSON");
+  cmd->callback([success, boundary, round, json] {
+    RouterConfig config;
+    config.boundary = *boundary;
+    RouterDecision d = route_objective(*success, config, *round);
+    std::cout << (*json ? d.to_json() : objective_name(d.choice) + " (" + d.reason + ")") << "\n";
+  });
+}
+
+}  // namespace
+
+void add_policy_commands(CLI::App& app) {
+  auto* policy = app.add_subcommand("policy", "Action policy: train (SFT, PR-CFG, FACD, ReCAP), route");
+  policy->require_subcommand(1);
+  add_train(*policy);
+  add_route(*policy);
+}
+
+}  // namespace pace::cli
