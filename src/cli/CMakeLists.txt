@@ -1,4 +1,5 @@
 target_sources(pace_cli PRIVATE
   data_commands.cpp
   main.cpp
+  policy_commands.cpp
   stats_commands.cpp)
