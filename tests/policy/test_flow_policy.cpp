@@ -90,6 +90,13 @@ struct SampleStats {
   double near_mode = 0.0;   // fraction within 0.75 of either mode
 };
 
+// Logged to the test's XML/JSON output, so a drift in the margins is visible before a failure.
+void record(const std::string& name, const SampleStats& s) {
+  ::testing::Test::RecordProperty(name + "_mean", std::to_string(s.mean));
+  ::testing::Test::RecordProperty(name + "_right", std::to_string(s.right));
+  ::testing::Test::RecordProperty(name + "_near_mode", std::to_string(s.near_mode));
+}
+
 SampleStats sample_stats(FlowPolicy& policy, const GuidanceRule& rule, uint64_t seed, int64_t n = 4000) {
   at::Generator gen = at::detail::createCPUGenerator(seed);
   torch::Tensor x = policy->act(constant_obs(n), rule, policy->config().flow_steps, gen).reshape({-1});
@@ -106,6 +113,7 @@ TEST(FlowPolicy, LearnsATwoModeDistribution) {
   // 30% at -2, 70% at +2: mean 0.8.
   FlowPolicy policy = train_mixture(PolicyObjective::kSft, 0.7, 0, 0, 1500, 7);
   SampleStats s = sample_stats(policy, GuidanceRule{}, 11);
+  record("sft", s);
   EXPECT_NEAR(s.right, 0.7, 0.06);
   EXPECT_NEAR(s.mean, 0.8, 0.3);
   EXPECT_GT(s.near_mode, 0.85);  // two modes, not one blur around the mean
@@ -120,6 +128,8 @@ TEST(FlowPolicy, PositiveGuidanceMovesTowardThePositiveMode) {
   rule.kind = GuidanceKind::kPositive;
   rule.eta = 1.5;
   SampleStats guided = sample_stats(policy, rule, 5);
+  record("unguided", unguided);
+  record("guided", guided);
   EXPECT_NEAR(unguided.right, 0.5, 0.08);
   EXPECT_GT(guided.right, 0.9);
   EXPECT_GT(guided.mean, unguided.mean + 1.0);
@@ -140,6 +150,9 @@ TEST(FlowPolicy, FacdNegativeTermMovesAwayFromTheNegativeMode) {
   both.eta_plus = 1.0;
   both.eta_minus = 0.5;
   SampleStats attracted = sample_stats(policy, both, 9);
+  record("unguided", unguided);
+  record("repelled", repelled);
+  record("attracted", attracted);
   EXPECT_NEAR(unguided.right, 0.5, 0.08);
   EXPECT_LT(1.0 - repelled.right, (1.0 - unguided.right) - 0.25);  // far less mass at the negative mode
   EXPECT_GT(repelled.mean, unguided.mean + 0.8);
