@@ -1,0 +1,1 @@
+pace_add_bench(bench_critic bench_critic.cpp)

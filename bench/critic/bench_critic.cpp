@@ -1,0 +1,121 @@
+// GLC-Critic throughput at the default model size on state observations (a 32-D state and
+// the instruction), 1 and 2 LibTorch threads:
+//   BM_CriticTrainStage1 / BM_CriticTrainStage2: frames per second through one optimiser step
+//     (stage 1: every part of the model; stage 2: forward of all, backward of G_psi only);
+//   BM_CriticLabel: frames per second of Critic::predict over whole episodes (labelling).
+// Run: build-*/bench/critic/bench_critic --benchmark_counters_tabular=true
+#include <benchmark/benchmark.h>
+#include <torch/torch.h>
+
+#include <cmath>
+
+#include "core/rng.h"
+#include "critic/critic.h"
+#include "critic/critic_frames.h"
+#include "critic/critic_trainer.h"
+#include "nn/torch_runtime.h"
+#include "targets/phase_progress.h"
+
+namespace {
+
+using namespace pace;
+
+constexpr int64_t kStateDim = 32;
+constexpr int64_t kEpisodes = 16;
+constexpr int64_t kLength = 200;
+
+Dataset make_data() {
+  Rng rng(1);
+  Dataset d;
+  for (int64_t i = 0; i < kEpisodes; ++i) {
+    Episode e;
+    e.info.name = "demo_" + std::to_string(i);
+    e.info.num_samples = kLength;
+    e.info.task_id = i % 2;
+    e.info.instruction = i % 2 ? "open the top drawer" : "put the bowl on the plate";
+    e.info.success = i % 3 != 0;
+    e.info.step_limit = 300;
+    e.info.num_phases = 4;
+    e.actions = NdArray<float>({kLength, kActionDim}, 0.0f);
+    e.float_obs["state"] = NdArray<float>({kLength, kStateDim});
+    for (auto& v : e.float_obs["state"].values) v = static_cast<float>(rng.normal());
+    e.phase.resize(kLength);
+    for (int64_t t = 0; t < kLength; ++t) e.phase[static_cast<size_t>(t)] = static_cast<int16_t>(4 * t / kLength);
+    e.progress = progress_labels(e.phase, e.info.success, {});
+    d.episodes.push_back(std::move(e));
+  }
+  return d;
+}
+
+struct TrainSetup {
+  Dataset data = make_data();
+  CriticConfig config;
+  std::vector<const Episode*> episodes;
+  nn::ObservationLayout layout;
+  RemainingCostModel costs;
+  std::map<int64_t, int64_t> heads{{0, 0}, {1, 1}};
+  std::vector<CriticTask> tasks{{0, 4, "a"}, {1, 4, "b"}};
+  TrainSetup() {
+    std::vector<EpisodeInfo> infos;
+    for (const auto& e : data.episodes) {
+      episodes.push_back(&e);
+      infos.push_back(e.info);
+    }
+    layout.keys = {{"state", {kStateDim}, false}};
+    costs = RemainingCostModel::fit(infos, config.cost);
+  }
+};
+
+void run_train(benchmark::State& state, int stage) {
+  set_torch_threads(static_cast<int>(state.range(0)));
+  TrainSetup s;
+  torch::manual_seed(0);
+  GlcCritic model(s.config, s.layout, s.tasks);
+  CriticFrames frames(s.episodes, s.layout, s.costs, s.heads, s.config);
+  std::vector<int64_t> train;
+  for (int64_t i = 0; i < frames.num_episodes(); ++i) train.push_back(i);
+  CriticTrainer trainer(model, frames, train, {}, s.config);
+  if (stage == 2) trainer.begin_stage2();
+  auto batches = trainer.epoch_batches();
+  size_t next = 0;
+  int64_t processed = 0;
+  for (auto _ : state) {
+    CriticBatch b = frames.batch(batches[next], s.config.chunk_len, s.config.context_radius());
+    next = (next + 1) % batches.size();
+    benchmark::DoNotOptimize(stage == 1 ? trainer.stage1_step(b) : trainer.stage2_step(b));
+    processed += b.valid.sum().item<int64_t>();
+  }
+  state.SetItemsProcessed(processed);
+  state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(processed), benchmark::Counter::kIsRate);
+}
+
+void BM_CriticTrainStage1(benchmark::State& state) { run_train(state, 1); }
+void BM_CriticTrainStage2(benchmark::State& state) { run_train(state, 2); }
+
+void BM_CriticLabel(benchmark::State& state) {
+  set_torch_threads(static_cast<int>(state.range(0)));
+  Dataset data = make_data();
+  CriticConfig config;
+  config.stage1_epochs = 1;
+  config.stage2_epochs = 1;
+  static Critic* critic = nullptr;  // trained once for both thread counts
+  if (!critic) critic = new Critic(Critic::train({{"bench", data}}, config));
+  std::vector<const Episode*> episodes;
+  for (const auto& e : data.episodes) episodes.push_back(&e);
+  int64_t processed = 0;
+  for (auto _ : state) {
+    auto predictions = critic->predict(episodes);
+    benchmark::DoNotOptimize(predictions.data());
+    processed += kEpisodes * kLength;
+  }
+  state.SetItemsProcessed(processed);
+  state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(processed), benchmark::Counter::kIsRate);
+}
+
+BENCHMARK(BM_CriticTrainStage1)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CriticTrainStage2)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CriticLabel)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,202 @@
+// `pace critic train|eval` and `pace credit label`: the GLC-Critic and the credit labels it
+// produces. Parsing only; the work is in src/critic and src/credit.
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <set>
+
+#include "cli/commands.h"
+#include "core/config.h"
+#include "core/error.h"
+#include "core/log.h"
+#include "credit/credit_labels.h"
+#include "critic/critic.h"
+#include "critic/critic_metrics.h"
+#include "data/episode_store.h"
+#include "data/labels_store.h"
+#include "nn/torch_runtime.h"
+
+namespace pace::cli {
+
+namespace {
+
+struct TrainArgs {
+  std::vector<std::string> data;
+  std::string out;
+  std::string config_path;
+  std::string variant;
+  double gamma = std::nan("");
+  double c_fail = std::nan("");
+  int threads = 0;
+  int64_t seed = -1;
+  bool seed_given = false;
+};
+
+void add_train(CLI::App& critic) {
+  auto* cmd = critic.add_subcommand("train",
+                                    "Train the GLC-Critic, eq (3)-(9): stage 1 base + phase/progress, stage 2 correction.\n"
+                                    "Example: pace critic train --data demos.h5,rollouts.h5 --out critic.pt --variant full");
+  auto args = std::make_shared<TrainArgs>();
+  cmd->add_option("--data", args->data, "episode stores (.h5), comma-separated")->required()->delimiter(',');
+  cmd->add_option("--out", args->out, "checkpoint to write (.pt)")->required();
+  cmd->add_option("--variant", args->variant, "full, raw, no-temporal, no-motion, no-phase, no-progress (default full)");
+  cmd->add_option("--gamma", args->gamma, "discount in (0,1] (default 1.0)");
+  cmd->add_option("--c-fail", args->c_fail, "failure penalty (default: the task's step limit)");
+  cmd->add_option("--config", args->config_path, "TOML file whose [critic] section overlays the defaults");
+  cmd->add_option("--threads", args->threads, "LibTorch intra-op threads (default 1)");
+  cmd->add_option("--seed", args->seed, "seed for initialisation, split and batch order (default 0)");
+  cmd->callback([args] {
+    CriticConfig config;
+    if (!args->config_path.empty()) {
+      ConfigDocument doc = ConfigDocument::from_file(args->config_path);
+      ConfigSection section = doc.section("critic");
+      config.overlay(section);  // other sections belong to other commands
+    }
+    if (!args->variant.empty()) config.variant = parse_variant(args->variant);
+    if (!std::isnan(args->gamma)) config.cost.gamma = args->gamma;
+    if (!std::isnan(args->c_fail)) {
+      if (!(args->c_fail >= 0.0)) throw Error("must be non-negative", {"", "", "--c-fail"});
+      config.cost.c_fail = args->c_fail;
+    }
+    if (args->threads != 0) {
+      if (args->threads < 0) throw Error("must be positive", {"", "", "--threads"});
+      config.threads = args->threads;
+    }
+    if (args->seed >= 0) config.seed = args->seed;
+    config.validate();
+    Critic critic = Critic::train_files(args->data, config, /*progress_bar=*/true);
+    critic.save(args->out);
+    double best_mae = std::nan("");
+    for (const auto& e : critic.training_log()) {
+      if (e.improved) best_mae = e.valid_mae;  // the restored weights are the last improvement
+    }
+    std::printf("wrote %s (%s critic, %zu tasks, %zu validation episodes, final validation MAE %.3f in return units)\n",
+                args->out.c_str(), variant_name(config.variant).c_str(), critic.tasks().size(),
+                critic.validation_episodes().size(), best_mae);
+  });
+}
+
+// Episodes of the store the metrics are computed over.
+std::vector<std::string> eval_episode_names(const EpisodeReader& reader, const std::string& split) {
+  std::vector<std::string> names;
+  auto valid = reader.dataset_info().masks.find("valid");
+  const bool has_valid = valid != reader.dataset_info().masks.end() && !valid->second.empty();
+  if (split == "valid" && !has_valid) throw Error("the store has no mask/valid", {reader.path(), "", "mask/valid"});
+  if (split == "valid" || (split == "auto" && has_valid)) return valid->second;
+  if (split != "all" && split != "auto") throw Error("split must be auto, all or valid, got '" + split + "'", {"", "", "--split"});
+  for (const auto& info : reader.episodes()) names.push_back(info.name);
+  return names;
+}
+
+void add_eval(CLI::App& critic) {
+  auto* cmd = critic.add_subcommand("eval",
+                                    "Critic metrics in return units: held-out MAE, boundary MAE (+-10 steps of a phase\n"
+                                    "transition), boundary Spearman; overall and per task, for C_hat and C_raw.\n"
+                                    "Example: pace critic eval --critic critic.pt --data valid.h5 --json");
+  auto critic_path = std::make_shared<std::string>();
+  auto data = std::make_shared<std::string>();
+  auto json = std::make_shared<bool>(false);
+  auto split = std::make_shared<std::string>("auto");
+  auto threads = std::make_shared<int>(1);
+  cmd->add_option("--critic", *critic_path, "critic checkpoint (.pt)")->required();
+  cmd->add_option("--data", *data, "episode store (.h5)")->required();
+  cmd->add_option("--split", *split, "auto (mask/valid when the store has one, else all), all, valid")->capture_default_str();
+  cmd->add_option("--threads", *threads, "LibTorch intra-op threads")->capture_default_str();
+  cmd->add_flag("--json", *json, "print JSON instead of text");
+  cmd->callback([critic_path, data, json, split, threads] {
+    set_torch_threads(*threads);
+    Critic critic = Critic::load(*critic_path);
+    EpisodeReader reader(*data);
+    critic.check_compatible(reader);
+    std::vector<CriticEpisodeResult> results;
+    for (const auto& name : eval_episode_names(reader, *split)) {
+      Episode e = reader.read(name, critic.read_options());
+      auto r = critic_episode_results(critic, {&e}, *data);
+      results.push_back(std::move(r.at(0)));
+    }
+    CriticMetrics metrics = compute_critic_metrics(results, 10);
+    std::cout << (*json ? metrics.to_json() + "\n" : metrics.to_text());
+  });
+}
+
+void add_label(CLI::App& credit) {
+  auto* cmd = credit.add_subcommand("label",
+                                    "Per-frame costs, credit (eq 10) and conditions (0 none, 1 positive, 2 negative) with\n"
+                                    "task-wise thresholds and positive-sample protection. gamma and C_fail come from the critic.\n"
+                                    "Example: pace credit label --critic critic.pt --data rollouts.h5 --out labels.h5");
+  auto critic_path = std::make_shared<std::string>();
+  auto data = std::make_shared<std::string>();
+  auto out = std::make_shared<std::string>();
+  auto config = std::make_shared<CreditConfig>();
+  auto threads = std::make_shared<int>(1);
+  cmd->add_option("--critic", *critic_path, "critic checkpoint (.pt)")->required();
+  cmd->add_option("--data", *data, "episode store (.h5)")->required();
+  cmd->add_option("--out", *out, "labels file to write (.h5)")->required();
+  cmd->add_option("--horizon", config->horizon, "H of eq (10)")->capture_default_str();
+  cmd->add_option("--q-pos", config->q_pos, "top fraction of a task's frames that is positive")->capture_default_str();
+  cmd->add_option("--q-neg", config->q_neg, "bottom fraction that is negative")->capture_default_str();
+  cmd->add_option("--rho-fail", config->rho_fail, "cap on failed-episode positives as a fraction of a task's positives")
+      ->capture_default_str();
+  cmd->add_option("--threads", *threads, "LibTorch intra-op threads")->capture_default_str();
+  cmd->callback([critic_path, data, out, config, threads] {
+    validate_credit_config(*config);
+    set_torch_threads(*threads);
+    Critic critic = Critic::load(*critic_path);
+    EpisodeReader reader(*data);
+    critic.check_compatible(reader);
+    const RemainingCostModel& costs = critic.cost_model();
+    LabelsFile labels;
+    std::vector<EpisodeCredit> credits;
+    for (const auto& info : reader.episodes()) {
+      Episode e = reader.read(info.name, critic.read_options());
+      CriticPrediction p = critic.predict({&e}, *data).at(0);
+      std::vector<double> target = costs.targets(e.info);
+      // eq (10) in return units, with the critic's gamma and this task's C_fail.
+      std::vector<double> credit = credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(),
+                                                 config->horizon);
+      EpisodeLabels& l = labels.episodes[info.name];
+      l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
+      l.floats["cost_raw"] = std::vector<float>(p.cost_raw.begin(), p.cost_raw.end());
+      l.floats["cost_hat"] = std::vector<float>(p.cost_hat.begin(), p.cost_hat.end());
+      l.floats["progress_pred"] = p.progress_pred;
+      l.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
+      l.ints["phase_pred"] = p.phase_pred;
+      credits.push_back({info.name, e.info, std::move(credit)});
+    }
+    CreditLabels conditions = assign_conditions(credits, *config);
+    for (auto& [name, l] : labels.episodes) l.ints["condition"] = conditions.condition.at(name);
+    labels.number_attrs["gamma"] = costs.gamma();
+    labels.number_attrs["horizon"] = config->horizon;
+    labels.number_attrs["q_pos"] = config->q_pos;
+    labels.number_attrs["q_neg"] = config->q_neg;
+    labels.number_attrs["rho_fail"] = config->rho_fail;
+    labels.string_attrs["thresholds"] = conditions.thresholds_json();
+    labels.string_attrs["cost_model"] = costs.to_json();
+    labels.string_attrs["critic"] = *critic_path;
+    labels.string_attrs["critic_variant"] = variant_name(critic.config().variant);
+    labels.string_attrs["source_data"] = *data;
+    write_labels(*out, labels);
+    int64_t positives = 0, negatives = 0, frames = 0;
+    for (const auto& [task, t] : conditions.thresholds) {
+      positives += t.positives;
+      negatives += t.negatives;
+      frames += t.frames;
+    }
+    std::printf("wrote %s: %zu demos, %lld frames, %lld positive, %lld negative\n", out->c_str(), labels.episodes.size(),
+                static_cast<long long>(frames), static_cast<long long>(positives), static_cast<long long>(negatives));
+  });
+}
+
+}  // namespace
+
+void add_critic_commands(CLI::App& app) {
+  auto* critic = app.add_subcommand("critic", "GLC-Critic: train, eval");
+  critic->require_subcommand(1);
+  add_train(*critic);
+  add_eval(*critic);
+  auto* credit = app.add_subcommand("credit", "Step-level credit: label");
+  credit->require_subcommand(1);
+  add_label(*credit);
+}
+
+}  // namespace pace::cli
