@@ -1,11 +1,13 @@
 // `pace critic train|eval` and `pace credit label` end to end on a small store.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
+#include "credit/credit_labels.h"
 #include "critic_test_data.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
@@ -113,8 +115,16 @@ TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
   EXPECT_GT(positives, 0);
   EXPECT_GT(negatives, 0);
   // cost_target in return units: the first frame of a success is its length (gamma 1).
-  const auto& info = reader.episodes().front();
-  if (info.success) EXPECT_FLOAT_EQ(labels.episodes.at(info.name).floats.at("cost_target")[0], static_cast<float>(info.num_samples));
+  const auto& episodes = reader.episodes();
+  const auto& info = *std::find_if(episodes.begin(), episodes.end(), [](const EpisodeInfo& e) { return e.success; });
+  EXPECT_FLOAT_EQ(labels.episodes.at(info.name).floats.at("cost_target")[0], static_cast<float>(info.num_samples));
+  // credit is eq (10) of the stored cost_hat with the critic's gamma and the task's C_fail.
+  for (const auto& e : episodes) {
+    const auto& l = labels.episodes.at(e.name);
+    std::vector<double> hat(l.floats.at("cost_hat").begin(), l.floats.at("cost_hat").end());
+    std::vector<double> expect = credit_scores(hat, e.success, 80.0, 1.0, 5);
+    for (size_t t = 0; t < hat.size(); ++t) ASSERT_NEAR(l.floats.at("credit")[t], expect[t], 1e-3) << e.name << " t " << t;
+  }
 }
 
 TEST_F(CriticCli, MismatchedDataIsOneClearError) {

@@ -206,8 +206,11 @@ TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
     for (const auto& item : model->named_buffers()) EXPECT_TRUE(torch::equal(before.at("buffer:" + item.key()), item.value()));
     EXPECT_GT(frozen, 10);
     EXPECT_GE(moved, 4);  // both tasks' G_psi (weights and biases of both layers)
-    if (learn_lambda) EXPECT_NE(model->lambda().item<float>(), 1.0f);
-    if (!learn_lambda) EXPECT_EQ(model->lambda().item<float>(), 1.0f);
+    if (learn_lambda) {
+      EXPECT_NE(model->lambda().item<float>(), 1.0f);
+    } else {
+      EXPECT_EQ(model->lambda().item<float>(), 1.0f);
+    }
   }
 }
 
