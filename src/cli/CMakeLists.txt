@@ -1,4 +1,5 @@
 target_sources(pace_cli PRIVATE
+  critic_commands.cpp
   data_commands.cpp
   main.cpp
   policy_commands.cpp

@@ -6,6 +6,7 @@
 namespace pace::cli {
 
 void add_data_commands(CLI::App& app);
+void add_critic_commands(CLI::App& app);
 void add_policy_commands(CLI::App& app);
 void add_stats_commands(CLI::App& app);
 
