@@ -3,4 +3,6 @@ target_sources(pace_cli PRIVATE
   data_commands.cpp
   main.cpp
   policy_commands.cpp
+  policy_eval_command.cpp
+  sim_commands.cpp
   stats_commands.cpp)

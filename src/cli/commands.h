@@ -6,8 +6,10 @@
 namespace pace::cli {
 
 void add_data_commands(CLI::App& app);
+void add_sim_commands(CLI::App& app);
 void add_critic_commands(CLI::App& app);
 void add_policy_commands(CLI::App& app);
+void add_policy_eval_command(CLI::App& app);  // after add_policy_commands: adds `policy eval`
 void add_stats_commands(CLI::App& app);
 
 }  // namespace pace::cli

@@ -1,6 +1,7 @@
 // `pace sim ...`: list, collect, render (the embedded MuJoCo benchmark).
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <iostream>
 
@@ -9,6 +10,9 @@
 #include "core/log.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
+#include "eval/policy_action_source.h"
+#include "eval/rollout_evaluation.h"
+#include "policy/policy.h"
 #include "sim/collect.h"
 #include "sim/env.h"
 #include "sim/png.h"
@@ -44,66 +48,101 @@ void add_list(CLI::App& sim) {
   });
 }
 
-sim::EnvOptions parse_obs(const std::string& obs, int image_size) {
-  sim::EnvOptions o;
-  o.image_size = image_size;
-  if (obs == "state") {
-    o.state = true;
-  } else if (obs == "rgb" || obs == "state+rgb") {
-    o.state = obs == "state+rgb";
-    o.agentview_rgb = o.eye_in_hand_rgb = true;
-  } else {
-    throw Error("--obs must be state, rgb or state+rgb, got '" + obs + "'");
-  }
-  if (image_size < 8 || image_size > 128) throw Error("--image-size must be in 8..128");
-  return o;
-}
-
 void add_collect(CLI::App& sim) {
-  auto* cmd = sim.add_subcommand("collect", "Run a policy on the tasks and record the episodes to a store.\n"
-                                            "Example: pace sim collect --tasks all --episodes 50 --policy expert "
-                                            "--noise 0.3 --seed 1 --obs state --out demos.h5");
+  auto* cmd = sim.add_subcommand(
+      "collect", "Run a policy on the tasks and record the episodes to a store: the scripted expert (source = "
+                 "demo) or a trained policy checkpoint (source = rollout, outcome from the success predicate).\n"
+                 "Example: pace sim collect --tasks all --episodes 50 --policy expert --noise 0.3 --seed 1 "
+                 "--obs state --out demos.h5\n"
+                 "Example: pace sim collect --tasks 0,3 --episodes 20 --policy policy.pt --guidance prcfg "
+                 "--round 1 --out round1.h5");
   struct Args {
-    std::string tasks = "all", policy = "expert", obs = "state", out;
-    int64_t episodes = 10, first_init_state = 0;
-    double noise = 0.0;
+    std::string tasks = "all", policy = "expert", obs = "auto", out, guidance;
+    int64_t episodes = 10, first_init_state = 0, round = 0;
+    double noise = 0.0, eta = 1.0, eta_plus = 1.0, eta_minus = 0.5;
     uint64_t seed = 0;
-    int image_size = 64;
-    size_t threads = 0;
+    int image_size = 0;
+    size_t threads = 0, envs = 0;
   };
   auto a = std::make_shared<Args>();
   cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
   cmd->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
-  cmd->add_option("--policy", a->policy, "expert (a policy checkpoint needs the policy layer)")->capture_default_str();
+  cmd->add_option("--policy", a->policy, "expert, or a policy checkpoint (.pt) from `pace policy train`")
+      ->capture_default_str();
   cmd->add_option("--noise", a->noise, "expert noise, 0 = noiseless")->capture_default_str();
+  cmd->add_option("--guidance", a->guidance, "policy only: none, prcfg or facd (default: the policy's)");
+  auto* eta = cmd->add_option("--eta", a->eta, "policy only: PR-CFG weight, eq (15) (default: the policy's)");
+  auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "policy only: FACD positive weight, eq (17)");
+  auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "policy only: FACD negative weight, eq (17)");
   cmd->add_option("--seed", a->seed, "seed of the episodes' noise")->capture_default_str();
-  cmd->add_option("--obs", a->obs, "state, rgb or state+rgb")->capture_default_str();
-  cmd->add_option("--image-size", a->image_size, "square image size for rgb, 8..128")->capture_default_str();
+  cmd->add_option("--obs", a->obs, "auto (state for the expert, what a policy reads), state, rgb or state+rgb")
+      ->capture_default_str();
+  cmd->add_option("--image-size", a->image_size, "square image size for rgb, 8..128, 0 = the policy's or 64")
+      ->capture_default_str();
   cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first episode")
       ->capture_default_str();
+  cmd->add_option("--round", a->round, "round number stored with every episode")->capture_default_str();
   cmd->add_option("--threads", a->threads, "worker threads, 0 = all cores")->capture_default_str();
+  cmd->add_option("--envs", a->envs, "environments per task, 0 = as many as threads (expert) or min(episodes, 8) "
+                                     "(policy, so results do not depend on --threads)")
+      ->capture_default_str();
   cmd->add_option("--out", a->out, "output store (.h5), written atomically")->required();
-  cmd->callback([a] {
-    if (a->policy != "expert") {
-      throw Error("--policy '" + a->policy + "' is not available: only 'expert' is built in; running a policy "
-                  "checkpoint needs the policy layer");
-    }
+  cmd->callback([a, eta, eta_plus, eta_minus] {
+    const bool expert = a->policy == "expert";
     if (a->noise < 0 || !(a->noise <= 10)) throw Error("--noise must be in [0, 10]");
+    if (!expert && a->noise != 0) throw Error("--noise applies to the expert only", {a->policy, "", "--noise"});
+    if (expert && (!a->guidance.empty() || eta->count() || eta_plus->count() || eta_minus->count())) {
+      throw Error("--guidance and --eta* apply to a policy checkpoint, not the expert", {"", "", "--guidance"});
+    }
     sim::CollectOptions options;
     options.task_ids = sim::parse_task_list(a->tasks);
     options.episodes_per_task = a->episodes;
     options.first_init_state = a->first_init_state;
     options.seed = a->seed;
-    options.env = parse_obs(a->obs, a->image_size);
     options.num_threads = a->threads;
-    sim::ExpertSettings settings;
-    settings.noise = a->noise;
-    auto factory = [settings](const std::vector<const sim::Env*>& envs) {
-      return std::make_unique<sim::ExpertActionSource>(envs, settings);
-    };
+    options.num_envs = a->envs;
+    sim::ActionSourceFactory factory;
+    std::shared_ptr<const Policy> policy;
+    if (expert) {
+      options.env = eval::env_options_from_text(a->obs, a->image_size);
+      sim::ExpertSettings settings;
+      settings.noise = a->noise;
+      factory = [settings](const std::vector<const sim::Env*>& envs) {
+        return std::make_unique<sim::ExpertActionSource>(envs, settings);
+      };
+    } else {
+      policy = std::make_shared<const Policy>(Policy::load(a->policy));
+      GuidanceRule rule = policy->config().guidance;
+      if (!a->guidance.empty()) rule.kind = parse_guidance(a->guidance);
+      if (eta->count()) rule.eta = a->eta;
+      if (eta_plus->count()) rule.eta_plus = a->eta_plus;
+      if (eta_minus->count()) rule.eta_minus = a->eta_minus;
+      if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
+        throw Error("guidance weights must be >= 0", {a->policy, "", "--eta"});
+      }
+      options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
+      eval::check_policy_runs_on(*policy, options.env, a->policy);
+      factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
+      // A policy samples all replanning slots with one seed: fix the batch layout.
+      if (options.num_envs == 0) {
+        options.num_envs = std::min<size_t>(eval::kDefaultEvalEnvs, static_cast<size_t>(std::max<int64_t>(a->episodes, 1)));
+      }
+    }
     EpisodeWriter writer = EpisodeWriter::create(a->out, sim::sim_env_args(options.env));
     ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
-    auto summary = sim::collect_episodes(options, factory, [&writer](const Episode& e) { writer.add(e); }, &bar);
+    const int64_t round = a->round;
+    auto summary = sim::collect_episodes(
+        options, factory,
+        [&writer, round](const Episode& e) {
+          if (round == 0) {
+            writer.add(e);
+          } else {
+            Episode copy = e;
+            copy.info.round = round;
+            writer.add(copy);
+          }
+        },
+        &bar);
     bar.finish();
     writer.commit();
     std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),

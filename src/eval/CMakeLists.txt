@@ -1,3 +1,7 @@
 # Torch-free: exact statistics.
 target_sources(pace_base PRIVATE
   statistics.cpp)
+# Torch-free too: rollouts of a trained Policy (through its torch-free interface) and their scores.
+target_sources(pace_base PRIVATE
+  policy_action_source.cpp
+  rollout_evaluation.cpp)

@@ -1,0 +1,102 @@
+// `pace policy eval`: rollouts of a trained policy in the embedded benchmark on a fixed
+// ordered set of evaluation initial states; SR per task and overall, AvgT over successes.
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "cli/commands.h"
+#include "core/error.h"
+#include "core/progress.h"
+#include "eval/policy_action_source.h"
+#include "eval/rollout_evaluation.h"
+#include "policy/policy.h"
+#include "sim/tasks/tasks.h"
+
+namespace pace::cli {
+
+void add_policy_eval_command(CLI::App& app) {
+  CLI::App* policy = app.get_subcommand("policy");
+  auto* cmd = policy->add_subcommand(
+      "eval", "Evaluate a policy by rollouts in the benchmark: SR per task and overall, AvgT over successes.\n"
+              "Trial i of a task starts from init state first + i (default 1000, disjoint from training's "
+              "0..999), so two policies evaluated alike are paired trial by trial.\n"
+              "Example: pace policy eval --policy policy.pt --tasks all --trials 20 --seed 1 --guidance prcfg "
+              "--eta 1.5 --json");
+  struct Args {
+    std::string policy, tasks = "all", guidance, obs = "auto", record;
+    int64_t trials = 50, first_init_state = 1000;
+    uint64_t seed = 0;
+    double eta = 1.0, eta_plus = 1.0, eta_minus = 0.5;
+    size_t threads = 0, envs = 0;
+    int image_size = 0;
+    bool json = false;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--policy", a->policy, "policy checkpoint (.pt) from `pace policy train`")->required();
+  cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
+  cmd->add_option("--trials", a->trials, "trials (evaluation initial states) per task")->capture_default_str();
+  cmd->add_option("--seed", a->seed, "seed of the episodes' sampling noise")->capture_default_str();
+  cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first trial")
+      ->capture_default_str();
+  cmd->add_option("--guidance", a->guidance, "none, prcfg or facd (default: the one stored with the policy)");
+  auto* eta = cmd->add_option("--eta", a->eta, "PR-CFG guidance weight, eq (15) (default: the policy's)");
+  auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "FACD positive weight, eq (17) (default: the policy's)");
+  auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "FACD negative weight, eq (17) (default: the policy's)");
+  cmd->add_option("--obs", a->obs, "auto (what the policy reads), state, rgb or state+rgb")->capture_default_str();
+  cmd->add_option("--image-size", a->image_size, "square image size for rgb, 0 = the policy's")->capture_default_str();
+  cmd->add_option("--threads", a->threads, "simulation threads, 0 = all cores (results do not depend on it)")
+      ->capture_default_str();
+  cmd->add_option("--envs", a->envs, "environments per task, 0 = min(trials, 8)")->capture_default_str();
+  cmd->add_option("--record", a->record, "also write the rollouts to this store (.h5), atomically");
+  cmd->add_flag("--json", a->json, "print the result as JSON (per-trial success and lengths included)");
+  cmd->callback([a, eta, eta_plus, eta_minus] {
+    if (a->trials <= 0) throw Error("--trials must be positive", {"", "", "--trials"});
+    if (a->first_init_state < 0) throw Error("--first-init-state must be >= 0", {"", "", "--first-init-state"});
+    eval::RolloutEvalOptions options;
+    options.task_ids = sim::parse_task_list(a->tasks);  // before loading: a bad list fails fast
+    auto policy = std::make_shared<const Policy>(Policy::load(a->policy));
+    GuidanceRule rule = policy->config().guidance;
+    if (!a->guidance.empty()) rule.kind = parse_guidance(a->guidance);
+    if (eta->count()) rule.eta = a->eta;
+    if (eta_plus->count()) rule.eta_plus = a->eta_plus;
+    if (eta_minus->count()) rule.eta_minus = a->eta_minus;
+    if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
+      throw Error("guidance weights must be >= 0", {a->policy, "", "--eta"});
+    }
+    options.trials_per_task = a->trials;
+    options.first_init_state = a->first_init_state;
+    options.seed = a->seed;
+    options.num_threads = a->threads;
+    options.num_envs = a->envs;
+    options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
+    // Both checks before any environment is built: one clear line, nothing written.
+    eval::check_policy_runs_on(*policy, options.env, a->policy);
+    sim::ActionSourceFactory factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
+    ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials);
+    eval::EvalResult result = eval::evaluate_rollouts(options, factory, &bar, a->record);
+    bar.finish();
+    if (a->json) {
+      nlohmann::json j = nlohmann::json::parse(result.to_json());
+      j["policy"] = a->policy;
+      j["objective"] = objective_name(policy->config().objective);
+      j["guidance"] = guidance_name(rule.kind);
+      j["eta"] = rule.eta;
+      j["eta_plus"] = rule.eta_plus;
+      j["eta_minus"] = rule.eta_minus;
+      if (!a->record.empty()) j["record"] = a->record;
+      std::cout << j.dump() << "\n";
+    } else {
+      std::printf("%s (%s policy, guidance %s): %lld trials per task from init state %lld, seed %llu\n",
+                  a->policy.c_str(), objective_name(policy->config().objective).c_str(),
+                  guidance_name(rule.kind).c_str(), static_cast<long long>(a->trials),
+                  static_cast<long long>(a->first_init_state), static_cast<unsigned long long>(a->seed));
+      std::cout << result.to_text();
+      if (!a->record.empty()) std::printf("rollouts written to %s\n", a->record.c_str());
+    }
+  });
+}
+
+}  // namespace pace::cli
