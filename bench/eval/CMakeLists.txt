@@ -1,0 +1,1 @@
+pace_add_bench(bench_policy_rollout bench_policy_rollout.cpp)
