@@ -1,0 +1,29 @@
+#pragma once
+// PNG pictures through gnuplot (Debian's gnuplot-nox, pngcairo or png terminal): the data and
+// the script go to files, gnuplot writes to a temporary name that is renamed when complete.
+// Torch-free.
+#include <string>
+#include <vector>
+
+namespace pace::plots {
+
+struct Series {
+  std::string title;
+  std::vector<double> x, y;
+  std::string style = "lines";  // gnuplot "with" style
+};
+
+// True when `gnuplot` runs.
+bool gnuplot_available();
+
+// A line plot of several series. Returns false (and writes nothing) without gnuplot; a
+// gnuplot failure is a pace::Error naming the picture.
+bool line_plot(const std::string& png_path, const std::string& title, const std::string& xlabel,
+               const std::string& ylabel, const std::vector<Series>& series);
+
+// Grouped bars: one group per category, one bar per series (values[s][category]).
+bool bar_plot(const std::string& png_path, const std::string& title, const std::string& ylabel,
+              const std::vector<std::string>& categories, const std::vector<std::string>& series_names,
+              const std::vector<std::vector<double>>& values);
+
+}  // namespace pace::plots

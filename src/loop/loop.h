@@ -1,0 +1,52 @@
+#pragma once
+// The iterative loop (paper, "Iterative loop"), methods as configurations of it, and its run
+// folder. Torch-free header.
+//
+// Round 0 (shared by every method of a training seed): noisy-expert demonstrations per task
+// and an SFT policy. Round R = 1..N of a method: the current policy collects Delta_R on
+// training initial states, the critic trains on D_R = demos + Delta_1..Delta_R, the training
+// set (demos + Delta_R) is labelled with credit, the router picks PR-CFG or FACD from the
+// incoming rollout success rate (pace), the policy is distilled from the incoming checkpoint,
+// and the new policy is evaluated on the fixed evaluation states.
+//
+// Run folder:
+//   RUN/config.toml, RUN/config.hash      the config the folder belongs to (resume checks it)
+//   RUN/pace.log                          the log
+//   RUN/shared/seed_<s>/round_0/          demos.h5, valid.h5, policy.pt, eval.json,
+//                                         eval_rollouts.h5 (round-0 evaluation episodes)
+//   RUN/<method>/seed_<s>/round_<R>/      rollouts.h5 (Delta_R), critic.pt, critic_metrics.json,
+//                                         curves.json, train.h5, labels.h5, router.json,
+//                                         policy.pt, eval.json
+//   RUN/<method>/seed_<s>/round_<R>/curriculum_<prcfg|facd>/  policy.pt, eval.json (ablation)
+// The sft method is the round-0 policy (the paper's SFT rows). Each step is complete when
+// its artefact exists under its real name (all writes are atomic), so --resume skips it.
+#include <string>
+#include <vector>
+
+#include "loop/loop_config.h"
+
+namespace pace::loop {
+
+struct LoopOptions {
+  std::string config_path;
+  std::string out_dir;
+  std::vector<std::string> methods;  // empty: the config's run.methods
+  bool resume = false;
+  bool progress = true;
+};
+
+// Runs (or resumes) the loop. Bad input: one pace::Error before anything is written.
+// A fresh run refuses a folder that already holds a run; --resume refuses a folder made from
+// another config (by the stored config text's hash).
+void run_loop(const LoopOptions& options);
+
+// Paths inside a run folder.
+std::string seed_dir_name(int64_t seed);
+std::string shared_round0_dir(const std::string& run_dir, int64_t seed);
+std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round);
+
+// The guidance a policy trained with `objective` is run with (sft: none; prcfg and recap:
+// eq (15); facd: eq (17)), with eta values from `base`.
+GuidanceRule guidance_for(PolicyObjective objective, const GuidanceRule& base);
+
+}  // namespace pace::loop

@@ -1,0 +1,208 @@
+// LoopConfig: the TOML overlay of the iterative loop (see loop_config.h).
+#include "loop/loop_config.h"
+
+#include <cmath>
+#include <cstdio>
+#include <set>
+#include <sstream>
+
+#include "core/error.h"
+#include "sim/tasks/tasks.h"
+
+namespace pace::loop {
+
+namespace {
+
+[[noreturn]] void fail(const ConfigDocument& doc, const std::string& key, const std::string& why) {
+  throw Error(why, {doc.file(), "", key});
+}
+
+void read_count(ConfigSection& s, const ConfigDocument& doc, const std::string& key, int64_t& value, int64_t min) {
+  s.read(key, value);
+  if (value < min) {
+    fail(doc, s.path() + "." + key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
+  }
+}
+
+void read_count(ConfigSection& s, const ConfigDocument& doc, const std::string& key, int& value, int min) {
+  s.read(key, value);
+  if (value < min) {
+    fail(doc, s.path() + "." + key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
+  }
+}
+
+}  // namespace
+
+const std::vector<std::string>& known_methods() {
+  static const std::vector<std::string> names = {"sft",          "filtered-bc",   "recap",         "pace",
+                                                 "pace-no-temporal", "pace-no-motion", "pace-no-phase",
+                                                 "pace-no-progress"};
+  return names;
+}
+
+void check_method(const std::string& method, const std::string& key) {
+  for (const auto& m : known_methods()) {
+    if (m == method) return;
+  }
+  std::string list;
+  for (const auto& m : known_methods()) list += (list.empty() ? "" : ", ") + m;
+  throw Error("unknown method '" + method + "' (valid: " + list + ")", {"", "", key});
+}
+
+std::vector<std::string> parse_method_list(const std::string& text) {
+  std::vector<std::string> out;
+  std::stringstream ss(text);
+  std::string item;
+  std::set<std::string> seen;
+  while (std::getline(ss, item, ',')) {
+    if (item.empty()) continue;
+    check_method(item, "--methods");
+    if (seen.insert(item).second) out.push_back(item);
+  }
+  if (out.empty()) throw Error("no method given", {"", "", "--methods"});
+  return out;
+}
+
+bool method_uses_critic(const std::string& method) { return method != "sft" && method != "filtered-bc"; }
+
+CriticVariant method_critic_variant(const std::string& method) {
+  if (method == "recap") return CriticVariant::kRaw;  // ReCAP: the base critic alone
+  if (method == "pace") return CriticVariant::kFull;
+  const std::string prefix = "pace-";
+  if (method.rfind(prefix, 0) == 0) return parse_variant(method.substr(prefix.size()));
+  throw Error("method '" + method + "' trains no critic", {"", "", "methods"});
+}
+
+bool method_uses_router(const std::string& method) { return method == "pace" || method.rfind("pace-", 0) == 0; }
+
+std::string config_hash(const std::string& text) {
+  uint64_t h = 1469598103934665603ull;  // FNV-1a 64
+  for (unsigned char c : text) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+int64_t LoopConfig::rollout_first_state(int round) const {
+  return sim.demos_per_task + static_cast<int64_t>(round - 1) * sim.rollouts_per_task;
+}
+
+LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
+  LoopConfig c;
+  {
+    ConfigSection s = doc.section("run");
+    read_count(s, doc, "rounds", c.run.rounds, 0);
+    s.read("seeds", c.run.seeds);
+    s.read("methods", c.run.methods);
+    s.read("curriculum_ablation", c.run.curriculum_ablation);
+    read_count(s, doc, "distill_steps", c.run.distill_steps, 0);
+    read_count(s, doc, "threads", c.run.threads, 1);
+    read_count(s, doc, "collect_threads", c.run.collect_threads, 1);
+    s.finish();
+    if (c.run.seeds.empty()) fail(doc, "run.seeds", "needs at least one seed");
+    std::set<int64_t> seen;
+    for (int64_t seed : c.run.seeds) {
+      if (seed < 0) fail(doc, "run.seeds", "seeds must be non-negative, got " + std::to_string(seed));
+      if (!seen.insert(seed).second) fail(doc, "run.seeds", "seed " + std::to_string(seed) + " appears twice");
+    }
+    if (c.run.methods.empty()) fail(doc, "run.methods", "needs at least one method");
+    for (const auto& m : c.run.methods) {
+      try {
+        check_method(m, "run.methods");
+      } catch (const Error& e) {
+        fail(doc, "run.methods", e.message());
+      }
+    }
+  }
+  {
+    ConfigSection s = doc.section("sim");
+    std::string tasks = "all";
+    s.read("tasks", tasks);
+    try {
+      c.sim.task_ids = sim::parse_task_list(tasks);
+    } catch (const Error& e) {
+      fail(doc, "sim.tasks", e.message());
+    }
+    read_count(s, doc, "demos_per_task", c.sim.demos_per_task, 1);
+    s.read_in_range("demo_noise", c.sim.demo_noise, 0.0, 10.0);
+    read_count(s, doc, "rollouts_per_task", c.sim.rollouts_per_task, 1);
+    read_count(s, doc, "valid_demos_per_task", c.sim.valid_demos_per_task, 1);
+    s.read_in_range("valid_noise", c.sim.valid_noise, 0.0, 10.0);
+    s.finish();
+  }
+  {
+    ConfigSection s = doc.section("critic");
+    c.critic.overlay(s);
+  }
+  {
+    ConfigSection s = doc.section("credit");
+    read_count(s, doc, "horizon", c.credit.horizon, 1);
+    s.read_in_range("q_pos", c.credit.q_pos, 0.0, 1.0, true, true);  // quantiles live in (0, 1)
+    s.read_in_range("q_neg", c.credit.q_neg, 0.0, 1.0, true, true);
+    s.read_in_range("rho_fail", c.credit.rho_fail, 0.0, 1.0);
+    s.read("demos_positive", c.credit.demos_positive);
+    s.finish();
+    validate_credit_config(c.credit);
+  }
+  {
+    ConfigSection s = doc.section("policy");
+    c.policy.overlay(s);
+  }
+  {
+    ConfigSection s = doc.section("router");
+    s.read_in_range("boundary", c.router.boundary, 0.0, 1.0);
+    s.finish();
+  }
+  {
+    ConfigSection s = doc.section("eval");
+    read_count(s, doc, "states_per_task", c.eval.states_per_task, 1);
+    read_count(s, doc, "first_state", c.eval.first_state, 0);
+    int64_t seed = static_cast<int64_t>(c.eval.seed);
+    read_count(s, doc, "seed", seed, 0);
+    c.eval.seed = static_cast<uint64_t>(seed);
+    read_count(s, doc, "boundary_radius", c.eval.boundary_radius, 0);
+    s.finish();
+  }
+  doc.finish();
+  try {
+    c.validate();
+  } catch (const Error& e) {
+    throw Error(e.message(), {doc.file(), "", e.context().key});
+  }
+  return c;
+}
+
+LoopConfig LoopConfig::from_file(const std::string& path) {
+  ConfigDocument doc = ConfigDocument::from_file(path);
+  return from_document(doc);
+}
+
+LoopConfig LoopConfig::from_string(const std::string& text, const std::string& name) {
+  ConfigDocument doc = ConfigDocument::from_string(text, name);
+  return from_document(doc);
+}
+
+void LoopConfig::validate() const {
+  if (run.rounds < 0) throw Error("must be non-negative", {"", "", "run.rounds"});
+  // Training states (demos, then every round's rollouts) must stay below the validation
+  // states, which stay below the evaluation states: the sets are disjoint by construction.
+  const int64_t last_training = rollout_first_state(run.rounds + 1);
+  if (last_training > kValidFirstState) {
+    throw Error("demos_per_task + rounds * rollouts_per_task = " + std::to_string(last_training) +
+                    " training initial states overlap the validation states from " + std::to_string(kValidFirstState),
+                {"", "", "sim.rollouts_per_task"});
+  }
+  if (kValidFirstState + sim.valid_demos_per_task > eval.first_state) {
+    throw Error("evaluation states must start at or after " +
+                    std::to_string(kValidFirstState + sim.valid_demos_per_task) + " (validation states)",
+                {"", "", "eval.first_state"});
+  }
+  for (const auto& m : run.methods) check_method(m, "run.methods");
+  critic.validate();
+  policy.validate();
+}
+
+}  // namespace pace::loop

@@ -1,0 +1,86 @@
+#pragma once
+// Settings of the iterative loop (paper, "Iterative loop" and "Experimental Setup"): one TOML
+// file with sections [run], [sim], [critic], [credit], [policy], [router], [eval]. [critic]
+// and [policy] overlay CriticConfig and PolicyConfig; the others are read here. Unknown keys
+// and impossible values are pace::Errors naming the file and the key. Torch-free.
+//
+// A method is a configuration of the same loop from the same round-0 policy, demonstrations
+// and seeds (see loop.h): sft, filtered-bc, recap, pace, and the critic ablations
+// pace-no-temporal, pace-no-motion, pace-no-phase, pace-no-progress.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/config.h"
+#include "credit/credit_labels.h"
+#include "critic/critic_config.h"
+#include "policy/policy_config.h"
+#include "policy/router.h"
+
+namespace pace::loop {
+
+struct RunSettings {
+  int rounds = 4;                      // N: rounds after round 0 (paper: 4)
+  std::vector<int64_t> seeds = {0, 1, 2};  // training seeds (paper: 3)
+  std::vector<std::string> methods = {"sft", "recap", "pace"};
+  bool curriculum_ablation = false;    // paper Table 3: PR-CFG and FACD both distilled each round
+  int distill_steps = 0;               // optimiser steps of each round's distillation, 0: policy.steps
+  int threads = 1;                     // LibTorch intra-op threads (1: deterministic)
+  int collect_threads = 2;             // simulation threads (results do not depend on it)
+};
+
+struct SimSettings {
+  std::vector<int64_t> task_ids;       // empty: all tasks
+  int64_t demos_per_task = 10;         // round-0 noisy-expert demonstrations (paper: 10)
+  double demo_noise = 0.3;             // ExpertSettings::noise of the demonstrations
+  int64_t rollouts_per_task = 10;      // |Delta_R| per task and round
+  int64_t valid_demos_per_task = 4;    // noisy-expert episodes of the critic's validation set
+  double valid_noise = 0.6;            // noisier, so the validation set holds failures too
+};
+
+struct EvalSettings {
+  int64_t states_per_task = 20;        // fixed ordered evaluation initial states (paper: 20)
+  int64_t first_state = 1000;          // evaluation states are first_state .. first_state + n - 1
+  uint64_t seed = 12345;               // fixed evaluation seed, the same for every method
+  int64_t boundary_radius = 10;        // Boundary MAE: frames within +-radius of a transition
+};
+
+struct LoopConfig {
+  RunSettings run;
+  SimSettings sim;
+  CriticConfig critic;
+  CreditConfig credit;
+  PolicyConfig policy;
+  RouterConfig router;
+  EvalSettings eval;
+
+  // Training initial states are below this index: demos 0.., then each round's rollouts.
+  // Validation episodes start at 900, the evaluation states at eval.first_state.
+  static constexpr int64_t kValidFirstState = 900;
+
+  // Reads every section; unknown sections or keys and impossible values are pace::Errors.
+  static LoopConfig from_document(ConfigDocument& doc);
+  static LoopConfig from_file(const std::string& path);
+  static LoopConfig from_string(const std::string& text, const std::string& name = "<string>");
+  void validate() const;  // cross-section checks (state ranges disjoint, known methods)
+
+  // Initial state of round R's first rollout of a task (R >= 1).
+  int64_t rollout_first_state(int round) const;
+};
+
+// Names accepted in run.methods / --methods.
+const std::vector<std::string>& known_methods();
+// pace::Error naming `key` when a method is unknown.
+void check_method(const std::string& method, const std::string& key);
+// Parses "sft,recap,pace".
+std::vector<std::string> parse_method_list(const std::string& text);
+
+// The critic variant a method trains (kRaw for recap); methods without a critic return false.
+bool method_uses_critic(const std::string& method);
+CriticVariant method_critic_variant(const std::string& method);
+bool method_uses_router(const std::string& method);  // pace and its critic ablations
+
+// FNV-1a of the config text, as 16 hex digits: the identity of a run folder's config.
+std::string config_hash(const std::string& text);
+
+}  // namespace pace::loop
