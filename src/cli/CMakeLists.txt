@@ -1,6 +1,7 @@
 target_sources(pace_cli PRIVATE
   critic_commands.cpp
   data_commands.cpp
+  loop_commands.cpp
   main.cpp
   policy_commands.cpp
   policy_eval_command.cpp

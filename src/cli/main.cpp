@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   pace::cli::add_policy_commands(app);
   pace::cli::add_policy_eval_command(app);
   pace::cli::add_stats_commands(app);
+  pace::cli::add_loop_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
