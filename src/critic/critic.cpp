@@ -22,7 +22,6 @@ namespace pace {
 namespace {
 constexpr const char* kCheckpointKind = "pace-glc-critic";
 constexpr int kCheckpointVersion = 1;
-constexpr int64_t kPredictChunksPerBatch = 16;
 }  // namespace
 
 struct Critic::Impl {
@@ -289,6 +288,7 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   const CriticConfig& cfg = impl_->config;
   CriticFrames frames(episodes, impl_->layout, impl_->cost_model, impl_->head_of_task, cfg, file);
   const int64_t L = cfg.eval_chunk_len;
+  const size_t chunks_per_pass = static_cast<size_t>(std::max<int64_t>(1, cfg.eval_batch_frames / L));
   std::vector<FrameChunk> chunks;
   for (int64_t e = 0; e < frames.num_episodes(); ++e) {
     auto c = frames.chunks_of(e, L, 0);
@@ -298,9 +298,9 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   torch::Tensor cost_raw = torch::zeros({frames.num_frames()}), cost_hat = torch::zeros({frames.num_frames()});
   torch::Tensor phase = torch::full({frames.num_frames()}, -1, torch::kInt64);
   torch::Tensor progress = torch::full({frames.num_frames()}, std::numeric_limits<float>::quiet_NaN());
-  for (size_t i = 0; i < chunks.size(); i += kPredictChunksPerBatch) {
+  for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
     std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
-                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + kPredictChunksPerBatch)));
+                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames.batch(part, L, cfg.context_radius());
     CriticOutput out = model->forward(b.input);
     torch::Tensor valid = b.valid.nonzero().squeeze(1);

@@ -77,6 +77,7 @@ void CriticConfig::overlay(ConfigSection& s) {
   s.read_positive("chunk_len", chunk_len);
   s.read_positive("chunks_per_batch", chunks_per_batch);
   s.read_positive("eval_chunk_len", eval_chunk_len);
+  s.read_positive("eval_batch_frames", eval_batch_frames);
   s.read_in_range("valid_fraction", valid_fraction, 0.0, 1.0, false, true);
   s.read("seed", seed);
   s.read_positive("threads", threads);
@@ -136,6 +137,7 @@ std::string CriticConfig::to_json() const {
   j["chunk_len"] = chunk_len;
   j["chunks_per_batch"] = chunks_per_batch;
   j["eval_chunk_len"] = eval_chunk_len;
+  j["eval_batch_frames"] = eval_batch_frames;
   j["valid_fraction"] = valid_fraction;
   j["seed"] = seed;
   j["threads"] = threads;
@@ -183,6 +185,7 @@ CriticConfig CriticConfig::from_json(const std::string& json) {
     j.at("chunk_len").get_to(c.chunk_len);
     j.at("chunks_per_batch").get_to(c.chunks_per_batch);
     j.at("eval_chunk_len").get_to(c.eval_chunk_len);
+    j.at("eval_batch_frames").get_to(c.eval_batch_frames);
     j.at("valid_fraction").get_to(c.valid_fraction);
     j.at("seed").get_to(c.seed);
     j.at("threads").get_to(c.threads);

@@ -78,7 +78,8 @@ struct CriticConfig {
   int patience = 5;           // epochs without validation improvement before stopping
   int chunk_len = 32;         // centres per training chunk (one contiguous piece of an episode)
   int chunks_per_batch = 8;   // chunks per optimiser step: 256 frames
-  int eval_chunk_len = 128;   // centres per chunk when labelling
+  int eval_chunk_len = 64;    // centres per chunk when labelling / validating
+  int eval_batch_frames = 512;  // centres per forward pass when labelling: larger batches fall out of cache
   double valid_fraction = 0.2;  // seeded per-task episode split when the store has no mask/valid
   int64_t seed = 0;
   int threads = 1;            // LibTorch intra-op threads

@@ -12,8 +12,6 @@ namespace pace {
 
 namespace {
 
-constexpr int64_t kEvalChunksPerBatch = 16;
-
 torch::Tensor masked_mean_or_zero(const torch::Tensor& values) {
   return values.numel() > 0 ? values.mean() : torch::zeros({}, values.options());
 }
@@ -157,6 +155,7 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
   torch::NoGradGuard no_grad;
   model_->eval();
   const int64_t L = config_.eval_chunk_len;
+  const size_t chunks_per_pass = static_cast<size_t>(std::max<int64_t>(1, config_.eval_batch_frames / L));
   std::vector<FrameChunk> chunks;
   for (int64_t e : episodes) {
     auto c = frames_.chunks_of(e, L, 0);
@@ -165,9 +164,9 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
   torch::Tensor max_cost = frames_.max_cost_by_head();
   double loss_sum = 0.0, abs_sum = 0.0;
   int64_t frames = 0;
-  for (size_t i = 0; i < chunks.size(); i += kEvalChunksPerBatch) {
+  for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
     std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
-                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + kEvalChunksPerBatch)));
+                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames_.batch(part, L, config_.context_radius());
     CriticOutput out = model_->forward(b.input);
     const int64_t n = b.valid.sum().item<int64_t>();

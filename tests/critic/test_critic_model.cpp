@@ -310,6 +310,32 @@ TEST(Critic, CheckpointRoundTripAndCompatibility) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(Critic, EveryVariantTrainsSavesAndLoads) {
+  Fixture fx(2);
+  Dataset data;
+  data.episodes = fx.episodes;
+  auto dir = testing_support::scratch_dir("critic_variants");
+  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal, CriticVariant::kNoMotion,
+                          CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
+    SCOPED_TRACE(variant_name(v));
+    CriticConfig cfg = small_config(v);
+    cfg.stage1_epochs = 1;
+    cfg.stage2_epochs = 1;
+    cfg.learn_lambda = v == CriticVariant::kNoMotion;
+    Critic critic = Critic::train({{"mem.h5", data}}, cfg);
+    const std::string path = (dir / (variant_name(v) + ".pt")).string();
+    critic.save(path);
+    CriticPrediction p = Critic::load(path).predict(data.episodes[0]);
+    EXPECT_EQ(p.cost_hat, critic.predict(data.episodes[0]).cost_hat);
+    for (double c : p.cost_hat) EXPECT_TRUE(std::isfinite(c));
+    EXPECT_EQ(p.phase_pred.front() >= 0, cfg.uses_phase());
+    EXPECT_EQ(std::isfinite(p.progress_pred.front()), cfg.uses_progress());
+    if (v == CriticVariant::kRaw) EXPECT_EQ(p.cost_hat, p.cost_raw);
+    EXPECT_EQ(critic.training_log().back().stage, v == CriticVariant::kRaw ? 1 : 2);
+  }
+  std::filesystem::remove_all(dir);
+}
+
 TEST(CriticConfig, TomlOverlayAndJson) {
   ConfigDocument doc = ConfigDocument::from_string("[critic]\nvariant = \"no-motion\"\nwindow_radius = 4\nlambda = 0.5\n");
   ConfigSection s = doc.section("critic");
