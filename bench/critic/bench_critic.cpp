@@ -2,7 +2,8 @@
 // the instruction), 1 and 2 LibTorch threads:
 //   BM_CriticTrainStage1 / BM_CriticTrainStage2: frames per second through one optimiser step
 //     (stage 1: every part of the model; stage 2: forward of all, backward of G_psi only);
-//   BM_CriticLabel: frames per second of Critic::predict over whole episodes (labelling).
+//   BM_CriticLabel: frames per second of Critic::predict over whole episodes (labelling), at
+//     the default pass size (512 centres) and two others.
 // Run: build-*/bench/critic/bench_critic --benchmark_counters_tabular=true
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
@@ -92,19 +93,21 @@ void run_train(benchmark::State& state, int stage) {
 void BM_CriticTrainStage1(benchmark::State& state) { run_train(state, 1); }
 void BM_CriticTrainStage2(benchmark::State& state) { run_train(state, 2); }
 
+// Args: threads, centres per forward pass (CriticConfig::eval_batch_frames).
 void BM_CriticLabel(benchmark::State& state) {
-  set_torch_threads(static_cast<int>(state.range(0)));
   Dataset data = make_data();
   CriticConfig config;
   config.stage1_epochs = 1;
   config.stage2_epochs = 1;
-  static Critic* critic = nullptr;  // trained once for both thread counts
-  if (!critic) critic = new Critic(Critic::train({{"bench", data}}, config));
+  config.eval_batch_frames = static_cast<int>(state.range(1));
+  Critic critic = Critic::train({{"bench", data}}, config);  // sets 1 thread; the benchmark's count follows
+  set_torch_threads(static_cast<int>(state.range(0)));
   std::vector<const Episode*> episodes;
   for (const auto& e : data.episodes) episodes.push_back(&e);
+  benchmark::DoNotOptimize(critic.predict(episodes).data());  // warm-up: allocator, thread pool
   int64_t processed = 0;
   for (auto _ : state) {
-    auto predictions = critic->predict(episodes);
+    auto predictions = critic.predict(episodes);
     benchmark::DoNotOptimize(predictions.data());
     processed += kEpisodes * kLength;
   }
@@ -114,7 +117,7 @@ void BM_CriticLabel(benchmark::State& state) {
 
 BENCHMARK(BM_CriticTrainStage1)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage2)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_CriticLabel)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CriticLabel)->Args({1, 512})->Args({2, 512})->Args({1, 128})->Args({1, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 
