@@ -76,7 +76,7 @@ CriticVariant method_critic_variant(const std::string& method) {
 bool method_uses_router(const std::string& method) { return method == "pace" || method.rfind("pace-", 0) == 0; }
 
 std::string config_hash(const std::string& text) {
-  uint64_t h = 1469598103934665603ull;  // FNV-1a 64
+  uint64_t h = 14695981039346656037ull;  // FNV-1a 64 offset basis
   for (unsigned char c : text) {
     h ^= c;
     h *= 1099511628211ull;
