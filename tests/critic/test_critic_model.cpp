@@ -330,10 +330,31 @@ TEST(Critic, EveryVariantTrainsSavesAndLoads) {
     for (double c : p.cost_hat) EXPECT_TRUE(std::isfinite(c));
     EXPECT_EQ(p.phase_pred.front() >= 0, cfg.uses_phase());
     EXPECT_EQ(std::isfinite(p.progress_pred.front()), cfg.uses_progress());
-    if (v == CriticVariant::kRaw) EXPECT_EQ(p.cost_hat, p.cost_raw);
+    if (v == CriticVariant::kRaw) {
+      EXPECT_EQ(p.cost_hat, p.cost_raw);
+    }
     EXPECT_EQ(critic.training_log().back().stage, v == CriticVariant::kRaw ? 1 : 2);
   }
   std::filesystem::remove_all(dir);
+}
+
+TEST(Critic, ImageObservationsTrainThroughTheCnn) {
+  Dataset data;
+  for (int64_t i = 0; i < 4; ++i) data.episodes.push_back(testing_support::make_episode(24, i, i % 2 == 0, /*image_size=*/8));
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  cfg.stage1_epochs = 1;
+  cfg.stage2_epochs = 1;
+  cfg.obs_keys = {"agentview_rgb", "proprio"};
+  Critic critic = Critic::train({{"images.h5", data}}, cfg);
+  EXPECT_EQ(critic.layout().key_names(), (std::vector<std::string>{"agentview_rgb", "proprio"}));
+  EXPECT_TRUE(critic.read_options().images);
+  EXPECT_EQ(critic.read_options().only_obs_keys, (std::set<std::string>{"agentview_rgb", "proprio"}));
+  CriticPrediction p = critic.predict(data.episodes[1]);
+  ASSERT_EQ(p.cost_hat.size(), 24u);
+  for (double c : p.cost_hat) EXPECT_TRUE(std::isfinite(c));
+  Episode no_images = data.episodes[1];
+  no_images.image_obs.clear();
+  EXPECT_THROW(critic.predict(no_images), Error);
 }
 
 TEST(CriticConfig, TomlOverlayAndJson) {
