@@ -89,12 +89,14 @@ void add_loop_commands(CLI::App& app) {
     auto resume = std::make_shared<bool>(false);
     cmd->add_option("--out", *out, "run folder")->capture_default_str();
     cmd->add_option("--config", *config, "config (default: configs/default.toml of the source tree)");
-    cmd->add_flag("--resume", *resume, "continue an existing demo folder");
+    cmd->add_flag("--resume", *resume, "continue an existing demo folder (implied when it holds this config's run)");
     cmd->callback([out, config, resume] {
       loop::LoopOptions o;
       o.config_path = config->empty() ? find_config("default.toml", binary_dir().c_str()) : *config;
       o.out_dir = *out;
-      o.resume = *resume;
+      // A demo folder made from the same config is continued (a finished one only reprints
+      // its table); run_loop still refuses a folder made from another config.
+      o.resume = *resume || fs::exists(fs::path(o.out_dir) / "config.hash");
       const auto start = std::chrono::steady_clock::now();
       loop::run_loop(o);
       std::string path = report::write_report(o.out_dir);

@@ -202,4 +202,40 @@ TEST(LoopCli, BadConfigIsOneErrorAndWritesNothing) {
   fs::remove_all(dir);
 }
 
-} // namespace
+// The curriculum ablation (paper Table 3) and the filtered-BC baseline on the quick config.
+TEST(LoopCli, CurriculumAblationAndFilteredBc) {
+  const fs::path dir = fs::temp_directory_path() / ("pace_loop_curr_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string text = read(kQuick);
+  const std::string key = "methods = [\"sft\", \"recap\", \"pace\"]";
+  ASSERT_NE(text.find(key), std::string::npos);
+  text.replace(text.find(key), key.size(), "methods = [\"filtered-bc\", \"pace\"]\ncurriculum_ablation = true");
+  {
+    std::ofstream f(dir / "curr.toml");
+    f << text;
+  }
+  auto r = run_command(kPace + " --log-level warn loop --config " + (dir / "curr.toml").string() + " --out " +
+                       (dir / "run").string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path r1 = dir / "run" / "pace" / "seed_0" / "round_1";
+  for (const char* alt : {"curriculum_prcfg", "curriculum_facd"}) {
+    EXPECT_TRUE(fs::exists(r1 / alt / "eval.json")) << alt;
+  }
+  // The router's branch is the loop's own policy; the other one was distilled separately.
+  const std::string choice = read(r1 / "router.json").find("\"facd\"") != std::string::npos ? "facd" : "prcfg";
+  const std::string other = choice == "facd" ? "prcfg" : "facd";
+  EXPECT_EQ(read(r1 / ("curriculum_" + choice) / "eval.json"), read(r1 / "eval.json"));
+  EXPECT_TRUE(fs::exists(r1 / ("curriculum_" + other) / "policy.pt"));
+  // Filtered BC trains no critic: demos plus its successful rollouts only.
+  const fs::path f1 = dir / "run" / "filtered-bc" / "seed_0" / "round_1";
+  EXPECT_TRUE(fs::exists(f1 / "policy.pt"));
+  EXPECT_TRUE(fs::exists(f1 / "eval.json"));
+  EXPECT_FALSE(fs::exists(f1 / "critic.pt"));
+  const std::string report = read(dir / "run" / "report.md");
+  EXPECT_NE(report.find("## Curriculum ablation"), std::string::npos);
+  EXPECT_NE(report.find("| filtered-bc |"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+}  // namespace
