@@ -484,6 +484,12 @@ std::string write_report(const std::string& run_dir) {
         s.x.push_back(static_cast<double>(k));
         s.y.push_back(mean_std(v).mean);
       }
+      // SFT is the round-0 policy: drawn as a flat reference across the rounds.
+      if (m.method == "sft" && !s.y.empty() && max_round > 0) {
+        s.x.push_back(static_cast<double>(max_round));
+        s.y.push_back(s.y.front());
+        s.style = "lines dashtype 2";
+      }
       rounds.push_back(s);
     }
     plots::line_plot((figures / "sr_per_round.png").string(), "Avg SR per round (mean over seeds)", "round", "SR (%)", rounds);
