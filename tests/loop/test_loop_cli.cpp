@@ -142,6 +142,29 @@ TEST(LoopCli, QuickLoopEndToEnd) {
   }
 
   {
+    SCOPED_TRACE("KilledAndResumedEndsWithTheSameNumbers");
+    // SIGKILL the loop once PACE's Delta_1 exists (it is then in its critic training or
+    // later), resume, and compare with the uninterrupted run.
+    const fs::path killed = dir_ / "killed";
+    const fs::path marker = killed / "pace" / "seed_0" / "round_1" / "rollouts.h5";
+    const std::string script = "(" + kPace + " --log-level off loop --config " + kQuick + " --out " + killed.string() +
+                               " > /dev/null 2>&1 & pid=$!; n=0; while [ ! -f " + marker.string() +
+                               " ] && [ $n -lt 3000 ] && kill -0 $pid 2>/dev/null; do sleep 0.05; n=$((n+1)); done; " +
+                               "kill -9 $pid 2>/dev/null; wait $pid 2>/dev/null; true)";
+    run_command(script);
+    EXPECT_FALSE(fs::exists(killed / "pace" / "seed_0" / "round_1" / "eval.json"));
+    auto r = run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + killed.string() + " --resume");
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    for (const char* m : {"recap", "pace"}) {
+      EXPECT_EQ(read(killed / m / "seed_0" / "round_1" / "eval.json"), read(run_ / m / "seed_0" / "round_1" / "eval.json"))
+          << m;
+    }
+    EXPECT_EQ(read(killed / "shared" / "seed_0" / "round_0" / "eval.json"),
+              read(run_ / "shared" / "seed_0" / "round_0" / "eval.json"));
+    EXPECT_EQ(table_of(r.output), table_of(result_->output));
+  }
+
+  {
     SCOPED_TRACE("RefusesToOverwriteOrToResumeAnotherConfig");
     const std::string hash = read(run_ / "config.hash");
     auto again = run_command(kPace + " loop --config " + kQuick + " --out " +
