@@ -1,12 +1,14 @@
-# One test program per unit, mirroring src/. pace_add_test(NAME SOURCE) registers it with CTest.
-include(GoogleTest)
+# One test program per unit, mirroring src/. pace_add_test(NAME SOURCE) registers it with CTest
+# as one test per program (not one per case): fixtures that train a model in SetUpTestSuite
+# then run once per program, and CTest's -j2 spreads the programs over the two cores.
 function(pace_add_test name source)
   add_executable(${name} ${source})
   target_link_libraries(${name} PRIVATE pace GTest::gtest GTest::gtest_main)
   target_compile_options(${name} PRIVATE ${PACE_WARNINGS})
   target_compile_definitions(${name} PRIVATE PACE_BINARY="$<TARGET_FILE:pace_cli>"
                                              PACE_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1")
+  add_test(NAME ${name} COMMAND ${name} --gtest_brief=1)
+  set_tests_properties(${name} PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1" TIMEOUT 900)
 endfunction()
 
 foreach(layer core data targets sim nn critic credit policy eval loop dist cli)

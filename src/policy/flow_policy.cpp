@@ -10,7 +10,11 @@ namespace {
 constexpr double kTimeScale = 1000.0;
 constexpr double kTimeMaxPeriod = 10000.0;
 // A dimension whose training actions are constant (e.g. an unused gripper) keeps std 1.
-constexpr double kMinActionStd = 1e-6;
+// Floor of the per-dimension action scale, in action units (metres or radians per step).
+// A dimension the demonstrations never move (e.g. yaw in a top-down task) has std 0; giving
+// it scale 1 turned the sampler's O(1) error in normalised space into ~0.3 rad of drift per
+// step. At the floor the same error is ~1e-3 per step, below the expert's own noise.
+constexpr double kActionStdFloor = 1e-3;
 }  // namespace
 
 nn::ObservationEncoderOptions policy_encoder_options(const PolicyConfig& config, const nn::ObservationLayout& layout) {
@@ -104,7 +108,7 @@ void FlowPolicyImpl::fit_action_normalization(const torch::Tensor& actions) {
   torch::Tensor a = actions.to(torch::kFloat64);
   torch::Tensor mean = a.mean(0);
   torch::Tensor std = (a - mean).pow(2).mean(0).sqrt();  // population std
-  std = torch::where(std > kMinActionStd, std, torch::ones_like(std));
+  std = torch::clamp_min(std, kActionStdFloor);
   action_mean_.copy_(mean.to(torch::kFloat32));
   action_std_.copy_(std.to(torch::kFloat32));
 }

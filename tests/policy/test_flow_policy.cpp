@@ -209,7 +209,7 @@ TEST(FlowPolicy, ActionStatisticsStandardiseAndRestore) {
   policy->fit_action_normalization(actions);
   EXPECT_NEAR(policy->action_mean()[0].item<double>(), 3.0, 1e-6);
   EXPECT_NEAR(policy->action_std()[0].item<double>(), std::sqrt(8.0 / 3.0), 1e-5);
-  EXPECT_NEAR(policy->action_std()[1].item<double>(), 1.0, 1e-6);  // constant dimension keeps scale 1
+  EXPECT_NEAR(policy->action_std()[1].item<double>(), 1e-3, 1e-9);  // constant dimension: the floor, not 1
   EXPECT_TRUE(torch::allclose(policy->denormalize_actions(policy->normalize_actions(actions)), actions, 1e-5, 1e-5));
 }
 

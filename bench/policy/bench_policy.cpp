@@ -1,0 +1,79 @@
+// Flow-matching policy throughput at the default model size on state observations:
+//   training (chunks per second, one AdamW step per iteration, batch 256), 1 and 2 threads;
+//   sampling one action chunk per observation (K = 10 Euler steps) for a batch of 16
+//   observations, without guidance, with PR-CFG (2 branches) and FACD (3 branches) in one
+//   batched pass per step. Run: build/bench/policy/bench_policy --benchmark_min_time=1
+#include <benchmark/benchmark.h>
+
+#include "nn/torch_runtime.h"
+#include "policy/policy.h"
+#include "support/synthetic_episode.h"
+
+namespace {
+
+pace::Dataset make_data() {
+  pace::Dataset data;
+  for (int i = 0; i < 8; ++i) {
+    pace::Episode e = pace::testing_support::make_episode(120, i, true);
+    e.info.name = "demo_" + std::to_string(i);
+    data.episodes.push_back(std::move(e));
+  }
+  return data;
+}
+
+pace::LabelsFile make_labels(const pace::Dataset& data) {
+  pace::LabelsFile labels;
+  for (const auto& e : data.episodes) {
+    std::vector<int16_t> condition(static_cast<size_t>(e.length()));
+    for (size_t t = 0; t < condition.size(); ++t) condition[t] = static_cast<int16_t>(t % 3);
+    labels.episodes[e.info.name].ints["condition"] = condition;
+  }
+  return labels;
+}
+
+void BM_TrainStep(benchmark::State& state) {
+  pace::set_torch_threads(static_cast<int>(state.range(0)));
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  pace::PolicyConfig config;
+  config.objective = pace::PolicyObjective::kFacd;
+  config.threads = static_cast<int>(state.range(0));
+  config.steps = 20;
+  int64_t chunks = 0;
+  for (auto _ : state) {
+    pace::Policy policy = pace::Policy::train(data, "bench.h5", &labels, "labels.h5", config);
+    benchmark::DoNotOptimize(&policy);
+    chunks += static_cast<int64_t>(config.steps) * config.batch_size;
+  }
+  state.counters["chunks/s"] = benchmark::Counter(static_cast<double>(chunks), benchmark::Counter::kIsRate);
+}
+
+void BM_Sample(benchmark::State& state) {
+  pace::set_torch_threads(1);
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  static const pace::Policy policy = [] {
+    pace::PolicyConfig config;
+    config.objective = pace::PolicyObjective::kFacd;
+    config.steps = 5;
+    return pace::Policy::train(data, "bench.h5", &labels, "labels.h5", config);
+  }();
+  pace::GuidanceRule rule;
+  rule.kind = static_cast<pace::GuidanceKind>(state.range(0));
+  std::vector<int64_t> frames;
+  for (int64_t t = 0; t < 16; ++t) frames.push_back(t);
+  uint64_t seed = 0;
+  for (auto _ : state) {
+    auto chunks = policy.act(data.episodes[0], frames, rule, seed++);
+    benchmark::DoNotOptimize(chunks.data());
+  }
+  state.counters["chunks/s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * frames.size()), benchmark::Counter::kIsRate);
+}
+
+}  // namespace
+
+BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+// 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
+BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_MAIN();
