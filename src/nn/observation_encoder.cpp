@@ -4,6 +4,16 @@
 
 namespace pace::nn {
 
+namespace {
+// Floor of the per-dimension observation scale, in observation units (metres, radians,
+// quaternion components). A dimension the demonstrations hold almost still (the hand's
+// quaternion x/y/z under an expert that keeps it upright: std ~1e-6) got scale 1 / std, so
+// the ~1e-3 orientation drift of a closed-loop rollout became a z-score of hundreds and the
+// policy's actions collapsed after the first replan. At the floor the same drift is ~0.1,
+// while everything a task moves (positions, fingers, drawers, knobs) varies well above it.
+constexpr double kObsStdFloor = 1e-2;
+}  // namespace
+
 int64_t ObsBatch::size() const {
   if (!obs.empty()) return obs.begin()->second.size(0);
   if (instruction_words.defined()) return instruction_words.size(0);
@@ -72,7 +82,7 @@ void ObservationEncoderImpl::fit_normalization(const std::map<std::string, torch
     torch::Tensor x = it->second.to(torch::kFloat32);
     torch::Tensor m = x.mean(0);
     torch::Tensor s = x.size(0) > 1 ? x.std(0) : torch::ones_like(m);
-    s = torch::where(s > 1e-6, s, torch::ones_like(s));
+    s = torch::clamp_min(s, kObsStdFloor);
     mean.copy_(m);
     inv_std_.at(key).copy_(1.0 / s);
   }

@@ -42,7 +42,8 @@ class ObservationEncoderImpl : public torch::nn::Module {
   explicit ObservationEncoderImpl(ObservationEncoderOptions options);
   torch::Tensor forward(const ObsBatch& batch);  // [N, out_dim]
   // Sets the standardisation of vector keys from training frames ([N, D] per key); stored in
-  // buffers so a checkpoint carries it. Constant dimensions keep scale 1.
+  // buffers so a checkpoint carries it. Each scale is at least 1e-2 observation units, so a
+  // (near-)constant dimension cannot turn a small deviation at inference into a huge input.
   void fit_normalization(const std::map<std::string, torch::Tensor>& frames);
   const ObservationEncoderOptions& options() const { return options_; }
 

@@ -129,7 +129,31 @@ TEST(ObservationEncoder, NormalizationIsFittedAndStored) {
   EXPECT_FLOAT_EQ(buffers["obs_state_mean"][0].item<float>(), 2.0f);
   EXPECT_FLOAT_EQ(buffers["obs_state_mean"][1].item<float>(), 5.0f);
   EXPECT_NEAR(buffers["obs_state_inv_std"][0].item<float>(), 1.0 / std::sqrt(2.0), 1e-6);
-  EXPECT_FLOAT_EQ(buffers["obs_state_inv_std"][1].item<float>(), 1.0f);  // constant dimension keeps scale 1
+  // A constant dimension gets the floor scale 1e-2, not a division by zero.
+  EXPECT_NEAR(buffers["obs_state_inv_std"][1].item<float>(), 100.0f, 1e-3);
+}
+
+// Regression: the hand quaternion's x/y/z under an expert that keeps the hand upright vary by
+// ~1e-6 in the demonstrations. Standardised by that std, the ~1e-3 drift of a rollout was a
+// z-score of ~1000 and the SFT policy never left phase 0 (0/10 on stove_pot); the scale floor
+// keeps such a drift an ordinary input.
+TEST(ObservationEncoder, NearConstantDimensionDoesNotAmplifyDrift) {
+  ObservationEncoderOptions o;
+  o.layout.keys = {{"state", {2}, false}};
+  o.layout.instruction = false;
+  ObservationEncoder enc(o);
+  torch::manual_seed(4);
+  torch::Tensor x = torch::stack({torch::randn({200}) * 0.05, torch::randn({200}) * 2e-6}, 1);  // [200, 2]
+  enc->fit_normalization({{"state", x}});
+  auto buffers = enc->named_buffers();
+  const torch::Tensor mean = buffers["obs_state_mean"];
+  const torch::Tensor inv_std = buffers["obs_state_inv_std"];
+  // The moving dimension is standardised by its own std; the near-still one by the floor.
+  EXPECT_NEAR(inv_std[0].item<float>(), 1.0 / x.select(1, 0).std().item<float>(), 1e-3);
+  EXPECT_NEAR(inv_std[1].item<float>(), 100.0f, 1e-3);
+  // So a 1e-3 drift of the near-still dimension is a standardised input of 0.1, not ~500.
+  torch::Tensor drifted = (mean + torch::tensor({0.0f, 1e-3f}) - mean) * inv_std;
+  EXPECT_LT(drifted[1].abs().item<float>(), 0.2f);
 }
 
 TEST(Checkpoint, RoundTripAndMismatches) {
