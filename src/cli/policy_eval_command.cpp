@@ -58,14 +58,12 @@ void add_policy_eval_command(CLI::App& app) {
     eval::RolloutEvalOptions options;
     options.task_ids = sim::parse_task_list(a->tasks);  // before loading: a bad list fails fast
     auto policy = std::make_shared<const Policy>(Policy::load(a->policy));
-    GuidanceRule rule = policy->config().guidance;
-    if (!a->guidance.empty()) rule.kind = parse_guidance(a->guidance);
-    if (eta->count()) rule.eta = a->eta;
-    if (eta_plus->count()) rule.eta_plus = a->eta_plus;
-    if (eta_minus->count()) rule.eta_minus = a->eta_minus;
-    if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
-      throw Error("guidance weights must be >= 0", {a->policy, "", "--eta"});
-    }
+    GuidanceOverrides overrides;
+    overrides.kind = a->guidance;
+    if (eta->count()) overrides.eta = a->eta;
+    if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
+    if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
+    GuidanceRule rule = override_guidance(policy->config().guidance, overrides, a->policy);
     options.trials_per_task = a->trials;
     options.first_init_state = a->first_init_state;
     options.seed = a->seed;

@@ -112,14 +112,12 @@ void add_collect(CLI::App& sim) {
       };
     } else {
       policy = std::make_shared<const Policy>(Policy::load(a->policy));
-      GuidanceRule rule = policy->config().guidance;
-      if (!a->guidance.empty()) rule.kind = parse_guidance(a->guidance);
-      if (eta->count()) rule.eta = a->eta;
-      if (eta_plus->count()) rule.eta_plus = a->eta_plus;
-      if (eta_minus->count()) rule.eta_minus = a->eta_minus;
-      if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
-        throw Error("guidance weights must be >= 0", {a->policy, "", "--eta"});
-      }
+      GuidanceOverrides overrides;
+      overrides.kind = a->guidance;
+      if (eta->count()) overrides.eta = a->eta;
+      if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
+      if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
+      GuidanceRule rule = override_guidance(policy->config().guidance, overrides, a->policy);
       options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
       eval::check_policy_runs_on(*policy, options.env, a->policy);
       factory = eval::make_policy_action_source_factory(policy, rule, a->policy);

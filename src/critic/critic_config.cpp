@@ -2,32 +2,23 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/enum_names.h"
 #include "core/error.h"
 
 namespace pace {
 
 namespace {
-const std::vector<std::pair<CriticVariant, std::string>> kVariantNames = {
+const EnumNames<CriticVariant> kVariantNames = {
     {CriticVariant::kFull, "full"},           {CriticVariant::kRaw, "raw"},
     {CriticVariant::kNoTemporal, "no-temporal"}, {CriticVariant::kNoMotion, "no-motion"},
     {CriticVariant::kNoPhase, "no-phase"},    {CriticVariant::kNoProgress, "no-progress"},
 };
 }  // namespace
 
-std::string variant_name(CriticVariant variant) {
-  for (const auto& [v, name] : kVariantNames) {
-    if (v == variant) return name;
-  }
-  return "unknown";
-}
+std::string variant_name(CriticVariant variant) { return enum_name(kVariantNames, variant); }
 
 CriticVariant parse_variant(const std::string& name) {
-  std::string valid;
-  for (const auto& [v, n] : kVariantNames) {
-    if (n == name) return v;
-    valid += (valid.empty() ? "" : ", ") + n;
-  }
-  throw Error("unknown critic variant '" + name + "' (valid: " + valid + ")", {"", "", "variant"});
+  return parse_enum_name(kVariantNames, name, "critic variant", "variant");
 }
 
 int CriticConfig::context_radius() const {

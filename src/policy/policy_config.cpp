@@ -2,58 +2,50 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/enum_names.h"
 #include "core/error.h"
 
 namespace pace {
 
 namespace {
-const std::vector<std::pair<PolicyObjective, std::string>> kObjectiveNames = {
+const EnumNames<PolicyObjective> kObjectiveNames = {
     {PolicyObjective::kSft, "sft"},
     {PolicyObjective::kPrcfg, "prcfg"},
     {PolicyObjective::kFacd, "facd"},
     {PolicyObjective::kRecap, "recap"},
 };
-const std::vector<std::pair<GuidanceKind, std::string>> kGuidanceNames = {
+const EnumNames<GuidanceKind> kGuidanceNames = {
     {GuidanceKind::kNone, "none"},
     {GuidanceKind::kPositive, "prcfg"},
     {GuidanceKind::kFacd, "facd"},
 };
 }  // namespace
 
-std::string objective_name(PolicyObjective objective) {
-  for (const auto& [o, name] : kObjectiveNames) {
-    if (o == objective) return name;
-  }
-  return "unknown";
-}
+std::string objective_name(PolicyObjective objective) { return enum_name(kObjectiveNames, objective); }
 
 PolicyObjective parse_objective(const std::string& name) {
-  std::string valid;
-  for (const auto& [o, n] : kObjectiveNames) {
-    if (n == name) return o;
-    valid += (valid.empty() ? "" : ", ") + n;
-  }
-  throw Error("unknown policy objective '" + name + "' (valid: " + valid + ")", {"", "", "objective"});
+  return parse_enum_name(kObjectiveNames, name, "policy objective", "objective");
 }
 
 bool objective_needs_labels(PolicyObjective objective) { return objective != PolicyObjective::kSft; }
 
-std::string guidance_name(GuidanceKind kind) {
-  for (const auto& [k, name] : kGuidanceNames) {
-    if (k == kind) return name;
-  }
-  return "unknown";
-}
+std::string guidance_name(GuidanceKind kind) { return enum_name(kGuidanceNames, kind); }
 
 GuidanceKind parse_guidance(const std::string& name) {
   // ReCAP guides toward the positive indicator only: the rule of eq (15).
   if (name == "recap") return GuidanceKind::kPositive;
-  std::string valid;
-  for (const auto& [k, n] : kGuidanceNames) {
-    if (n == name) return k;
-    valid += (valid.empty() ? "" : ", ") + n;
+  return parse_enum_name(kGuidanceNames, name, "guidance", "guidance", "recap");
+}
+
+GuidanceRule override_guidance(GuidanceRule rule, const GuidanceOverrides& overrides, const std::string& checkpoint) {
+  if (!overrides.kind.empty()) rule.kind = parse_guidance(overrides.kind);
+  if (overrides.eta) rule.eta = *overrides.eta;
+  if (overrides.eta_plus) rule.eta_plus = *overrides.eta_plus;
+  if (overrides.eta_minus) rule.eta_minus = *overrides.eta_minus;
+  if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
+    throw Error("guidance weights must be >= 0", {checkpoint, "", "--eta"});
   }
-  throw Error("unknown guidance '" + name + "' (valid: " + valid + ", recap)", {"", "", "guidance"});
+  return rule;
 }
 
 std::string ConditionBranches::to_string() const {

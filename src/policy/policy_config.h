@@ -6,6 +6,7 @@
 // Size cuts: the paper's policy is pi0.5 (a VLA); here a 64-wide observation encoder
 // (src/nn/) and a 2 x 256 velocity MLP over a 10 x 7 action chunk train on a CPU in minutes.
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -41,6 +42,15 @@ struct GuidanceRule {
 };
 
 // Condition branches g of v_theta, a bit set over {none, positive, negative}.
+// Command-line overrides of a policy's stored guidance: empty / absent fields keep the
+// stored value. Used by `pace policy eval` and `pace sim collect --policy`.
+struct GuidanceOverrides {
+  std::string kind;  // "", "none", "prcfg", "facd", "recap"
+  std::optional<double> eta, eta_plus, eta_minus;
+};
+// Applies them; a negative weight is a pace::Error naming `checkpoint` and --eta.
+GuidanceRule override_guidance(GuidanceRule rule, const GuidanceOverrides& overrides, const std::string& checkpoint);
+
 struct ConditionBranches {
   bool none = false;
   bool positive = false;

@@ -6,6 +6,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "policy/policy_config.h"
 #include "policy/router.h"
 
 namespace pace {
@@ -91,6 +92,47 @@ TEST(PolicyConfigNames, JsonRoundTripAndOverlay) {
   ConfigSection t = typo.section("policy");
   PolicyConfig d;
   EXPECT_THROW(d.overlay(t), Error);
+}
+
+}  // namespace
+}  // namespace pace
+
+namespace pace {
+namespace {
+
+TEST(GuidanceOverrides, KeepStoredValuesUnlessGiven) {
+  GuidanceRule stored;
+  stored.kind = GuidanceKind::kPositive;
+  stored.eta = 1.5;
+  stored.eta_plus = 2.0;
+  stored.eta_minus = 0.25;
+  GuidanceRule same = override_guidance(stored, GuidanceOverrides{}, "p.pt");
+  EXPECT_EQ(same.kind, GuidanceKind::kPositive);
+  EXPECT_DOUBLE_EQ(same.eta, 1.5);
+  EXPECT_DOUBLE_EQ(same.eta_minus, 0.25);
+  GuidanceOverrides overrides;
+  overrides.kind = "facd";
+  overrides.eta_minus = 0.75;
+  GuidanceRule changed = override_guidance(stored, overrides, "p.pt");
+  EXPECT_EQ(changed.kind, GuidanceKind::kFacd);
+  EXPECT_DOUBLE_EQ(changed.eta_plus, 2.0);
+  EXPECT_DOUBLE_EQ(changed.eta_minus, 0.75);
+  GuidanceOverrides negative;
+  negative.eta = -1.0;
+  try {
+    override_guidance(stored, negative, "p.pt");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "p.pt:--eta: guidance weights must be >= 0");
+  }
+  GuidanceOverrides bad_kind;
+  bad_kind.kind = "cfg";
+  try {
+    override_guidance(stored, bad_kind, "p.pt");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "guidance: unknown guidance 'cfg' (valid: none, prcfg, facd, recap)");
+  }
 }
 
 }  // namespace
