@@ -3,6 +3,7 @@
 // with the simulator's policy hook.
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -13,6 +14,8 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/log.h"
+#include "loop/loop_config.h"
+#include "loop/pretrain.h"
 #include "policy/policy.h"
 #include "policy/router.h"
 
@@ -88,6 +91,52 @@ void add_train(CLI::App& policy) {
   });
 }
 
+struct PretrainArgs {
+  std::string config = "configs/default.toml", out, corpus;
+  int steps = 0;
+  bool json = false;
+};
+
+// The loop's pretraining stage on its own: the corpus from [pretrain], the policy's
+// architecture from [policy] of the same config (so the checkpoint fits the loop's SFT).
+void add_pretrain(CLI::App& policy) {
+  auto* cmd = policy.add_subcommand(
+      "pretrain", "Pretrain the multi-task base policy (the stand-in for a pretrained VLA) on a generated corpus.\n"
+                  "Example: pace policy pretrain --config configs/default.toml --out pretrained.pt --corpus corpus.h5\n"
+                  "then:    pace policy train --data demos.h5 --objective sft --init pretrained.pt --out sft.pt");
+  auto a = std::make_shared<PretrainArgs>();
+  cmd->add_option("--config", a->config, "loop config: its [pretrain] and [policy] tables")->capture_default_str();
+  cmd->add_option("--out", a->out, "output checkpoint (.pt), written atomically")->required();
+  cmd->add_option("--corpus", a->corpus, "keep the corpus in this store (.h5); reused if it exists");
+  cmd->add_option("--steps", a->steps, "overrides pretrain.steps");
+  cmd->add_flag("--json", a->json, "print the summary as JSON");
+  cmd->callback([a] {
+    loop::LoopConfig config = loop::LoopConfig::from_file(a->config);
+    if (a->steps < 0) throw Error("--steps must be positive", {"", "", "--steps"});
+    if (a->steps > 0) config.pretrain.steps = a->steps;
+    if (!config.pretrain.enabled) config.pretrain.enabled = true;  // asked for explicitly
+    if (std::filesystem::exists(a->out)) throw Error("the output exists; choose another --out", {a->out, "", "--out"});
+    // Without --corpus the corpus lives beside the output under a temporary name, removed after.
+    const bool keep = !a->corpus.empty();
+    const std::string corpus = keep ? a->corpus : a->out + ".corpus.tmp.h5";
+    loop::PretrainResult r;
+    try {
+      r = loop::pretrain_policy(config, {corpus, a->out, ""}, true);
+    } catch (...) {
+      if (!keep) std::filesystem::remove(corpus);
+      throw;
+    }
+    if (!keep) std::filesystem::remove(corpus);
+    if (a->json) {
+      std::cout << r.to_json() << "\n";
+    } else {
+      std::printf("%s: pretrained on %lld episodes (%lld successful), %lld frames, %d steps, loss %.4f (%.0f s + %.0f s)\n",
+                  a->out.c_str(), static_cast<long long>(r.episodes), static_cast<long long>(r.successes),
+                  static_cast<long long>(r.frames), config.pretrain.steps, r.final_loss, r.collect_s, r.train_s);
+    }
+  });
+}
+
 void add_route(CLI::App& policy) {
   auto* cmd = policy.add_subcommand(
       "route", "Choose the next round's objective from the incoming policy's success rate (PPD router).\n"
@@ -111,9 +160,10 @@ void add_route(CLI::App& policy) {
 }  // namespace
 
 void add_policy_commands(CLI::App& app) {
-  auto* policy = app.add_subcommand("policy", "Action policy: train (SFT, PR-CFG, FACD, ReCAP), route");
+  auto* policy = app.add_subcommand("policy", "Action policy: pretrain, train (SFT, PR-CFG, FACD, ReCAP), route");
   policy->require_subcommand(1);
   add_train(*policy);
+  add_pretrain(*policy);
   add_route(*policy);
 }
 

@@ -4,4 +4,5 @@ target_sources(pace_base PRIVATE
   loop_config.cpp
   loop_eval.cpp)
 target_sources(pace_learning PRIVATE
-  loop.cpp)
+  loop.cpp
+  pretrain.cpp)

@@ -22,6 +22,7 @@
 #include "data/labels_store.h"
 #include "eval/policy_action_source.h"
 #include "loop/loop_eval.h"
+#include "loop/pretrain.h"
 #include "nn/torch_runtime.h"
 #include "policy/policy.h"
 #include "policy/router.h"
@@ -75,6 +76,7 @@ class Runner {
   }
 
   void run_method_seed(const std::string& method, int64_t seed);
+  void pretrain();
   void round0(int64_t seed);
 
  private:
@@ -242,6 +244,19 @@ class Runner {
   sim::EnvOptions env_;
 };
 
+// The pretrained base policy, once per run folder (see pretrain.h): every seed's round 0
+// fine-tunes the same checkpoint, as every method of the paper starts from one pi0.5.
+void Runner::pretrain() {
+  if (!c_.pretrain.enabled) return;
+  const std::string dir = pretrain_dir(run_);
+  fs::create_directories(dir);
+  PretrainPaths paths{join(dir, "corpus.h5"), pretrain_policy_path(run_), join(dir, "pretrain.json")};
+  if (exists(paths.policy) && exists(paths.summary)) return;
+  PretrainResult r = pretrain_policy(c_, paths, progress_);
+  log().info("pretraining: {} episodes ({} successes), loss {:.4f}, {:.0f} s + {:.0f} s", r.episodes, r.successes,
+             r.final_loss, r.collect_s, r.train_s);
+}
+
 void Runner::round0(int64_t seed) {
   const std::string dir = shared_round0_dir(run_, seed);
   fs::create_directories(dir);
@@ -257,8 +272,10 @@ void Runner::round0(int64_t seed) {
                expert_factory(c_.sim.valid_noise), 0, "validation");
   }
   if (!exists(policy)) {
-    log().info("seed {} round 0: SFT policy on the demonstrations", seed);
-    distill(demos, "", "", policy_config(PolicyObjective::kSft, seed, 0), policy);
+    // The paper's SFT row: the pretrained policy fine-tuned on the demonstrations.
+    const std::string init = c_.pretrain.enabled ? pretrain_policy_path(run_) : "";
+    log().info("seed {} round 0: SFT policy on the demonstrations{}", seed, init.empty() ? "" : " from " + init);
+    distill(demos, "", init, policy_config(PolicyObjective::kSft, seed, 0), policy);
   }
   // The round-0 evaluation episodes are kept: they join the critics' validation set.
   if (!exists(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts);
@@ -411,6 +428,7 @@ void run_loop(const LoopOptions& options) {
              hash, options.resume ? ", resuming" : "");
   const auto start = std::chrono::steady_clock::now();
   Runner runner(config, options.out_dir, options.progress);
+  runner.pretrain();
   for (int64_t seed : config.run.seeds) {
     runner.round0(seed);
     for (const auto& m : methods) runner.run_method_seed(m, seed);

@@ -2,8 +2,10 @@
 // The iterative loop (paper, "Iterative loop"), methods as configurations of it, and its run
 // folder. Torch-free header.
 //
-// Round 0 (shared by every method of a training seed): noisy-expert demonstrations per task
-// and an SFT policy. Round R = 1..N of a method: the current policy collects Delta_R on
+// Pretraining (once per run folder, loop/pretrain.h): a multi-task policy on a generated
+// corpus, the stand-in for the paper's pretrained VLA. Round 0 (shared by every method of a
+// training seed): noisy-expert demonstrations per task and the SFT policy fine-tuned on them
+// from the pretrained checkpoint. Round R = 1..N of a method: the current policy collects Delta_R on
 // training initial states, the critic trains on D_R = demos + Delta_1..Delta_R, the training
 // set (demos + Delta_R) is labelled with credit, the router picks PR-CFG or FACD from the
 // incoming rollout success rate (pace), the policy is distilled from the incoming checkpoint,
@@ -12,6 +14,8 @@
 // Run folder:
 //   RUN/config.toml, RUN/config.hash      the config the folder belongs to (resume checks it)
 //   RUN/pace.log                          the log
+//   RUN/shared/pretrain/                  corpus.h5, policy.pt, pretrain.json: the pretrained
+//                                         base policy, shared by every seed and method
 //   RUN/shared/seed_<s>/round_0/          demos.h5, valid.h5, policy.pt, eval.json,
 //                                         eval_rollouts.h5 (round-0 evaluation episodes)
 //   RUN/<method>/seed_<s>/round_<R>/      rollouts.h5 (Delta_R), critic.pt, critic_metrics.json,

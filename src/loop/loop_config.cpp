@@ -134,6 +134,25 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.finish();
   }
   {
+    ConfigSection s = doc.section("pretrain");
+    s.read("enabled", c.pretrain.enabled);
+    std::string tasks = "all";
+    s.read("tasks", tasks);
+    try {
+      c.pretrain.task_ids = sim::parse_task_list(tasks);
+    } catch (const Error& e) {
+      fail(doc, "pretrain.tasks", e.message());
+    }
+    read_count(s, doc, "episodes_per_task", c.pretrain.episodes_per_task, 1);
+    s.read_in_range("noise", c.pretrain.noise, 0.0, 10.0);
+    read_count(s, doc, "first_state", c.pretrain.first_state, 0);
+    read_count(s, doc, "steps", c.pretrain.steps, 1);
+    int64_t seed = static_cast<int64_t>(c.pretrain.seed);
+    read_count(s, doc, "seed", seed, 0);
+    c.pretrain.seed = static_cast<uint64_t>(seed);
+    s.finish();
+  }
+  {
     ConfigSection s = doc.section("critic");
     c.critic.overlay(s);
   }
@@ -199,6 +218,24 @@ void LoopConfig::validate() const {
     throw Error("evaluation states must start at or after " +
                     std::to_string(kValidFirstState + sim.valid_demos_per_task) + " (validation states)",
                 {"", "", "eval.first_state"});
+  }
+  if (pretrain.enabled) {
+    // The corpus's initial states must miss every other set: training (demos and rollouts,
+    // below the validation states), validation, and evaluation.
+    const int64_t lo = pretrain.first_state, hi = pretrain.first_state + pretrain.episodes_per_task;
+    const auto overlaps = [&](int64_t a, int64_t b) { return lo < b && a < hi; };
+    const int64_t valid_end = kValidFirstState + sim.valid_demos_per_task;
+    const int64_t eval_end = eval.first_state + eval.states_per_task;
+    std::string clash;
+    if (overlaps(0, kValidFirstState)) clash = "the training states 0.." + std::to_string(kValidFirstState - 1);
+    if (overlaps(kValidFirstState, valid_end)) clash = "the validation states from " + std::to_string(kValidFirstState);
+    if (overlaps(eval.first_state, eval_end)) {
+      clash = "the evaluation states " + std::to_string(eval.first_state) + ".." + std::to_string(eval_end - 1);
+    }
+    if (!clash.empty()) {
+      throw Error("pretraining initial states " + std::to_string(lo) + ".." + std::to_string(hi - 1) + " overlap " + clash,
+                  {"", "", "pretrain.first_state"});
+    }
   }
   for (const auto& m : run.methods) check_method(m, "run.methods");
   critic.validate();

@@ -1,6 +1,6 @@
 #pragma once
 // Settings of the iterative loop (paper, "Iterative loop" and "Experimental Setup"): one TOML
-// file with sections [run], [sim], [critic], [credit], [policy], [router], [eval]. [critic]
+// file with sections [run], [sim], [pretrain], [critic], [credit], [policy], [router], [eval]. [critic]
 // and [policy] overlay CriticConfig and PolicyConfig; the others are read here. Unknown keys
 // and impossible values are pace::Errors naming the file and the key. Torch-free.
 //
@@ -38,6 +38,18 @@ struct SimSettings {
   double valid_noise = 0.6;            // noisier, so the validation set holds failures too
 };
 
+// [pretrain]: the stand-in for VLA pretraining (loop/pretrain.h). One corpus and one
+// checkpoint per run folder, shared by every seed and method.
+struct PretrainSettings {
+  bool enabled = true;                 // false: round 0 trains SFT from fresh weights (no pretraining)
+  std::vector<int64_t> task_ids;       // empty: all tasks (the corpus is multi-task, like a VLA's)
+  int64_t episodes_per_task = 30;      // noisy-expert episodes per task in the corpus
+  double noise = 0.5;                  // ExpertSettings::noise: noisier than the demos, for coverage
+  int64_t first_state = 2000;          // corpus initial states: first_state .. + episodes_per_task - 1
+  int steps = 15000;                   // optimiser steps of the pretrained policy
+  uint64_t seed = 7;                   // corpus and training seed (not a training seed of the methods)
+};
+
 struct EvalSettings {
   int64_t states_per_task = 20;        // fixed ordered evaluation initial states (paper: 20)
   int64_t first_state = 1000;          // evaluation states are first_state .. first_state + n - 1
@@ -53,6 +65,7 @@ struct LoopConfig {
   PolicyConfig policy;
   RouterConfig router;
   EvalSettings eval;
+  PretrainSettings pretrain;
 
   // Training initial states are below this index: demos 0.., then each round's rollouts.
   // Validation episodes start at 900, the evaluation states at eval.first_state.

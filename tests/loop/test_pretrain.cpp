@@ -1,0 +1,201 @@
+// The pretraining stage (loop/pretrain.h): disjoint initial states, one checkpoint reused by
+// every seed, method and --resume, and the refusals of `pace policy pretrain` and of SFT from
+// a pretrained checkpoint that does not fit.
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <string>
+
+#include "core/error.h"
+#include "data/episode_store.h"
+#include "loop/loop_config.h"
+#include "policy/policy.h"
+#include "support/run_command.h"
+
+namespace fs = std::filesystem;
+using namespace pace;
+using pace::testing_support::run_command;
+
+namespace {
+
+const std::string kPace = PACE_BINARY;
+
+std::string read(const fs::path& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+void write(const fs::path& p, const std::string& text) {
+  std::ofstream f(p);
+  f << text;
+}
+
+// Two seeds, one round, tiny sizes: what the assertions need and no more.
+const char* kTinyLoop = R"(
+[run]
+rounds = 1
+seeds = [0, 1]
+methods = ["sft", "pace"]
+distill_steps = 20
+collect_threads = 2
+[sim]
+tasks = "0,3"
+demos_per_task = 2
+rollouts_per_task = 2
+valid_demos_per_task = 1
+[pretrain]
+tasks = "0,3"
+episodes_per_task = 2
+first_state = 3000
+steps = 30
+[critic]
+stage1_epochs = 1
+stage2_epochs = 1
+frame_dim = 16
+motion_dim = 16
+hidden_dim = 16
+base_hidden = 16
+correction_hidden = 16
+[policy]
+steps = 20
+batch_size = 32
+hidden = [32]
+flow_steps = 2
+[eval]
+states_per_task = 2
+)";
+
+std::multimap<int64_t, int64_t> init_states(const fs::path& store) {
+  std::multimap<int64_t, int64_t> out;  // task -> init state
+  EpisodeReader reader(store.string());
+  for (const auto& info : reader.episodes()) out.emplace(info.task_id, info.init_state);
+  return out;
+}
+
+class PretrainLoop : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = fs::temp_directory_path() / ("pace_pretrain_test_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    write(dir_ / "tiny.toml", kTinyLoop);
+    first_ = run_command(kPace + " --log-level warn loop --config " + (dir_ / "tiny.toml").string() + " --out " +
+                         (dir_ / "run").string());
+  }
+  static void TearDownTestSuite() { fs::remove_all(dir_); }
+  static fs::path dir_;
+  static testing_support::CommandResult first_;
+};
+fs::path PretrainLoop::dir_;
+testing_support::CommandResult PretrainLoop::first_;
+
+TEST_F(PretrainLoop, CorpusDemosValidationAndEvaluationStatesAreDisjoint) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  auto corpus = init_states(run / "shared" / "pretrain" / "corpus.h5");
+  EXPECT_EQ(corpus.size(), 4u);
+  std::set<std::pair<int64_t, int64_t>> pretrain;
+  for (auto [task, state] : corpus) pretrain.insert({task, state});
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    const fs::path r0 = run / "shared" / seed / "round_0";
+    for (const char* store : {"demos.h5", "valid.h5", "eval_rollouts.h5"}) {
+      for (auto [task, state] : init_states(r0 / store)) {
+        EXPECT_EQ(pretrain.count({task, state}), 0u) << seed << "/" << store << " task " << task << " state " << state;
+      }
+    }
+    for (auto [task, state] : init_states(run / "pace" / seed / "round_1" / "rollouts.h5")) {
+      EXPECT_EQ(pretrain.count({task, state}), 0u) << seed << " rollouts, task " << task << " state " << state;
+    }
+  }
+}
+
+TEST_F(PretrainLoop, OnePretrainedCheckpointIsFineTunedByEverySeedAndKeptOnResume) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  const fs::path pretrained = run / "shared" / "pretrain" / "policy.pt";
+  ASSERT_TRUE(fs::exists(pretrained));
+  ASSERT_TRUE(fs::exists(run / "shared" / "pretrain" / "pretrain.json"));
+  Policy base = Policy::load(pretrained.string());
+  EXPECT_EQ(base.objective_history().size(), 1u);
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    Policy sft = Policy::load((run / "shared" / seed / "round_0" / "policy.pt").string());
+    // Pretraining then fine-tuning: two SFT stages in the history, the base's normalisation.
+    EXPECT_EQ(sft.objective_history(), (std::vector<std::string>{"sft", "sft"})) << seed;
+    EXPECT_EQ(sft.action_mean(), base.action_mean()) << seed;
+    EXPECT_EQ(sft.action_std(), base.action_std()) << seed;
+  }
+  const auto stamp = fs::last_write_time(pretrained);
+  const std::string bytes = read(pretrained);
+  const std::string corpus_bytes = read(run / "shared" / "pretrain" / "corpus.h5");
+  auto resumed = run_command(kPace + " --log-level info loop --config " + (dir_ / "tiny.toml").string() + " --out " +
+                             run.string() + " --resume");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  EXPECT_EQ(fs::last_write_time(pretrained), stamp);
+  EXPECT_EQ(read(pretrained), bytes);
+  EXPECT_EQ(read(run / "shared" / "pretrain" / "corpus.h5"), corpus_bytes);
+  EXPECT_EQ(resumed.output.find("pretraining: multi-task"), std::string::npos) << resumed.output;
+}
+
+TEST_F(PretrainLoop, SftFromAPretrainedCheckpointOfAnotherLayoutIsRefused) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path rgb = dir_ / "rgb.h5", out = dir_ / "bad_sft.pt";
+  auto collected = run_command(kPace + " sim collect --tasks 0 --episodes 1 --obs rgb --image-size 16 --out " + rgb.string());
+  ASSERT_EQ(collected.exit_code, 0) << collected.output;
+  auto r = run_command(kPace + " policy train --data " + rgb.string() + " --objective sft --steps 5 --init " +
+                       (dir_ / "run" / "shared" / "pretrain" / "policy.pt").string() + " --out " + out.string());
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("obs/"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
+  for (const char* first : {"0", "850", "901", "1005"}) {
+    try {
+      loop::LoopConfig::from_string(std::string("[sim]\nvalid_demos_per_task = 4\n[pretrain]\nfirst_state = ") + first +
+                                        "\nepisodes_per_task = 30\n",
+                                    "p.toml");
+      ADD_FAILURE() << "first_state " << first << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("pretrain.first_state"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("overlap"), std::string::npos) << e.what();
+    }
+  }
+  // Disabled pretraining does not care where its states would have been.
+  EXPECT_NO_THROW(loop::LoopConfig::from_string("[pretrain]\nenabled = false\nfirst_state = 0\n", "p.toml"));
+  EXPECT_NO_THROW(loop::LoopConfig::from_string("[pretrain]\nfirst_state = 1020\n", "p.toml"));
+}
+
+TEST(PretrainConfig, SizesThatCannotRunAreRefused) {
+  for (std::string body : {"episodes_per_task = 0", "steps = 0", "noise = -1", "tasks = \"0,99\"", "colour = 1"}) {
+    EXPECT_THROW(loop::LoopConfig::from_string("[pretrain]\n" + body + "\n", "p.toml"), Error) << body;
+  }
+}
+
+TEST(PretrainCli, RefusesAnExistingOutputAndABadConfigWritingNothing) {
+  const fs::path dir = fs::temp_directory_path() / ("pace_pretrain_cli_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  write(dir / "bad.toml", "[pretrain]\nsteps = 0\n");
+  auto r = run_command(kPace + " policy pretrain --config " + (dir / "bad.toml").string() + " --out " +
+                       (dir / "p.pt").string());
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("pretrain.steps"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir / "p.pt"));
+  write(dir / "exists.pt", "keep me");
+  r = run_command(kPace + " policy pretrain --config " + std::string(PACE_SOURCE_DIR) + "/configs/quick.toml --out " +
+                  (dir / "exists.pt").string());
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(read(dir / "exists.pt"), "keep me");
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 2);
+  fs::remove_all(dir);
+}
+
+}  // namespace
