@@ -147,13 +147,14 @@ CollectSummary collect_episodes(const CollectOptions& options, const ActionSourc
         for (size_t s : slots) {
           if (!vec.env(s).done()) continue;
           Episode episode = recorders[s].finish(vec.env(s));
-          task_successes += episode.info.success ? 1 : 0;
           summary.frames += episode.length();
           finished.emplace(slot_episode[s], std::move(episode));
           slot_episode[s] = -1;
         }
       }
       while (finished.count(next_to_write)) {
+        // Counted as written, not as finished, so the bar's "success k/n" never has k > n.
+        task_successes += finished.at(next_to_write).info.success ? 1 : 0;
         sink(finished.at(next_to_write));
         finished.erase(next_to_write);
         ++next_to_write;
