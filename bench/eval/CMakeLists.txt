@@ -1,1 +1,2 @@
 pace_add_bench(bench_policy_rollout bench_policy_rollout.cpp)
+pace_add_bench(bench_credit_eval bench_credit_eval.cpp)

@@ -1,4 +1,5 @@
 target_sources(pace_cli PRIVATE
+  credit_eval_command.cpp
   critic_commands.cpp
   data_commands.cpp
   loop_commands.cpp

@@ -3,6 +3,7 @@ target_sources(pace_base PRIVATE
   statistics.cpp)
 # Torch-free too: rollouts of a trained Policy (through its torch-free interface) and their scores.
 target_sources(pace_base PRIVATE
+  credit_eval.cpp
   policy_action_source.cpp
   rollout_evaluation.cpp)
 # Torch-free: the run report and its gnuplot pictures (issue 6).

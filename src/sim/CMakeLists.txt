@@ -3,6 +3,7 @@ target_link_libraries(pace_base PUBLIC ZLIB::ZLIB)
 target_sources(pace_base PRIVATE
   action_source.cpp
   collect.cpp
+  continuation.cpp
   env.cpp
   expert.cpp
   png.cpp

@@ -65,12 +65,34 @@ void Env::reset(int64_t init_state) {
   refresh();
 }
 
+void Env::restore(int64_t init_state, const float* actions, int64_t steps) {
+  if (steps < 0) throw Error("cannot restore frame " + std::to_string(steps));
+  reset(init_state);
+  // Physics and phase latches only while replaying: rendering every frame would cost more
+  // than the replay itself.
+  observe_on_step_ = false;
+  try {
+    for (int64_t k = 0; k < steps; ++k) {
+      if (done()) {
+        throw Error("the episode from init state " + std::to_string(init_state) + " ends at step " +
+                    std::to_string(k) + ", before frame " + std::to_string(steps));
+      }
+      step(actions + k * kActionSize, kActionSize);
+    }
+  } catch (...) {
+    observe_on_step_ = true;
+    throw;
+  }
+  observe_on_step_ = true;
+  observe();
+}
+
 void Env::refresh() {
   phase_ = task_->transition(*world_, phase_);
   success_ = task_->success(*world_);
   if (success_) phase_ = task_->num_phases() - 1;
   phase_progress_ = success_ ? 1.0f : task_->phase_progress(*world_, phase_);
-  observe();
+  if (observe_on_step_) observe();
 }
 
 StepResult Env::step(const float* action, size_t size) {

@@ -51,6 +51,12 @@ class Env {
 
   // Starts an episode from initial state `init_state` (>= 0).
   void reset(int64_t init_state);
+  // Frame `steps` of the episode that starts from `init_state` and applies `actions`
+  // ([steps * kActionSize]): reset, then replay, bitwise the state a recording saw there
+  // (phase latches and step count included; the step limit still counts from the start).
+  // Observations are refreshed once, at the end. An episode that ends before `steps` is a
+  // pace::Error.
+  void restore(int64_t init_state, const float* actions, int64_t steps);
   // Applies a 7-D action (see geometry.h for units and clipping) over the fixed substeps.
   // A wrong size, NaN or Inf is a pace::Error; nothing is stepped then.
   StepResult step(const float* action, size_t size);
@@ -82,6 +88,7 @@ class Env {
 
  private:
   void observe();
+  bool observe_on_step_ = true;  // false while restore() replays
   std::shared_ptr<const Task> task_;
   int64_t task_id_;
   EnvOptions options_;

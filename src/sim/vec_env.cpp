@@ -25,6 +25,14 @@ void VecEnv::reset(const std::vector<size_t>& slots, const std::vector<int64_t>&
   pool_.parallel_for(slots.size(), [&](size_t i) { envs_.at(slots[i])->reset(init_states[i]); });
 }
 
+void VecEnv::restore(const std::vector<size_t>& slots, const std::vector<int64_t>& init_states,
+                     const std::vector<const float*>& actions, const std::vector<int64_t>& steps) {
+  if (slots.size() != init_states.size() || slots.size() != actions.size() || slots.size() != steps.size()) {
+    throw Error("VecEnv::restore: slots, init_states, actions and steps differ in length");
+  }
+  pool_.parallel_for(slots.size(), [&](size_t i) { envs_.at(slots[i])->restore(init_states[i], actions[i], steps[i]); });
+}
+
 void VecEnv::step(const std::vector<float>& actions, const std::vector<bool>& active,
                   std::vector<StepResult>& results) {
   if (actions.size() != envs_.size() * kActionSize) {

@@ -23,6 +23,10 @@ class VecEnv {
 
   // Resets the slots listed (init_states[i] for slots[i]) in parallel.
   void reset(const std::vector<size_t>& slots, const std::vector<int64_t>& init_states);
+  // Restores the slots listed to frame steps[i] of the episode from init_states[i] that
+  // applies actions[i] ([steps[i] * kActionSize]), in parallel (Env::restore).
+  void restore(const std::vector<size_t>& slots, const std::vector<int64_t>& init_states,
+               const std::vector<const float*>& actions, const std::vector<int64_t>& steps);
   // Steps the active slots; actions is [size() * kActionSize] row-major, inactive rows are
   // ignored. results[i] is filled for active slots. An Env's pace::Error is rethrown.
   void step(const std::vector<float>& actions, const std::vector<bool>& active, std::vector<StepResult>& results);

@@ -7,3 +7,6 @@ target_include_directories(test_rollout_evaluation PRIVATE ${CMAKE_SOURCE_DIR}/t
 pace_add_test(test_policy_eval_cli test_policy_eval_cli.cpp)
 target_include_directories(test_policy_eval_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)
 add_dependencies(test_policy_eval_cli pace_cli)
+pace_add_test(test_credit_eval test_credit_eval.cpp)
+target_include_directories(test_credit_eval PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+add_dependencies(test_credit_eval pace_cli)

@@ -1,0 +1,74 @@
+// `pace credit eval`: the critic's credit against Monte-Carlo values from restored frames.
+// Parsing and printing only; the work is eval::evaluate_credit_files.
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "cli/commands.h"
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "eval/credit_eval.h"
+
+namespace pace::cli {
+
+void add_credit_eval_command(CLI::App& app) {
+  CLI::App* credit = app.get_subcommand("credit");
+  auto* cmd = credit->add_subcommand(
+      "eval",
+      "Check step-level credit against Monte-Carlo ground truth: at K frames of every episode the simulator is\n"
+      "restored exactly (reset to the episode's init state, replay its actions), the policy is rolled out N\n"
+      "times to success or the step limit, and the mean remaining cost (eq 2, the critic's gamma and C_fail)\n"
+      "is the value V. Reports per task and overall: MAE of C_hat and C_raw against V and against the realised\n"
+      "return y, MAE of y against V (outcome noise), Spearman between the critic's eq (10) credit and V's, and\n"
+      "the precision of the positive / negative labels against labels from V's credit.\n"
+      "Example: pace credit eval --critic critic.pt --policy policy.pt --data rollouts.h5 --frames-per-episode 4 "
+      "--rollouts 8 --json");
+  struct Args {
+    std::string critic, policy, data, labels, out;
+    eval::CreditEvalOptions options;
+    bool json = false;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--critic", a->critic, "critic checkpoint (.pt) from `pace critic train`")->required();
+  cmd->add_option("--policy", a->policy, "policy checkpoint (.pt) rolled out from the restored frames")->required();
+  cmd->add_option("--data", a->data, "episode store (.h5) collected in the benchmark (`pace sim collect`)")->required();
+  cmd->add_option("--labels", a->labels,
+                  "labels file (`pace credit label`) whose conditions are checked; default: recomputed from the critic");
+  cmd->add_option("--frames-per-episode", a->options.frames_per_episode,
+                  "K anchor frames per episode, phase boundaries first; 0 = two per phase")
+      ->capture_default_str();
+  cmd->add_option("--rollouts", a->options.rollouts, "N continuations per frame")->capture_default_str();
+  cmd->add_option("--seed", a->options.seed, "seed of the continuations")->capture_default_str();
+  cmd->add_option("--threads", a->options.num_threads, "simulation threads, 0 = all cores (results do not depend on it)")
+      ->capture_default_str();
+  cmd->add_option("--envs", a->options.num_envs, "environments per task (part of the result: batches depend on it)")
+      ->capture_default_str();
+  cmd->add_option("--horizon", a->options.credit.horizon, "H of eq (10) (with --labels: the labels' own)")
+      ->capture_default_str();
+  cmd->add_option("--q-pos", a->options.credit.q_pos, "top fraction of a task's frames that is positive")
+      ->capture_default_str();
+  cmd->add_option("--q-neg", a->options.credit.q_neg, "bottom fraction that is negative")->capture_default_str();
+  cmd->add_option("--out", a->out, "also write the JSON result to this file, atomically");
+  cmd->add_flag("--json", a->json, "print JSON (per-frame values included) instead of text");
+  cmd->callback([a] {
+    eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels};
+    eval::CreditEvalResult result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
+    nlohmann::json j = nlohmann::json::parse(result.to_json());
+    j["critic"] = a->critic;
+    j["policy"] = a->policy;
+    j["data"] = a->data;
+    if (!a->out.empty()) write_text_file_atomically(a->out, j.dump() + "\n");
+    if (a->json) {
+      std::cout << j.dump() << "\n";
+    } else {
+      std::printf("%s on %s, critic %s:\n", a->policy.c_str(), a->data.c_str(), a->critic.c_str());
+      std::cout << result.to_text();
+      if (!a->out.empty()) std::printf("result written to %s\n", a->out.c_str());
+    }
+  });
+}
+
+}  // namespace pace::cli

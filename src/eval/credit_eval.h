@@ -1,0 +1,155 @@
+#pragma once
+// `pace credit eval`: the critic's step-level credit checked against Monte-Carlo ground truth.
+// The embedded benchmark can restore any recorded frame exactly (sim::Env::restore), so the
+// value of a state under a policy is estimated by rolling the policy out N times from it:
+//
+//   V(t) = mean over n of  sum_{k<m_n} gamma^k + gamma^{m_n} c_term,n          (eq (2) from t)
+//
+// with m_n the steps continuation n took to success or the step limit (which counts from the
+// episode start, so m_n <= L - t) and c_term,n = 0 on success, C_fail on failure (eq (1));
+// gamma and C_fail are the critic's. At K sampled frames of every episode this reports, per
+// task and overall (pooled over frames): the MAE of C_hat and C_raw against V and against the
+// single realised return y_t (eq (2) of the recorded episode), the MAE of y_t against V (the
+// outcome noise a critic trained on y cannot remove), the Spearman correlation between the
+// critic's eq (10) credit and the same credit computed from V, and the precision of the
+// positive and negative labels against V-based labels.
+//
+//   CreditEvalResult r = evaluate_credit_files({"critic.pt", "policy.pt", "rollouts.h5", ""}, options,
+//                                              /*progress_bar=*/true);
+//   std::cout << r.to_text();
+//
+// Torch-free header; the critic and the policy come in through their torch-free front ends,
+// or, for tests and other value sources, as a FrameCostFn and any sim::ActionSourceFactory.
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "credit/credit_labels.h"
+#include "data/episode.h"
+#include "data/episode_store.h"
+#include "data/labels_store.h"
+#include "sim/collect.h"
+#include "sim/env.h"
+#include "targets/target_labels.h"
+
+namespace pace::eval {
+
+struct CreditEvalOptions {
+  int64_t frames_per_episode = 0;  // K anchor frames per episode; 0: two per phase of the task
+  int64_t rollouts = 8;            // N continuations per value frame, >= 1
+  uint64_t seed = 0;               // continuation seeds derive from (seed, task, episode, frame, n)
+  size_t num_envs = 8;             // environments per task; fixed, so results do not depend on threads
+  size_t num_threads = 0;          // simulation threads, 0: all cores
+  CreditConfig credit;             // H of eq (10); q_pos, q_neg (and protection) for the labels
+};
+
+// Per-frame costs of one recorded episode in return units, [T] each: what the critic predicts.
+struct FrameCosts {
+  std::vector<double> cost_hat;
+  std::vector<double> cost_raw;
+};
+using FrameCostFn = std::function<FrameCosts(const Episode&)>;
+
+// One anchor frame.
+struct CreditEvalFrame {
+  std::string episode;  // demo name
+  int64_t task_id = -1;
+  int64_t frame = 0;
+  int64_t length = 0;  // T of the recorded episode
+  bool success = false;
+  int16_t phase = -1;          // recorded phase at the frame
+  double value_mc = 0.0;       // V(t)
+  double value_mc_std = 0.0;   // standard deviation of the N continuation returns
+  double value_mc_success = 0.0;  // fraction of continuations that succeeded
+  double realised = 0.0;       // y_t, eq (2) of the recorded episode
+  double cost_hat = 0.0;
+  double cost_raw = 0.0;
+  double credit_critic = 0.0;  // eq (10) from C_hat
+  double credit_mc = 0.0;      // eq (10) from V
+  double bootstrap_mc = 0.0;   // the B of that eq (10): V(t + k), or the terminal cost when t + k = T
+  int16_t label = 0;           // Condition of the evaluated labels
+  int16_t label_mc = 0;        // Condition from the V credit (task-wise quantiles, no protection)
+};
+
+// Figures over a set of anchor frames (one task, or all).
+struct CreditEvalGroup {
+  int64_t task_id = -1;  // -1: all tasks
+  std::string task_name;
+  int64_t episodes = 0;
+  int64_t frames = 0;
+  double mae_hat_mc = 0.0;          // mean |C_hat - V|
+  double mae_raw_mc = 0.0;          // mean |C_raw - V|
+  double mae_hat_realised = 0.0;    // mean |C_hat - y|
+  double mae_raw_realised = 0.0;    // mean |C_raw - y|
+  double mae_realised_mc = 0.0;     // mean |y - V|: outcome noise
+  double credit_spearman = 0.0;     // Spearman(credit_critic, credit_mc), NaN when undefined
+  int64_t positives = 0;            // frames labelled positive
+  int64_t positives_agree = 0;      // ... that V labels positive too
+  double positive_precision = 0.0;  // positives_agree / positives, NaN when no positive
+  int64_t negatives = 0;
+  int64_t negatives_agree = 0;
+  double negative_precision = 0.0;
+};
+
+struct CreditEvalResult {
+  std::vector<CreditEvalGroup> tasks;  // ascending task id
+  CreditEvalGroup overall;
+  std::vector<CreditEvalFrame> frames;  // by episode in store order, then frame
+  int64_t value_frames = 0;    // frames whose V was estimated (anchors and their t + H)
+  int64_t continuations = 0;   // value_frames * rollouts
+  int64_t control_steps = 0;   // simulated after the restored frames, over all continuations
+  int64_t replayed_steps = 0;  // replayed to restore frames
+  CreditEvalOptions options;
+  double gamma = 1.0;          // the critic's discount, used by eq (2) and (10)
+  std::string labels_source;   // the labels file, or "recomputed"
+
+  // {"options": {...}, "overall": {group}, "tasks": [{group}], "frames": [{frame}],
+  //  "value_frames", "continuations", "control_steps", "replayed_steps", "labels_source"};
+  // NaN figures are null.
+  std::string to_json() const;
+  // One line per task and an overall line.
+  std::string to_text() const;
+};
+
+// The anchor frames of an episode of length T with per-frame phases: every phase boundary
+// (the first frame of a new phase), then evenly spaced frames, K in all (K >= T: every frame),
+// ascending. K evenly chosen boundaries when there are more than K.
+std::vector<int64_t> credit_eval_frames(const std::vector<int16_t>& phase, int64_t k);
+
+// Everything the evaluation needs about where values come from.
+struct CreditEvalSources {
+  FrameCostFn costs;                   // the critic (or any per-frame cost)
+  const RemainingCostModel* cost_model = nullptr;  // gamma and C_fail per task (the critic's)
+  sim::ActionSourceFactory policy;     // the continuations' actions
+  sim::EnvOptions env;                 // what the continuation envs observe (state is always on)
+  const LabelsFile* labels = nullptr;  // null: conditions recomputed from the critic's credit
+  std::string labels_source = "recomputed";
+  ReadOptions read;                    // which parts of the store the cost function needs
+};
+
+// Reads `data` episode by episode, checks that every episode can be restored (a benchmark
+// task, an init state, the task's step limit) before any rollout, and evaluates. Bad input is
+// one pace::Error naming the file and the demo.
+// With progress_bar, a bar over the continuations on stderr.
+CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSources& sources,
+                                 const CreditEvalOptions& options, bool progress_bar = false);
+
+struct CreditEvalPaths {
+  std::string critic;  // checkpoint from `pace critic train`
+  std::string policy;  // checkpoint from `pace policy train`; rolled out with its own guidance
+  std::string data;    // the episodes to evaluate (collected in the benchmark)
+  std::string labels;  // optional labels file (`pace credit label`); empty: recomputed
+};
+
+// The critic, the policy and the files: checks everything (compatibility of the critic with
+// the data, of the policy with the benchmark's observations, labels matching the data, the
+// options) before any rollout, then evaluate_credit. With labels, their horizon, q_pos and
+// q_neg (file attributes) replace options.credit's, so V credit is computed like theirs.
+CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const CreditEvalOptions& options,
+                                       bool progress_bar = false);
+
+// pace::Error naming the option when an option is out of range.
+void validate_credit_eval_options(const CreditEvalOptions& options);
+
+}  // namespace pace::eval

@@ -1,0 +1,393 @@
+// `pace credit eval` (issue 11): restoring recorded frames exactly, Monte-Carlo values with a
+// known answer, a critic that returns V exactly, determinism, bad input, and the figures
+// checked against tests/reference/credit_eval_reference.py (an independent computation of
+// MAE, Spearman with average ranks, V-based labels by numpy's linear quantile, precision).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "critic/critic.h"
+#include "critic/critic_test_data.h"
+#include "data/episode_store.h"
+#include "eval/credit_eval.h"
+#include "rollout_test_policy.h"
+#include "sim/action_source.h"
+#include "sim/collect.h"
+#include "sim/continuation.h"
+#include "sim/env.h"
+#include "sim/tasks/tasks.h"
+#include "support/run_command.h"
+#include "targets/target_labels.h"
+
+namespace pace {
+namespace {
+
+namespace fs = std::filesystem;
+using testing_support::kRolloutTask;
+using testing_support::run_command;
+
+const fs::path dir = testing_support::scratch_dir("credit_eval");
+std::string path_of(const std::string& name) { return (dir / name).string(); }
+
+sim::ActionSourceFactory expert_factory(double noise) {
+  return [noise](const std::vector<const sim::Env*>& envs) {
+    sim::ExpertSettings settings;
+    settings.noise = noise;
+    return std::make_unique<sim::ExpertActionSource>(envs, settings);
+  };
+}
+
+// Expert episodes of `tasks` written to `path` (noise 0: the noiseless expert).
+void collect_store(const std::string& path, const std::vector<int64_t>& tasks, int64_t episodes, double noise,
+                   uint64_t seed) {
+  sim::CollectOptions options;
+  options.task_ids = tasks;
+  options.episodes_per_task = episodes;
+  options.seed = seed;
+  options.num_threads = 2;
+  EpisodeWriter writer = EpisodeWriter::create(path, sim::sim_env_args(options.env));
+  sim::collect_episodes(options, expert_factory(noise), [&](const Episode& e) { writer.add(e); });
+  writer.commit();
+}
+
+// Per-frame costs from a table (the "critic that returns V exactly"), else the realised return.
+struct TableCosts {
+  std::map<std::string, std::vector<double>> by_episode;
+  const RemainingCostModel* model = nullptr;
+  eval::FrameCosts operator()(const Episode& e) const {
+    auto it = by_episode.find(e.info.name);
+    std::vector<double> c = it != by_episode.end() ? it->second : model->targets(e.info);
+    return {c, c};
+  }
+};
+
+RemainingCostModel cost_model_of(const EpisodeReader& reader) { return RemainingCostModel::fit(reader.episodes(), {}); }
+
+eval::CreditEvalSources expert_sources(const RemainingCostModel& model, const TableCosts& costs, double noise) {
+  eval::CreditEvalSources s;
+  s.costs = costs;
+  s.cost_model = &model;
+  s.policy = expert_factory(noise);
+  s.read.images = false;
+  return s;
+}
+
+TEST(CreditEval, RestoreReplaysRecordedObservationsBitForBitOnEveryTask) {
+  for (int64_t task_id = 0; task_id < sim::task_count(); ++task_id) {
+    SCOPED_TRACE("task " + std::to_string(task_id));
+    const std::string path = path_of("replay_" + std::to_string(task_id) + ".h5");
+    collect_store(path, {task_id}, 1, 1.0, 11);  // noisy: slips and re-grasps exercise the phase latches
+    const Episode e = load_dataset(path).episodes.at(0);
+    const int64_t T = e.length();
+    ASSERT_GT(T, 3);
+    sim::Env env(sim::make_task(task_id), task_id);
+    const auto& state = e.float_obs.at(kObsState);
+    const auto& proprio = e.float_obs.at(kObsProprio);
+    for (int64_t t : {int64_t{0}, int64_t{1}, T / 3, T / 2, T - 1}) {
+      env.restore(e.info.init_state, e.actions.row(0), t);
+      EXPECT_EQ(env.steps(), t);
+      EXPECT_EQ(env.phase(), e.phase[static_cast<size_t>(t)]) << "frame " << t;
+      EXPECT_EQ(std::memcmp(env.observation().state.data(), state.row(t), sizeof(float) * sim::kStateSize), 0)
+          << "obs/state differs at frame " << t;
+      EXPECT_EQ(std::memcmp(env.observation().proprio.data(), proprio.row(t), sizeof(float) * sim::kProprioSize), 0)
+          << "obs/proprio differs at frame " << t;
+    }
+    // From the middle on, the recorded actions lead to the recorded end, success included.
+    env.restore(e.info.init_state, e.actions.row(0), T / 2);
+    for (int64_t t = T / 2; t < T; ++t) {
+      ASSERT_FALSE(env.done()) << "done early at " << t;
+      env.step(e.actions.row(t), sim::kActionSize);
+    }
+    EXPECT_EQ(env.success(), e.info.success);
+    EXPECT_TRUE(env.done());
+  }
+}
+
+TEST(CreditEval, ContinuationsCheckTheRestoredStateAndFailOnAForeignOne) {
+  const std::string path = path_of("foreign.h5");
+  collect_store(path, {kRolloutTask}, 1, 1.0, 5);
+  const Episode e = load_dataset(path).episodes.at(0);
+  const int64_t t = e.length() / 2;
+  std::vector<float> state(e.float_obs.at(kObsState).row(t), e.float_obs.at(kObsState).row(t) + sim::kStateSize);
+  sim::ContinuationStart start{e.info.init_state, e.actions.row(0), t, 1, state.data()};
+  auto outcomes = sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
+  ASSERT_EQ(outcomes.size(), 1u);
+  EXPECT_EQ(outcomes[0].end_step, t + outcomes[0].steps);
+  state[sim::kProprioSize] += 1e-6f;  // an object moved by a micrometre
+  try {
+    sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
+    FAIL() << "a state that does not replay must be an error";
+  } catch (const Error& err) {
+    EXPECT_NE(std::string(err.what()).find("does not reproduce the recorded obs/state"), std::string::npos) << err.what();
+  }
+}
+
+TEST(CreditEval, FramesIncludePhaseBoundariesAndAreEvenlySpread) {
+  std::vector<int16_t> phase(100, 0);
+  for (size_t t = 30; t < 100; ++t) phase[t] = 1;
+  for (size_t t = 70; t < 100; ++t) phase[t] = 2;
+  EXPECT_EQ(eval::credit_eval_frames(phase, 2), (std::vector<int64_t>{30, 70}));
+  EXPECT_EQ(eval::credit_eval_frames(phase, 1), (std::vector<int64_t>{30}));
+  EXPECT_EQ(eval::credit_eval_frames(phase, 4), (std::vector<int64_t>{12, 30, 37, 70}));
+  const auto five = eval::credit_eval_frames(phase, 5);
+  EXPECT_EQ(five.size(), 5u);
+  EXPECT_TRUE(std::is_sorted(five.begin(), five.end()));
+  EXPECT_TRUE(std::count(five.begin(), five.end(), 30) && std::count(five.begin(), five.end(), 70));
+  EXPECT_EQ(eval::credit_eval_frames(std::vector<int16_t>(6, 0), 10), (std::vector<int64_t>{0, 1, 2, 3, 4, 5}));
+  EXPECT_TRUE(eval::credit_eval_frames({}, 3).empty());
+}
+
+TEST(CreditEval, NoiselessExpertHasTheRemainingRecordedLengthAsValue) {
+  const std::string path = path_of("noiseless.h5");
+  collect_store(path, {kRolloutTask}, 2, 0.0, 1);
+  EpisodeReader reader(path);
+  const RemainingCostModel model = cost_model_of(reader);
+  TableCosts costs;
+  costs.model = &model;
+  eval::CreditEvalOptions options;
+  options.frames_per_episode = 4;
+  options.rollouts = 2;
+  options.num_envs = 4;
+  const eval::CreditEvalResult r = eval::evaluate_credit(reader, expert_sources(model, costs, 0.0), options);
+  ASSERT_EQ(r.frames.size(), 8u);
+  for (const eval::CreditEvalFrame& f : r.frames) {
+    ASSERT_TRUE(f.success);
+    // gamma 1, success: eq (2) is the number of steps left. The expert restarted mid-episode
+    // replans from its subgoal's first stage, so it may take a few steps more or less.
+    const double remaining = static_cast<double>(f.length - f.frame);
+    EXPECT_NEAR(f.value_mc, remaining, 0.05 * static_cast<double>(f.length) + 2.0) << f.episode << " frame " << f.frame;
+    EXPECT_EQ(f.value_mc_success, 1.0);
+    EXPECT_DOUBLE_EQ(f.realised, remaining);
+  }
+  // The realised return is a critic here: its error against V is the outcome noise, here ~0.
+  EXPECT_LT(r.overall.mae_hat_mc, 0.05 * 300);
+  EXPECT_DOUBLE_EQ(r.overall.mae_hat_realised, 0.0);
+}
+
+// One noisy store shared by the tests below (task 3, two episodes).
+struct NoisyStore {
+  std::string path;
+  std::unique_ptr<EpisodeReader> reader;
+  RemainingCostModel model;
+};
+const NoisyStore& noisy_store() {
+  static const NoisyStore s = [] {
+    NoisyStore out;
+    out.path = path_of("noisy.h5");
+    collect_store(out.path, {kRolloutTask}, 2, 1.0, 7);
+    out.reader = std::make_unique<EpisodeReader>(out.path);
+    out.model = cost_model_of(*out.reader);
+    return out;
+  }();
+  return s;
+}
+
+TEST(CreditEval, SameSeedSameNumbersWhateverTheThreads) {
+  const NoisyStore& s = noisy_store();
+  TableCosts costs;
+  costs.model = &s.model;
+  eval::CreditEvalOptions options;
+  options.frames_per_episode = 3;
+  options.rollouts = 3;
+  options.seed = 4;
+  options.num_threads = 1;
+  const std::string a = eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options).to_json();
+  options.num_threads = 3;
+  const std::string b = eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options).to_json();
+  EXPECT_EQ(a, b);
+  options.seed = 5;
+  const std::string c = eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options).to_json();
+  EXPECT_NE(a, c);  // the noisy expert's continuations do depend on the seed
+}
+
+// Every frame an anchor, so that the critic's labels (over all frames) and V's (over the
+// anchors) are quantiles of the same set; then a critic that returns V is exact.
+TEST(CreditEval, CriticThatReturnsVGetsMaeZeroAndPrecisionOne) {
+  const NoisyStore& s = noisy_store();
+  eval::CreditEvalOptions options;
+  options.frames_per_episode = 100000;  // all frames
+  options.rollouts = 2;
+  options.seed = 9;
+  options.credit.demos_positive = false;  // expert episodes: protection would make every frame positive
+  options.credit.rho_fail = 1.0;
+  TableCosts first;
+  first.model = &s.model;
+  const eval::CreditEvalResult r1 = eval::evaluate_credit(*s.reader, expert_sources(s.model, first, 1.0), options);
+  TableCosts exact;
+  exact.model = &s.model;
+  for (const eval::CreditEvalFrame& f : r1.frames) {
+    auto& column = exact.by_episode[f.episode];
+    column.resize(static_cast<size_t>(f.length));
+    column[static_cast<size_t>(f.frame)] = f.value_mc;
+  }
+  const eval::CreditEvalResult r2 = eval::evaluate_credit(*s.reader, expert_sources(s.model, exact, 1.0), options);
+  ASSERT_EQ(r2.frames.size(), r1.frames.size());
+  for (size_t i = 0; i < r1.frames.size(); ++i) ASSERT_EQ(r2.frames[i].value_mc, r1.frames[i].value_mc);
+  EXPECT_DOUBLE_EQ(r2.overall.mae_hat_mc, 0.0);
+  EXPECT_DOUBLE_EQ(r2.overall.mae_raw_mc, 0.0);
+  EXPECT_NEAR(r2.overall.credit_spearman, 1.0, 1e-12);
+  EXPECT_GT(r2.overall.positives, 0);
+  EXPECT_GT(r2.overall.negatives, 0);
+  EXPECT_DOUBLE_EQ(r2.overall.positive_precision, 1.0);
+  EXPECT_DOUBLE_EQ(r2.overall.negative_precision, 1.0);
+  // The realised-return "critic" is not exact: outcome noise shows up against V.
+  EXPECT_GT(r1.overall.mae_hat_mc, 0.0);
+  EXPECT_DOUBLE_EQ(r1.overall.mae_hat_mc, r1.overall.mae_realised_mc);
+}
+
+TEST(CreditEval, FiguresMatchTheIndependentReference) {
+  if (std::system("/usr/bin/python3 -c 'import json' 2>/dev/null") != 0) GTEST_SKIP() << "python3 missing";
+  const NoisyStore& s = noisy_store();
+  // A critic with an error that varies by frame, so that ranks and labels disagree somewhere.
+  TableCosts costs;
+  costs.model = &s.model;
+  for (const EpisodeInfo& info : s.reader->episodes()) {
+    std::vector<double> c = s.model.targets(info);
+    for (size_t t = 0; t < c.size(); ++t) c[t] += 15.0 * std::sin(0.37 * static_cast<double>(t));
+    costs.by_episode[info.name] = c;
+  }
+  eval::CreditEvalOptions options;
+  options.frames_per_episode = 12;
+  options.rollouts = 2;
+  options.seed = 2;
+  const eval::CreditEvalResult r = eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options);
+  const std::string json_path = path_of("figures.json");
+  std::ofstream(json_path) << r.to_json();
+  const std::string script = std::string(PACE_SOURCE_DIR) + "/tests/reference/credit_eval_reference.py";
+  EXPECT_EQ(std::system(("/usr/bin/python3 " + script + " " + json_path).c_str()), 0);
+}
+
+TEST(CreditEval, BadInputIsOneClearError) {
+  const NoisyStore& s = noisy_store();
+  TableCosts costs;
+  costs.model = &s.model;
+  eval::CreditEvalOptions options;
+  options.rollouts = 0;
+  try {
+    eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--rollouts must be at least 1"), std::string::npos) << e.what();
+  }
+  // A store without init states (as an imported LIBERO file).
+  Dataset d = load_dataset(s.path);
+  const std::string bare = path_of("no_init_state.h5");
+  {
+    EpisodeWriter w = EpisodeWriter::create(bare);
+    for (Episode e : d.episodes) {
+      e.info.init_state = -1;
+      w.add(e);
+    }
+    w.commit();
+  }
+  EpisodeReader bare_reader(bare);
+  options.rollouts = 2;
+  try {
+    eval::evaluate_credit(bare_reader, expert_sources(s.model, costs, 1.0), options);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("init_state"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("demo_0"), std::string::npos) << e.what();
+  }
+}
+
+// Through the built program: text, JSON, --out, and bad input as one line, exit 1, no file.
+struct CliFiles {
+  std::string data, critic, policy, wrong_policy;
+};
+const CliFiles& cli_files() {
+  static const CliFiles f = [] {
+    CliFiles out{path_of("cli_data.h5"), path_of("cli_critic.pt"), path_of("cli_policy.pt"), path_of("cli_wrong.pt")};
+    collect_store(out.data, {kRolloutTask}, 2, 0.5, 3);
+    Dataset data = load_dataset(out.data);
+    testing_support::train_tiny_policy(data, PolicyObjective::kSft).save(out.policy);
+    // A policy of another observation layout: obs/state [5] of synthetic episodes.
+    Dataset synthetic;
+    for (int64_t i = 0; i < 2; ++i) {
+      Episode e = testing_support::make_episode(20, i + 1, true, 0, kRolloutTask);
+      e.info.name = "demo_" + std::to_string(i);
+      synthetic.episodes.push_back(e);
+    }
+    PolicyConfig config = testing_support::tiny_policy_config(PolicyObjective::kSft);
+    config.steps = 3;
+    Policy::train(synthetic, "synthetic.h5", nullptr, "", config).save(out.wrong_policy);
+    CriticConfig critic_config = critic_test::small_config(CriticVariant::kFull);
+    critic_config.stage1_epochs = 2;
+    critic_config.stage2_epochs = 1;
+    Critic::train({{out.data, data}}, critic_config).save(out.critic);
+    return out;
+  }();
+  return f;
+}
+
+void expect_one_error_line(const testing_support::CommandResult& r, const std::string& needle) {
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  EXPECT_EQ(r.output.rfind("pace: error:", 0), 0u) << r.output;
+  EXPECT_NE(r.output.find(needle), std::string::npos) << r.output;
+}
+
+TEST(CreditEvalCli, TextJsonAndOut) {
+  const CliFiles& f = cli_files();
+  const std::string base = std::string(PACE_BINARY) + " credit eval --critic " + f.critic + " --policy " + f.policy +
+                           " --data " + f.data + " --frames-per-episode 2 --rollouts 2 --seed 1";
+  const std::string out = path_of("cli_result.json");
+  auto text = run_command(base + " --threads 1 --out " + out);
+  ASSERT_EQ(text.exit_code, 0) << text.output;
+  EXPECT_NE(text.output.find("overall"), std::string::npos) << text.output;
+  EXPECT_NE(text.output.find("task  3"), std::string::npos) << text.output;
+  ASSERT_TRUE(fs::exists(out));
+  auto json = run_command(base + " --threads 2 --json");
+  ASSERT_EQ(json.exit_code, 0) << json.output;
+  std::string last = json.output;
+  while (!last.empty() && last.back() == '\n') last.pop_back();
+  last = last.substr(last.rfind('\n') == std::string::npos ? 0 : last.rfind('\n') + 1);
+  nlohmann::json j = nlohmann::json::parse(last);
+  std::ifstream in(out);
+  nlohmann::json written = nlohmann::json::parse(in);
+  EXPECT_EQ(j, written);  // --threads does not change a number
+  EXPECT_EQ(j.at("frames").size(), 4u);
+  EXPECT_EQ(j.at("continuations").get<int64_t>(), j.at("value_frames").get<int64_t>() * 2);
+  for (const char* key : {"mae_hat_mc", "mae_raw_mc", "mae_hat_realised", "mae_raw_realised", "mae_realised_mc",
+                          "credit_spearman", "positive_precision", "negative_precision"}) {
+    EXPECT_TRUE(j.at("overall").contains(key)) << key;
+  }
+  auto help = run_command(std::string(PACE_BINARY) + " credit eval --help");
+  EXPECT_NE(help.output.find("Example: pace credit eval"), std::string::npos) << help.output;
+}
+
+TEST(CreditEvalCli, BadInputIsOneLineExitOneAndNothingWritten) {
+  const CliFiles& f = cli_files();
+  const std::string out = path_of("cli_bad.json");
+  auto cmd = [&](const std::string& policy, const std::string& data, const std::string& extra) {
+    return std::string(PACE_BINARY) + " credit eval --critic " + f.critic + " --policy " + policy + " --data " + data +
+           " --frames-per-episode 2 --rollouts 2 --out " + out + " " + extra;
+  };
+  expect_one_error_line(run_command(cmd(f.policy, f.data, "--rollouts 0")), "--rollouts must be at least 1");
+  expect_one_error_line(run_command(cmd(f.wrong_policy, f.data, "")), "the policy reads obs/state");
+  const std::string bare = path_of("cli_no_init.h5");
+  {
+    Dataset d = load_dataset(f.data);
+    EpisodeWriter w = EpisodeWriter::create(bare);
+    for (Episode e : d.episodes) {
+      e.info.init_state = -1;
+      w.add(e);
+    }
+    w.commit();
+  }
+  expect_one_error_line(run_command(cmd(f.policy, bare, "")), "no init_state");
+  EXPECT_FALSE(fs::exists(out));
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    EXPECT_EQ(entry.path().filename().string().find("cli_bad.json"), std::string::npos) << entry.path();
+  }
+}
+
+}  // namespace
+}  // namespace pace
