@@ -70,8 +70,8 @@ void run(benchmark::State& state, bool with_policy) {
     return FrameCosts{y, y};
   };
   sources.cost_model = model;
-  sources.policy = with_policy ? make_policy_action_source_factory(f.policy, f.policy->config().guidance)
-                               : expert_factory();
+  sources.policy =
+      with_policy ? make_policy_action_source_factory(f.policy, f.policy->config().guidance) : expert_factory();
   sources.read.images = false;
   CreditEvalOptions options;
   options.frames_per_episode = 4;
@@ -84,7 +84,8 @@ void run(benchmark::State& state, bool with_policy) {
     steps += r.control_steps;
     replayed += r.replayed_steps;
   }
-  state.counters["value_estimates_per_s"] = benchmark::Counter(static_cast<double>(values), benchmark::Counter::kIsRate);
+  state.counters["value_estimates_per_s"] =
+      benchmark::Counter(static_cast<double>(values), benchmark::Counter::kIsRate);
   state.counters["continuations_per_s"] =
       benchmark::Counter(static_cast<double>(values * options.rollouts), benchmark::Counter::kIsRate);
   state.counters["steps_per_s"] = benchmark::Counter(static_cast<double>(steps), benchmark::Counter::kIsRate);

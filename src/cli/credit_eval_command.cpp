@@ -3,9 +3,8 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "cli/commands.h"
 #include "core/atomic_file.h"
@@ -35,14 +34,16 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_option("--critic", a->critic, "critic checkpoint (.pt) from `pace critic train`")->required();
   cmd->add_option("--policy", a->policy, "policy checkpoint (.pt) rolled out from the restored frames")->required();
   cmd->add_option("--data", a->data, "episode store (.h5) collected in the benchmark (`pace sim collect`)")->required();
-  cmd->add_option("--labels", a->labels,
-                  "labels file (`pace credit label`) whose conditions are checked; default: recomputed from the critic");
+  cmd->add_option(
+      "--labels", a->labels,
+      "labels file (`pace credit label`) whose conditions are checked; default: recomputed from the critic");
   cmd->add_option("--frames-per-episode", a->options.frames_per_episode,
                   "K anchor frames per episode, phase boundaries first; 0 = two per phase")
       ->capture_default_str();
   cmd->add_option("--rollouts", a->options.rollouts, "N continuations per frame")->capture_default_str();
   cmd->add_option("--seed", a->options.seed, "seed of the continuations")->capture_default_str();
-  cmd->add_option("--threads", a->options.num_threads, "simulation threads, 0 = all cores (results do not depend on it)")
+  cmd->add_option("--threads", a->options.num_threads,
+                  "simulation threads, 0 = all cores (results do not depend on it)")
       ->capture_default_str();
   cmd->add_option("--envs", a->options.num_envs, "environments per task (part of the result: batches depend on it)")
       ->capture_default_str();

@@ -6,10 +6,9 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
-
-#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 #include "core/progress.h"
@@ -65,13 +64,13 @@ uint64_t continuation_seed(uint64_t seed, int64_t task_id, size_t episode, int64
 // What one episode contributes, kept after its observations are dropped.
 struct EpisodeWork {
   EpisodeInfo info;
-  size_t index = 0;                    // in the store
-  NdArray<float> actions;              // [T, 7], replayed to restore frames
+  size_t index = 0;        // in the store
+  NdArray<float> actions;  // [T, 7], replayed to restore frames
   std::vector<int16_t> phase;
   std::vector<double> cost_hat, cost_raw, target, credit;
-  std::vector<int64_t> anchors;        // K frames
-  std::vector<int64_t> value_frames;   // anchors and their t + H inside the episode, ascending
-  std::vector<std::vector<float>> expected_state;  // per value frame, [kStateSize] or empty
+  std::vector<int64_t> anchors;                               // K frames
+  std::vector<int64_t> value_frames;                          // anchors and their t + H inside the episode, ascending
+  std::vector<std::vector<float>> expected_state;             // per value frame, [kStateSize] or empty
   std::map<int64_t, double> value, value_std, value_success;  // by value frame
 };
 
@@ -89,9 +88,10 @@ void check_restorable(const EpisodeInfo& info, const std::string& file) {
                 {file, info.name, "task_name"});
   }
   if (info.init_state < 0) {
-    throw Error("no init_state: frames are restored by replaying the actions from the benchmark's initial state, which "
-                "this store does not record (an imported LIBERO / robomimic file?); collect with `pace sim collect`",
-                {file, info.name, "init_state"});
+    throw Error(
+        "no init_state: frames are restored by replaying the actions from the benchmark's initial state, which "
+        "this store does not record (an imported LIBERO / robomimic file?); collect with `pace sim collect`",
+        {file, info.name, "init_state"});
   }
   if (info.step_limit > 0 && info.step_limit != task->step_limit()) {
     throw Error("step limit " + std::to_string(info.step_limit) + " differs from the task's " +
@@ -100,9 +100,9 @@ void check_restorable(const EpisodeInfo& info, const std::string& file) {
   }
   if (info.num_samples <= 0) throw Error("the episode has no frames", where);
   if (info.num_samples > task->step_limit()) {
-    throw Error(std::to_string(info.num_samples) + " frames exceed the task's step limit " +
-                    std::to_string(task->step_limit()),
-                {file, info.name, "num_samples"});
+    throw Error(
+        std::to_string(info.num_samples) + " frames exceed the task's step limit " + std::to_string(task->step_limit()),
+        {file, info.name, "num_samples"});
   }
 }
 
@@ -185,8 +185,9 @@ void validate_credit_eval_options(const CreditEvalOptions& options) {
     throw Error("--rollouts must be at least 1, got " + std::to_string(options.rollouts), {"", "", "--rollouts"});
   }
   if (options.frames_per_episode < 0) {
-    throw Error("--frames-per-episode must be >= 0 (0: two per phase), got " + std::to_string(options.frames_per_episode),
-                {"", "", "--frames-per-episode"});
+    throw Error(
+        "--frames-per-episode must be >= 0 (0: two per phase), got " + std::to_string(options.frames_per_episode),
+        {"", "", "--frames-per-episode"});
   }
   if (options.num_envs < 1) throw Error("--envs must be at least 1", {"", "", "--envs"});
   validate_credit_config(options.credit);
@@ -265,7 +266,8 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     const int64_t T = e.length();
     const ErrorContext where{file, info.name, ""};
     if (e.actions.rows() != T || e.actions.row_size() != sim::kActionSize) {
-      throw Error("actions must be [T, " + std::to_string(sim::kActionSize) + "] to replay", {file, info.name, "actions"});
+      throw Error("actions must be [T, " + std::to_string(sim::kActionSize) + "] to replay",
+                  {file, info.name, "actions"});
     }
     EpisodeWork w;
     w.info = e.info;
@@ -274,9 +276,9 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     if (static_cast<int64_t>(w.phase.size()) != T) w.phase.assign(static_cast<size_t>(T), -1);
     FrameCosts c = sources.costs(e);
     if (static_cast<int64_t>(c.cost_hat.size()) != T || static_cast<int64_t>(c.cost_raw.size()) != T) {
-      throw Error("the critic returned " + std::to_string(c.cost_hat.size()) + " costs for " + std::to_string(T) +
-                      " frames",
-                  where);
+      throw Error(
+          "the critic returned " + std::to_string(c.cost_hat.size()) + " costs for " + std::to_string(T) + " frames",
+          where);
     }
     w.cost_hat = std::move(c.cost_hat);
     w.cost_raw = std::move(c.cost_raw);
@@ -284,8 +286,9 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     const double c_fail = costs.c_fail(e.info.task_id);
     // eq (10) from the critic's C_hat over the whole episode.
     w.credit = credit_scores(w.cost_hat, e.info.success, c_fail, gamma, horizon);
-    const int64_t k = options.frames_per_episode > 0 ? options.frames_per_episode
-                                                     : 2 * std::max<int64_t>(1, sim::make_task(info.task_id)->num_phases());
+    const int64_t k = options.frames_per_episode > 0
+                          ? options.frames_per_episode
+                          : 2 * std::max<int64_t>(1, sim::make_task(info.task_id)->num_phases());
     w.anchors = credit_eval_frames(w.phase, k);
     std::set<int64_t> value_frames(w.anchors.begin(), w.anchors.end());
     for (int64_t t : w.anchors) {
@@ -338,7 +341,7 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
         const float* expected = w->expected_state[v].empty() ? nullptr : w->expected_state[v].data();
         for (int64_t n = 0; n < options.rollouts; ++n) {
           starts.push_back({w->info.init_state, w->actions.row(0), t,
-                            continuation_seed(options.seed, task_id, w->index, t, n), expected});
+                            continuation_seed(options.seed, task_id, w->index, t, n), expected, w->info.name});
           result.replayed_steps += t;
         }
       }
@@ -381,9 +384,9 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     const int64_t T = w.info.num_samples;
     const std::vector<int16_t>& condition = condition_of(w);
     if (static_cast<int64_t>(condition.size()) != T) {
-      throw Error("the labels have " + std::to_string(condition.size()) + " conditions for " + std::to_string(T) +
-                      " frames",
-                  {result.labels_source, w.info.name, "condition"});
+      throw Error(
+          "the labels have " + std::to_string(condition.size()) + " conditions for " + std::to_string(T) + " frames",
+          {result.labels_source, w.info.name, "condition"});
     }
     for (int64_t t : w.anchors) {
       CreditEvalFrame f;
@@ -428,7 +431,8 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     all.add(f);
     pools[f.task_id].add(f);
   }
-  for (const auto& [task_id, pool] : pools) result.tasks.push_back(pool.group(task_id, sim::make_task(task_id)->name()));
+  for (const auto& [task_id, pool] : pools)
+    result.tasks.push_back(pool.group(task_id, sim::make_task(task_id)->name()));
   result.overall = all.group(-1, "all");
   return result;
 }
@@ -538,8 +542,8 @@ std::string CreditEvalResult::to_text() const {
                 static_cast<long long>(control_steps), static_cast<long long>(replayed_steps), options.credit.horizon,
                 labels_source.c_str());
   out << line;
-  std::snprintf(line, sizeof line, "%-34s %6s | %7s %7s | %7s %7s | %7s | %6s | %-13s %-13s\n", "", "frames",
-                "hat-V", "raw-V", "hat-y", "raw-y", "y-V", "rho", "P(pos)", "P(neg)");
+  std::snprintf(line, sizeof line, "%-34s %6s | %7s %7s | %7s %7s | %7s | %6s | %-13s %-13s\n", "", "frames", "hat-V",
+                "raw-V", "hat-y", "raw-y", "y-V", "rho", "P(pos)", "P(neg)");
   out << line;
   auto row = [&](const CreditEvalGroup& g, const std::string& name) {
     std::snprintf(line, sizeof line, "%-34s %6lld | %7s %7s | %7s %7s | %7s | %6s | %-13s %-13s\n", name.c_str(),

@@ -58,11 +58,11 @@ struct CreditEvalFrame {
   int64_t frame = 0;
   int64_t length = 0;  // T of the recorded episode
   bool success = false;
-  int16_t phase = -1;          // recorded phase at the frame
-  double value_mc = 0.0;       // V(t)
-  double value_mc_std = 0.0;   // standard deviation of the N continuation returns
+  int16_t phase = -1;             // recorded phase at the frame
+  double value_mc = 0.0;          // V(t)
+  double value_mc_std = 0.0;      // standard deviation of the N continuation returns
   double value_mc_success = 0.0;  // fraction of continuations that succeeded
-  double realised = 0.0;       // y_t, eq (2) of the recorded episode
+  double realised = 0.0;          // y_t, eq (2) of the recorded episode
   double cost_hat = 0.0;
   double cost_raw = 0.0;
   double credit_critic = 0.0;  // eq (10) from C_hat
@@ -96,13 +96,13 @@ struct CreditEvalResult {
   std::vector<CreditEvalGroup> tasks;  // ascending task id
   CreditEvalGroup overall;
   std::vector<CreditEvalFrame> frames;  // by episode in store order, then frame
-  int64_t value_frames = 0;    // frames whose V was estimated (anchors and their t + H)
-  int64_t continuations = 0;   // value_frames * rollouts
-  int64_t control_steps = 0;   // simulated after the restored frames, over all continuations
-  int64_t replayed_steps = 0;  // replayed to restore frames
+  int64_t value_frames = 0;             // frames whose V was estimated (anchors and their t + H)
+  int64_t continuations = 0;            // value_frames * rollouts
+  int64_t control_steps = 0;            // simulated after the restored frames, over all continuations
+  int64_t replayed_steps = 0;           // replayed to restore frames
   CreditEvalOptions options;
-  double gamma = 1.0;          // the critic's discount, used by eq (2) and (10)
-  std::string labels_source;   // the labels file, or "recomputed"
+  double gamma = 1.0;         // the critic's discount, used by eq (2) and (10)
+  std::string labels_source;  // the labels file, or "recomputed"
 
   // {"options": {...}, "overall": {group}, "tasks": [{group}], "frames": [{frame}],
   //  "value_frames", "continuations", "control_steps", "replayed_steps", "labels_source"};
@@ -119,13 +119,13 @@ std::vector<int64_t> credit_eval_frames(const std::vector<int16_t>& phase, int64
 
 // Everything the evaluation needs about where values come from.
 struct CreditEvalSources {
-  FrameCostFn costs;                   // the critic (or any per-frame cost)
+  FrameCostFn costs;                               // the critic (or any per-frame cost)
   const RemainingCostModel* cost_model = nullptr;  // gamma and C_fail per task (the critic's)
-  sim::ActionSourceFactory policy;     // the continuations' actions
-  sim::EnvOptions env;                 // what the continuation envs observe (state is always on)
-  const LabelsFile* labels = nullptr;  // null: conditions recomputed from the critic's credit
+  sim::ActionSourceFactory policy;                 // the continuations' actions
+  sim::EnvOptions env;                             // what the continuation envs observe (state is always on)
+  const LabelsFile* labels = nullptr;              // null: conditions recomputed from the critic's credit
   std::string labels_source = "recomputed";
-  ReadOptions read;                    // which parts of the store the cost function needs
+  ReadOptions read;  // which parts of the store the cost function needs
 };
 
 // Reads `data` episode by episode, checks that every episode can be restored (a benchmark

@@ -25,9 +25,10 @@ void check_restored(const Env& env, const ContinuationStart& start) {
     size_t i = 0;
     while (i < state.size() && std::memcmp(&state[i], &start.expected_state[i], sizeof(float)) == 0) ++i;
     throw Error("replaying the recorded actions from init state " + std::to_string(start.init_state) +
-                " does not reproduce the recorded obs/state at frame " + std::to_string(start.frame) + " (value " +
-                std::to_string(i) + ": " + std::to_string(start.expected_state[i]) + " recorded, " +
-                std::to_string(state[i]) + " replayed): the episode was not collected by this simulator");
+                    " does not reproduce the recorded obs/state at frame " + std::to_string(start.frame) + " (value " +
+                    std::to_string(i) + ": " + std::to_string(start.expected_state[i]) + " recorded, " +
+                    std::to_string(state[i]) + " replayed): the episode was not collected by this simulator",
+                {"", start.episode, "obs/state"});
   }
 }
 
@@ -41,9 +42,11 @@ std::vector<ContinuationOutcome> run_continuations(int64_t task_id, const EnvOpt
   if (starts.empty()) return outcomes;
   if (options.num_envs == 0) throw Error("continuations need at least one environment");
   for (const ContinuationStart& s : starts) {
-    if (s.init_state < 0) throw Error("a continuation needs the episode's init state, got " + std::to_string(s.init_state));
+    if (s.init_state < 0)
+      throw Error("a continuation needs the episode's init state, got " + std::to_string(s.init_state));
     if (s.frame < 0) throw Error("a continuation's frame must be >= 0, got " + std::to_string(s.frame));
-    if (s.frame > 0 && !s.actions) throw Error("a continuation from frame " + std::to_string(s.frame) + " needs actions");
+    if (s.frame > 0 && !s.actions)
+      throw Error("a continuation from frame " + std::to_string(s.frame) + " needs actions");
   }
   auto task = make_task(task_id);
   const size_t num_envs = std::min(options.num_envs, starts.size());
@@ -72,7 +75,14 @@ std::vector<ContinuationOutcome> run_continuations(int64_t task_id, const EnvOpt
       actions.push_back(c.actions);
       frames.push_back(c.frame);
     }
-    vec.restore(slots, inits, actions, frames);
+    try {
+      vec.restore(slots, inits, actions, frames);
+    } catch (const Error& e) {
+      std::string episodes;  // restored together: name them all
+      for (size_t s : slots)
+        episodes += (episodes.empty() ? "" : ",") + starts[static_cast<size_t>(slot_start[s])].episode;
+      throw Error(e.message(), {"", episodes, "actions"});
+    }
     for (size_t s : slots) {
       const ContinuationStart& c = starts[static_cast<size_t>(slot_start[s])];
       check_restored(vec.env(s), c);

@@ -8,6 +8,7 @@
 //   std::vector<ContinuationStart> starts = {{init_state, episode.actions.row(0), t, seed, nullptr}};
 //   auto outcomes = run_continuations(task_id, env_options, starts, factory, {8, 0});
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "sim/collect.h"
@@ -27,17 +28,18 @@ struct ContinuationStart {
   // Optional: the recorded obs/state at `frame` ([kStateSize]); the restored observation must
   // equal it bit for bit, else a pace::Error (the store does not come from this simulator).
   const float* expected_state = nullptr;
+  std::string episode;  // the recorded episode's name, for errors
 };
 
 struct ContinuationOutcome {
-  int64_t steps = 0;        // control steps taken after the restored frame
+  int64_t steps = 0;  // control steps taken after the restored frame
   bool success = false;
-  int64_t end_step = 0;     // frame + steps: the episode's length as the continuation ended it
+  int64_t end_step = 0;  // frame + steps: the episode's length as the continuation ended it
 };
 
 struct ContinuationOptions {
-  size_t num_envs = 8;      // environments; fixed, so that batched sources see the same batches
-  size_t num_threads = 0;   // 0: min(num_envs, cores); results do not depend on it
+  size_t num_envs = 8;     // environments; fixed, so that batched sources see the same batches
+  size_t num_threads = 0;  // 0: min(num_envs, cores); results do not depend on it
 };
 
 // Runs every start of one task, `num_envs` at a time, on a VecEnv; outcomes in `starts` order.

@@ -125,7 +125,8 @@ TEST(CreditEval, ContinuationsCheckTheRestoredStateAndFailOnAForeignOne) {
     sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
     FAIL() << "a state that does not replay must be an error";
   } catch (const Error& err) {
-    EXPECT_NE(std::string(err.what()).find("does not reproduce the recorded obs/state"), std::string::npos) << err.what();
+    EXPECT_NE(std::string(err.what()).find("does not reproduce the recorded obs/state"), std::string::npos)
+        << err.what();
   }
 }
 
