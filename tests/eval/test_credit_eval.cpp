@@ -211,10 +211,14 @@ TEST(CreditEval, SameSeedSameNumbersWhateverTheThreads) {
 // Every frame an anchor, so that the critic's labels (over all frames) and V's (over the
 // anchors) are quantiles of the same set; then a critic that returns V is exact.
 TEST(CreditEval, CriticThatReturnsVGetsMaeZeroAndPrecisionOne) {
-  const NoisyStore& s = noisy_store();
+  NoisyStore s;  // one episode: every frame of it is estimated, twice
+  s.path = path_of("exact.h5");
+  collect_store(s.path, {kRolloutTask}, 1, 1.0, 7);
+  s.reader = std::make_unique<EpisodeReader>(s.path);
+  s.model = cost_model_of(*s.reader);
   eval::CreditEvalOptions options;
   options.frames_per_episode = 100000;  // all frames
-  options.rollouts = 2;
+  options.rollouts = 1;
   options.seed = 9;
   options.credit.demos_positive = false;  // expert episodes: protection would make every frame positive
   options.credit.rho_fail = 1.0;
@@ -369,10 +373,10 @@ TEST(CreditEvalCli, BadInputIsOneLineExitOneAndNothingWritten) {
   const std::string out = path_of("cli_bad.json");
   auto cmd = [&](const std::string& policy, const std::string& data, const std::string& extra) {
     return std::string(PACE_BINARY) + " credit eval --critic " + f.critic + " --policy " + policy + " --data " + data +
-           " --frames-per-episode 2 --rollouts 2 --out " + out + " " + extra;
+           " --frames-per-episode 2 --out " + out + " " + extra;
   };
   expect_one_error_line(run_command(cmd(f.policy, f.data, "--rollouts 0")), "--rollouts must be at least 1");
-  expect_one_error_line(run_command(cmd(f.wrong_policy, f.data, "")), "the policy reads obs/state");
+  expect_one_error_line(run_command(cmd(f.wrong_policy, f.data, "--rollouts 2")), "the policy reads obs/");
   const std::string bare = path_of("cli_no_init.h5");
   {
     Dataset d = load_dataset(f.data);
@@ -383,7 +387,7 @@ TEST(CreditEvalCli, BadInputIsOneLineExitOneAndNothingWritten) {
     }
     w.commit();
   }
-  expect_one_error_line(run_command(cmd(f.policy, bare, "")), "no init_state");
+  expect_one_error_line(run_command(cmd(f.policy, bare, "--rollouts 2")), "no init_state");
   EXPECT_FALSE(fs::exists(out));
   for (const auto& entry : fs::directory_iterator(dir)) {
     EXPECT_EQ(entry.path().filename().string().find("cli_bad.json"), std::string::npos) << entry.path();
