@@ -12,7 +12,10 @@
 // single realised return y_t (eq (2) of the recorded episode), the MAE of y_t against V (the
 // outcome noise a critic trained on y cannot remove), the Spearman correlation between the
 // critic's eq (10) credit and the same credit computed from V, and the precision of the
-// positive and negative labels against V-based labels.
+// positive and negative labels against V-based labels. V-based labels follow credit/'s quantile
+// rule without protection; where a task's V credits are all equal (a policy that fails from
+// every frame: V = remaining steps + C_fail, so eq (10) is 0 everywhere) every frame is
+// V-positive and rho is undefined: V says nothing about credit there.
 //
 //   CreditEvalResult r = evaluate_credit_files({"critic.pt", "policy.pt", "rollouts.h5", ""}, options,
 //                                              /*progress_bar=*/true);
