@@ -116,7 +116,7 @@ TEST(CreditEval, ContinuationsCheckTheRestoredStateAndFailOnAForeignOne) {
   const Episode e = load_dataset(path).episodes.at(0);
   const int64_t t = e.length() / 2;
   std::vector<float> state(e.float_obs.at(kObsState).row(t), e.float_obs.at(kObsState).row(t) + sim::kStateSize);
-  sim::ContinuationStart start{e.info.init_state, e.actions.row(0), t, 1, state.data()};
+  sim::ContinuationStart start{e.info.init_state, e.actions.row(0), t, 1, state.data(), e.info.name};
   auto outcomes = sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
   ASSERT_EQ(outcomes.size(), 1u);
   EXPECT_EQ(outcomes[0].end_step, t + outcomes[0].steps);
