@@ -3,7 +3,7 @@ BUILD_DIR ?= build
 JOBS ?= 2
 CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
 
-.PHONY: all deps configure build test demo bench clean
+.PHONY: all deps configure build test demo bench format clean
 
 all: build
 
@@ -24,6 +24,11 @@ demo: build
 
 bench: build
 	@for b in $(BUILD_DIR)/bench/*/bench_*; do echo "== $$b"; $$b --benchmark_min_time=0.5; done
+
+# clang-format (Google base, 120 columns: .clang-format) over the C++ sources, in place.
+CLANG_FORMAT ?= clang-format
+format:
+	@find src tests bench -name '*.cpp' -o -name '*.h' | xargs $(CLANG_FORMAT) -i --style=file
 
 clean:
 	rm -rf $(BUILD_DIR)
