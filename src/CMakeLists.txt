@@ -3,7 +3,7 @@
 add_subdirectory(core)
 add_subdirectory(data)
 add_subdirectory(targets)
-foreach(layer sim nn critic credit policy eval loop dist)
+foreach(layer sim nn critic credit policy eval loop report dist)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()

@@ -53,7 +53,7 @@ std::shared_ptr<const Policy> bench_policy(PolicyObjective objective) {
   config.batch_size = 64;
   set_torch_threads(1);
   if (objective == PolicyObjective::kSft) {
-    return std::make_shared<const Policy>(Policy::train(demos, "demos", nullptr, "", config));
+    return std::make_shared<const Policy>(Policy::train(demos, policy_train_request(config, "demos")));
   }
   LabelsFile labels;
   for (const Episode& e : demos.episodes) {
@@ -61,7 +61,7 @@ std::shared_ptr<const Policy> bench_policy(PolicyObjective objective) {
     for (size_t t = 0; t < c.size(); ++t) c[t] = static_cast<int16_t>(t % 3);
     labels.episodes[e.info.name].ints["condition"] = c;
   }
-  return std::make_shared<const Policy>(Policy::train(demos, "demos", &labels, "labels", config));
+  return std::make_shared<const Policy>(Policy::train(demos, policy_train_request(config, "demos", "labels"), &labels));
 }
 
 void run(benchmark::State& state, const sim::ActionSourceFactory& factory) {

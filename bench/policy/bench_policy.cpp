@@ -41,7 +41,7 @@ void BM_TrainStep(benchmark::State& state) {
   config.steps = 20;
   int64_t chunks = 0;
   for (auto _ : state) {
-    pace::Policy policy = pace::Policy::train(data, "bench.h5", &labels, "labels.h5", config);
+    pace::Policy policy = pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
     benchmark::DoNotOptimize(&policy);
     chunks += static_cast<int64_t>(config.steps) * config.batch_size;
   }
@@ -56,7 +56,7 @@ void BM_Sample(benchmark::State& state) {
     pace::PolicyConfig config;
     config.objective = pace::PolicyObjective::kFacd;
     config.steps = 5;
-    return pace::Policy::train(data, "bench.h5", &labels, "labels.h5", config);
+    return pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
   }();
   pace::GuidanceRule rule;
   rule.kind = static_cast<pace::GuidanceKind>(state.range(0));

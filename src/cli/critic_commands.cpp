@@ -9,7 +9,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/log.h"
-#include "credit/credit_labels.h"
+#include "credit/credit_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
 #include "data/episode_store.h"
@@ -120,70 +120,55 @@ void add_eval(CLI::App& critic) {
 }
 
 void add_label(CLI::App& credit) {
-  auto* cmd = credit.add_subcommand("label",
-                                    "Per-frame costs, credit (eq 10) and conditions (0 none, 1 positive, 2 negative) with\n"
-                                    "task-wise thresholds and positive-sample protection. gamma and C_fail come from the critic.\n"
-                                    "Example: pace credit label --critic critic.pt --data rollouts.h5 --out labels.h5");
-  auto critic_path = std::make_shared<std::string>();
-  auto data = std::make_shared<std::string>();
-  auto out = std::make_shared<std::string>();
-  auto config = std::make_shared<CreditConfig>();
-  auto threads = std::make_shared<int>(1);
-  cmd->add_option("--critic", *critic_path, "critic checkpoint (.pt)")->required();
-  cmd->add_option("--data", *data, "episode store (.h5)")->required();
-  cmd->add_option("--out", *out, "labels file to write (.h5)")->required();
-  cmd->add_option("--horizon", config->horizon, "H of eq (10)")->capture_default_str();
-  cmd->add_option("--q-pos", config->q_pos, "top fraction of a task's frames that is positive")->capture_default_str();
-  cmd->add_option("--q-neg", config->q_neg, "bottom fraction that is negative")->capture_default_str();
-  cmd->add_option("--rho-fail", config->rho_fail, "cap on failed-episode positives as a fraction of a task's positives")
-      ->capture_default_str();
-  cmd->add_option("--threads", *threads, "LibTorch intra-op threads")->capture_default_str();
-  cmd->callback([critic_path, data, out, config, threads] {
-    validate_credit_config(*config);
-    set_torch_threads(*threads);
-    Critic critic = Critic::load(*critic_path);
-    EpisodeReader reader(*data);
-    critic.check_compatible(reader);
-    const RemainingCostModel& costs = critic.cost_model();
-    LabelsFile labels;
-    std::vector<EpisodeCredit> credits;
-    for (const auto& info : reader.episodes()) {
-      Episode e = reader.read(info.name, critic.read_options());
-      CriticPrediction p = critic.predict({&e}, *data).at(0);
-      std::vector<double> target = costs.targets(e.info);
-      // eq (10) in return units, with the critic's gamma and this task's C_fail.
-      std::vector<double> credit = credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(),
-                                                 config->horizon);
-      EpisodeLabels& l = labels.episodes[info.name];
-      l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
-      l.floats["cost_raw"] = std::vector<float>(p.cost_raw.begin(), p.cost_raw.end());
-      l.floats["cost_hat"] = std::vector<float>(p.cost_hat.begin(), p.cost_hat.end());
-      l.floats["progress_pred"] = p.progress_pred;
-      l.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
-      l.ints["phase_pred"] = p.phase_pred;
-      credits.push_back({info.name, e.info, std::move(credit)});
+  auto* cmd = credit.add_subcommand(
+      "label",
+      "Per-frame costs, credit (eq 10) and conditions (0 none, 1 positive, 2 negative) with\n"
+      "task-wise thresholds and positive-sample protection. gamma and C_fail come from the critic.\n"
+      "Example: pace credit label --critic critic.pt --data rollouts.h5 --out labels.h5 --config configs/quick.toml");
+  struct Args {
+    std::string critic, data, out, config_path;
+    CreditConfig flags;  // the values of the flags given (defaults for the help text)
+    int threads = 1;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--critic", a->critic, "critic checkpoint (.pt)")->required();
+  cmd->add_option("--data", a->data, "episode store (.h5)")->required();
+  cmd->add_option("--out", a->out, "labels file to write (.h5)")->required();
+  cmd->add_option("--config", a->config_path, "TOML file whose [credit] section overlays the defaults");
+  auto* horizon = cmd->add_option("--horizon", a->flags.horizon, "H of eq (10)")->capture_default_str();
+  auto* q_pos = cmd->add_option("--q-pos", a->flags.q_pos, "top fraction of a task's frames that is positive")
+                    ->capture_default_str();
+  auto* q_neg = cmd->add_option("--q-neg", a->flags.q_neg, "bottom fraction that is negative")->capture_default_str();
+  auto* rho_fail =
+      cmd->add_option("--rho-fail", a->flags.rho_fail, "cap on failed-episode positives as a fraction of a task's positives")
+          ->capture_default_str();
+  cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
+  cmd->callback([a, horizon, q_pos, q_neg, rho_fail] {
+    CreditConfig config;
+    if (!a->config_path.empty()) {
+      ConfigDocument doc = ConfigDocument::from_file(a->config_path);
+      ConfigSection section = doc.section("credit");
+      config.overlay(section);  // other sections belong to other commands
     }
-    CreditLabels conditions = assign_conditions(credits, *config);
-    for (auto& [name, l] : labels.episodes) l.ints["condition"] = conditions.condition.at(name);
-    labels.number_attrs["gamma"] = costs.gamma();
-    labels.number_attrs["horizon"] = config->horizon;
-    labels.number_attrs["q_pos"] = config->q_pos;
-    labels.number_attrs["q_neg"] = config->q_neg;
-    labels.number_attrs["rho_fail"] = config->rho_fail;
-    labels.string_attrs["thresholds"] = conditions.thresholds_json();
-    labels.string_attrs["cost_model"] = costs.to_json();
-    labels.string_attrs["critic"] = *critic_path;
-    labels.string_attrs["critic_variant"] = variant_name(critic.config().variant);
-    labels.string_attrs["source_data"] = *data;
-    write_labels(*out, labels);
+    // Flags given on the command line win over the file.
+    if (horizon->count()) config.horizon = a->flags.horizon;
+    if (q_pos->count()) config.q_pos = a->flags.q_pos;
+    if (q_neg->count()) config.q_neg = a->flags.q_neg;
+    if (rho_fail->count()) config.rho_fail = a->flags.rho_fail;
+    validate_credit_config(config);
+    set_torch_threads(a->threads);
+    CreditLabelling result = label_episodes(Critic::load(a->critic), a->critic, a->data, config);
+    write_labels(a->out, result.labels);
     int64_t positives = 0, negatives = 0, frames = 0;
-    for (const auto& [task, t] : conditions.thresholds) {
+    for (const auto& [task, t] : result.conditions.thresholds) {
       positives += t.positives;
       negatives += t.negatives;
       frames += t.frames;
     }
-    std::printf("wrote %s: %zu demos, %lld frames, %lld positive, %lld negative\n", out->c_str(), labels.episodes.size(),
-                static_cast<long long>(frames), static_cast<long long>(positives), static_cast<long long>(negatives));
+    std::printf("wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (H %d, q_pos %g, q_neg %g, rho_fail %g)\n",
+                a->out.c_str(), result.labels.episodes.size(), static_cast<long long>(frames),
+                static_cast<long long>(positives), static_cast<long long>(negatives), config.horizon, config.q_pos,
+                config.q_neg, config.rho_fail);
   });
 }
 

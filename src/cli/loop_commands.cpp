@@ -1,5 +1,5 @@
 // `pace loop`, `pace demo`, `pace report`: the iterative loop, the demo on configs/default.toml
-// and the report. Parsing only; the work is in src/loop and src/eval/report.
+// and the report. Parsing only; the work is in src/loop and src/report.
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -8,10 +8,10 @@
 #include "cli/commands.h"
 #include "core/error.h"
 #include "core/progress.h"
-#include "eval/report.h"
 #include "loop/loop.h"
 #include "loop/loop_config.h"
-
+#include "loop/methods.h"
+#include "report/report.h"
 
 namespace fs = std::filesystem;
 
@@ -61,9 +61,9 @@ void add_loop_commands(CLI::App& app) {
     auto no_report = std::make_shared<bool>(false);
     cmd->add_option("--config", o->config_path, "loop config (.toml)")->required();
     cmd->add_option("--out", o->out_dir, "run folder, e.g. runs/NAME")->required();
-    cmd->add_option("--methods", *methods,
-                    "comma-separated: sft, filtered-bc, recap, pace, pace-no-temporal, pace-no-motion, pace-no-phase, "
-                    "pace-no-progress (default: the config's run.methods)");
+    std::string names;
+    for (const auto& m : loop::method_specs()) names += (names.empty() ? "" : ", ") + m.name;
+    cmd->add_option("--methods", *methods, "comma-separated: " + names + " (default: the config's run.methods)");
     cmd->add_flag("--resume", o->resume, "continue a run folder made from the same config from its last completed step");
     cmd->add_flag("--no-report", *no_report, "do not write report.md at the end");
     cmd->callback([o, methods, no_report] {

@@ -41,7 +41,7 @@ void add_policy_eval_command(CLI::App& app) {
   cmd->add_option("--seed", a->seed, "seed of the episodes' sampling noise")->capture_default_str();
   cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first trial")
       ->capture_default_str();
-  cmd->add_option("--guidance", a->guidance, "none, prcfg or facd (default: the one stored with the policy)");
+  cmd->add_option("--guidance", a->guidance, "none, prcfg or facd (default: that of the policy's objective)");
   auto* eta = cmd->add_option("--eta", a->eta, "PR-CFG guidance weight, eq (15) (default: the policy's)");
   auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "FACD positive weight, eq (17) (default: the policy's)");
   auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "FACD negative weight, eq (17) (default: the policy's)");
@@ -63,7 +63,9 @@ void add_policy_eval_command(CLI::App& app) {
     if (eta->count()) overrides.eta = a->eta;
     if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
     if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
-    GuidanceRule rule = override_guidance(policy->config().guidance, overrides, a->policy);
+    // The guidance of the policy's objective (as the loop evaluates it) unless --guidance says otherwise.
+    GuidanceRule rule =
+        override_guidance(guidance_for(policy->config().objective, policy->config().guidance), overrides, a->policy);
     options.trials_per_task = a->trials;
     options.first_init_state = a->first_init_state;
     options.seed = a->seed;
@@ -76,11 +78,11 @@ void add_policy_eval_command(CLI::App& app) {
     ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials);
     eval::EvalResult result = eval::evaluate_rollouts(options, factory, &bar, a->record);
     bar.finish();
+    result.objective = objective_name(policy->config().objective);
+    result.guidance = guidance_name(rule.kind);
     if (a->json) {
       nlohmann::json j = nlohmann::json::parse(result.to_json());
       j["policy"] = a->policy;
-      j["objective"] = objective_name(policy->config().objective);
-      j["guidance"] = guidance_name(rule.kind);
       j["eta"] = rule.eta;
       j["eta_plus"] = rule.eta_plus;
       j["eta_minus"] = rule.eta_minus;
@@ -88,8 +90,8 @@ void add_policy_eval_command(CLI::App& app) {
       std::cout << j.dump() << "\n";
     } else {
       std::printf("%s (%s policy, guidance %s): %lld trials per task from init state %lld, seed %llu\n",
-                  a->policy.c_str(), objective_name(policy->config().objective).c_str(),
-                  guidance_name(rule.kind).c_str(), static_cast<long long>(a->trials),
+                  a->policy.c_str(), objective_name(policy->config().objective).c_str(), guidance_text(rule).c_str(),
+                  static_cast<long long>(a->trials),
                   static_cast<long long>(a->first_init_state), static_cast<unsigned long long>(a->seed));
       std::cout << result.to_text();
       if (!a->record.empty()) std::printf("rollouts written to %s\n", a->record.c_str());

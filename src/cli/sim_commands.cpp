@@ -70,7 +70,7 @@ void add_collect(CLI::App& sim) {
   cmd->add_option("--policy", a->policy, "expert, or a policy checkpoint (.pt) from `pace policy train`")
       ->capture_default_str();
   cmd->add_option("--noise", a->noise, "expert noise, 0 = noiseless")->capture_default_str();
-  cmd->add_option("--guidance", a->guidance, "policy only: none, prcfg or facd (default: the policy's)");
+  cmd->add_option("--guidance", a->guidance, "policy only: none, prcfg or facd (default: that of the policy's objective)");
   auto* eta = cmd->add_option("--eta", a->eta, "policy only: PR-CFG weight, eq (15) (default: the policy's)");
   auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "policy only: FACD positive weight, eq (17)");
   auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "policy only: FACD negative weight, eq (17)");
@@ -107,9 +107,7 @@ void add_collect(CLI::App& sim) {
       options.env = eval::env_options_from_text(a->obs, a->image_size);
       sim::ExpertSettings settings;
       settings.noise = a->noise;
-      factory = [settings](const std::vector<const sim::Env*>& envs) {
-        return std::make_unique<sim::ExpertActionSource>(envs, settings);
-      };
+      factory = sim::expert_factory(settings);
     } else {
       policy = std::make_shared<const Policy>(Policy::load(a->policy));
       GuidanceOverrides overrides;
@@ -117,32 +115,20 @@ void add_collect(CLI::App& sim) {
       if (eta->count()) overrides.eta = a->eta;
       if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
       if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
-      GuidanceRule rule = override_guidance(policy->config().guidance, overrides, a->policy);
+      // The guidance of the policy's objective unless --guidance says otherwise.
+      GuidanceRule rule =
+          override_guidance(guidance_for(policy->config().objective, policy->config().guidance), overrides, a->policy);
       options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
       eval::check_policy_runs_on(*policy, options.env, a->policy);
       factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
       // A policy samples all replanning slots with one seed: fix the batch layout.
-      if (options.num_envs == 0) {
-        options.num_envs = std::min<size_t>(eval::kDefaultEvalEnvs, static_cast<size_t>(std::max<int64_t>(a->episodes, 1)));
-      }
+      if (options.num_envs == 0) options.num_envs = sim::policy_batch_envs(a->episodes);
+      std::printf("%s (%s policy): guidance %s\n", a->policy.c_str(), objective_name(policy->config().objective).c_str(),
+                  guidance_text(rule).c_str());
     }
-    EpisodeWriter writer = EpisodeWriter::create(a->out, sim::sim_env_args(options.env));
     ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
-    const int64_t round = a->round;
-    auto summary = sim::collect_episodes(
-        options, factory,
-        [&writer, round](const Episode& e) {
-          if (round == 0) {
-            writer.add(e);
-          } else {
-            Episode copy = e;
-            copy.info.round = round;
-            writer.add(copy);
-          }
-        },
-        &bar);
+    auto summary = sim::collect_to_store(a->out, options, factory, a->round, &bar);
     bar.finish();
-    writer.commit();
     std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),
                 static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
                 static_cast<long long>(summary.successes));

@@ -134,6 +134,16 @@ void ConfigSection::read_in_range(const std::string& key, double& value, double 
   }
 }
 
+void ConfigSection::read_at_least(const std::string& key, int& value, int64_t min) {
+  read(key, value);
+  if (value < min) fail(key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
+}
+
+void ConfigSection::read_at_least(const std::string& key, int64_t& value, int64_t min) {
+  read(key, value);
+  if (value < min) fail(key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
+}
+
 ConfigSection ConfigSection::subsection(const std::string& key) {
   read_keys_.insert(key);
   toml::table& table = as_table(table_);

@@ -36,6 +36,8 @@ class ConfigSection {
   void read_positive(const std::string& key, double& value);
   void read_in_range(const std::string& key, double& value, double lo, double hi,
                      bool open_lo = false, bool open_hi = false);
+  void read_at_least(const std::string& key, int& value, int64_t min);
+  void read_at_least(const std::string& key, int64_t& value, int64_t min);
   bool has(const std::string& key) const;
   // A nested table, e.g. section("policy").subsection("encoder").
   ConfigSection subsection(const std::string& key);

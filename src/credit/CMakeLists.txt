@@ -1,2 +1,3 @@
 target_sources(pace_base PRIVATE
-  credit_labels.cpp)
+  credit_labels.cpp
+  credit_labelling.cpp)

@@ -39,6 +39,13 @@ int64_t failed_positive_cap(int64_t non_failed_positives, int64_t candidates, do
 
 }  // namespace
 
+void CreditConfig::overlay(ConfigSection& section) {
+  config_fields::TomlOverlay overlay(section);
+  fields(overlay);
+  section.finish();
+  validate_credit_config(*this);
+}
+
 void validate_credit_config(const CreditConfig& config) {
   if (config.horizon < 1) {
     throw Error("horizon must be at least 1, got " + std::to_string(config.horizon), {"", "", "horizon"});
@@ -206,12 +213,8 @@ CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const
 
 std::string CreditLabels::thresholds_json() const {
   nlohmann::json j;
-  j["config"] = {{"horizon", config.horizon},
-                 {"q_pos", config.q_pos},
-                 {"q_neg", config.q_neg},
-                 {"rho_fail", config.rho_fail},
-                 {"demos_positive", config.demos_positive},
-                 {"quantile", "linear"}};
+  j["config"] = config_fields::fields_to_json(config);
+  j["config"]["quantile"] = "linear";
   nlohmann::json tasks = nlohmann::json::object();
   for (const auto& [task_id, th] : thresholds) {
     tasks[std::to_string(task_id)] = {{"tau_pos", th.tau_pos},

@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "core/config_fields.h"
 #include "data/episode.h"
 
 namespace pace {
@@ -31,6 +32,20 @@ struct CreditConfig {
   double q_neg = 0.3;        // bottom fraction that is negative, in (0, 1)
   double rho_fail = 0.3;     // cap: failed-episode positives <= rho_fail * task positives, in [0, 1]
   bool demos_positive = true;  // expert demonstrations always positive (protection)
+
+  // Every field once (core/config_fields.h), with the range a config file must respect.
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("horizon", horizon, AtLeast{1});
+    v("q_pos", q_pos, InRange{0.0, 1.0, true, true});  // quantiles live in (0, 1)
+    v("q_neg", q_neg, InRange{0.0, 1.0, true, true});
+    v("rho_fail", rho_fail, InRange{0.0, 1.0});
+    v("demos_positive", demos_positive);
+  }
+  // Reads [credit] (`pace loop`, `pace credit label --config`); unknown keys and values out of
+  // range are pace::Errors naming the file and the key.
+  void overlay(ConfigSection& section);
 };
 
 // Throws pace::Error naming the offending key when a value is outside its range.

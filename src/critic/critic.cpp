@@ -63,40 +63,49 @@ std::string Critic::Impl::to_json() const {
 // ---------------------------------------------------------------------------------------
 // Training
 
-Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar) {
-  config.validate();
-  if (sources.empty()) throw Error("no data to train the critic on");
-  set_torch_threads(config.threads);
-  auto impl = std::make_shared<Impl>();
-  impl->config = config;
+namespace {
 
-  // Episodes, the observation layout (from the first episode; all others must match it).
+// The episodes of all sources in order, with the file each came from.
+struct TrainingEpisodes {
   std::vector<const Episode*> episodes;
-  std::vector<std::string> episode_file;
+  std::vector<std::string> file;
   std::vector<EpisodeInfo> infos;
+};
+
+TrainingEpisodes gather_episodes(const std::vector<CriticSource>& sources) {
+  TrainingEpisodes out;
   for (const auto& s : sources) {
     for (const auto& e : s.dataset.episodes) {
-      episodes.push_back(&e);
-      episode_file.push_back(s.file);
-      infos.push_back(e.info);
+      out.episodes.push_back(&e);
+      out.file.push_back(s.file);
+      out.infos.push_back(e.info);
     }
   }
-  if (episodes.empty()) throw Error("no episodes to train the critic on", {sources.front().file, "", ""});
+  if (out.episodes.empty()) throw Error("no episodes to train the critic on", {sources.front().file, "", ""});
+  return out;
+}
+
+// The observation layout, from the first episode (all others must match it).
+nn::ObservationLayout critic_layout(const TrainingEpisodes& data, const CriticConfig& config) {
+  const Episode& first = *data.episodes.front();
   std::vector<ObsKeyInfo> available;
-  for (const auto& [key, arr] : episodes.front()->float_obs) {
+  for (const auto& [key, arr] : first.float_obs) {
     available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
   }
-  for (const auto& [key, arr] : episodes.front()->image_obs) {
+  for (const auto& [key, arr] : first.image_obs) {
     available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
   }
-  impl->layout = nn::choose_observation_layout(available, config.obs_keys, config.instruction,
-                                               {episode_file.front(), episodes.front()->info.name, ""});
-  impl->cost_model = RemainingCostModel::fit(infos, config.cost);
+  return nn::choose_observation_layout(available, config.encoder.obs_keys, config.encoder.instruction,
+                                       {data.file.front(), first.info.name, ""});
+}
 
-  // Task set: K_ph from the stored phase count or the largest label seen.
+// The task set: K_ph from the stored phase count or the largest label seen. A variant with a
+// phase or progress head needs phase labels for every task.
+std::vector<CriticTask> critic_tasks(const TrainingEpisodes& data, const CriticConfig& config,
+                                     const std::string& first_file) {
   std::map<int64_t, CriticTask> tasks;
   std::map<int64_t, bool> has_phase_labels;
-  for (const Episode* e : episodes) {
+  for (const Episode* e : data.episodes) {
     CriticTask& t = tasks[e->info.task_id];
     t.task_id = e->info.task_id;
     if (t.name.empty()) t.name = e->info.task_name;
@@ -107,63 +116,93 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
       if (ph >= 0) has_phase_labels[t.task_id] = true;
     }
   }
+  std::vector<CriticTask> out;
   for (const auto& [id, t] : tasks) {
     if ((config.uses_phase() || config.uses_progress()) && !has_phase_labels[id]) {
       throw Error("critic variant '" + variant_name(config.variant) + "' needs phase labels, but no episode of task_id " +
                       std::to_string(id) + " has any (use --variant raw)",
-                  {sources.front().file, "", "phase"});
+                  {first_file, "", "phase"});
     }
-    impl->tasks.push_back(t);
+    out.push_back(t);
   }
-  impl->index_tasks();
+  return out;
+}
 
-  // Episode-level split.
+// Episode-level split (indices into gather_episodes' order, ascending): a source's mask/valid
+// demos are validation (mask/train, when present, the training set, else the rest); sources
+// without masks are split per task by a seeded shuffle.
+std::pair<std::vector<int64_t>, std::vector<int64_t>> split_episodes(const std::vector<CriticSource>& sources,
+                                                                     const CriticConfig& config) {
   std::vector<int64_t> train_idx, valid_idx;
   std::map<int64_t, std::vector<int64_t>> unsplit_by_task;
-  {
-    int64_t index = 0;
-    for (const auto& s : sources) {
-      auto valid_mask = s.dataset.info.masks.find("valid");
-      auto train_mask = s.dataset.info.masks.find("train");
-      const bool has_valid = valid_mask != s.dataset.info.masks.end() && !valid_mask->second.empty();
-      std::set<std::string> valid_names, train_names;
-      if (has_valid) valid_names.insert(valid_mask->second.begin(), valid_mask->second.end());
-      if (has_valid && train_mask != s.dataset.info.masks.end()) train_names.insert(train_mask->second.begin(), train_mask->second.end());
-      for (const auto& e : s.dataset.episodes) {
-        if (!has_valid) {
-          unsplit_by_task[e.info.task_id].push_back(index);
-        } else if (valid_names.count(e.info.name)) {
-          valid_idx.push_back(index);
-        } else if (train_names.empty() || train_names.count(e.info.name)) {
-          train_idx.push_back(index);
-        }
-        ++index;
-      }
+  int64_t index = 0;
+  for (const auto& s : sources) {
+    auto valid_mask = s.dataset.info.masks.find("valid");
+    auto train_mask = s.dataset.info.masks.find("train");
+    const bool has_valid = valid_mask != s.dataset.info.masks.end() && !valid_mask->second.empty();
+    std::set<std::string> valid_names, train_names;
+    if (has_valid) valid_names.insert(valid_mask->second.begin(), valid_mask->second.end());
+    if (has_valid && train_mask != s.dataset.info.masks.end()) {
+      train_names.insert(train_mask->second.begin(), train_mask->second.end());
     }
-    Rng split_rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
-    for (auto& [task, list] : unsplit_by_task) {
-      split_rng.shuffle(list);
-      int64_t n_valid = 0;
-      if (list.size() >= 2 && config.valid_fraction > 0.0) {
-        n_valid = std::max<int64_t>(1, static_cast<int64_t>(std::llround(config.valid_fraction * static_cast<double>(list.size()))));
-        n_valid = std::min<int64_t>(n_valid, static_cast<int64_t>(list.size()) - 1);
+    for (const auto& e : s.dataset.episodes) {
+      if (!has_valid) {
+        unsplit_by_task[e.info.task_id].push_back(index);
+      } else if (valid_names.count(e.info.name)) {
+        valid_idx.push_back(index);
+      } else if (train_names.empty() || train_names.count(e.info.name)) {
+        train_idx.push_back(index);
       }
-      valid_idx.insert(valid_idx.end(), list.begin(), list.begin() + n_valid);
-      train_idx.insert(train_idx.end(), list.begin() + n_valid, list.end());
+      ++index;
     }
-    std::sort(train_idx.begin(), train_idx.end());
-    std::sort(valid_idx.begin(), valid_idx.end());
   }
-  if (train_idx.empty()) throw Error("no training episodes left after the train/validation split", {sources.front().file, "", "mask/train"});
-  for (int64_t i : valid_idx) impl->validation.push_back(episode_file[static_cast<size_t>(i)] + "#" + episodes[static_cast<size_t>(i)]->info.name);
+  Rng split_rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
+  for (auto& [task, list] : unsplit_by_task) {
+    split_rng.shuffle(list);
+    int64_t n_valid = 0;
+    if (list.size() >= 2 && config.valid_fraction > 0.0) {
+      n_valid = std::max<int64_t>(
+          1, static_cast<int64_t>(std::llround(config.valid_fraction * static_cast<double>(list.size()))));
+      n_valid = std::min<int64_t>(n_valid, static_cast<int64_t>(list.size()) - 1);
+    }
+    valid_idx.insert(valid_idx.end(), list.begin(), list.begin() + n_valid);
+    train_idx.insert(train_idx.end(), list.begin() + n_valid, list.end());
+  }
+  std::sort(train_idx.begin(), train_idx.end());
+  std::sort(valid_idx.begin(), valid_idx.end());
+  if (train_idx.empty()) {
+    throw Error("no training episodes left after the train/validation split", {sources.front().file, "", "mask/train"});
+  }
+  return {train_idx, valid_idx};
+}
+
+}  // namespace
+
+Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar) {
+  config.validate();
+  if (sources.empty()) throw Error("no data to train the critic on");
+  set_torch_threads(config.threads);
+  auto impl = std::make_shared<Impl>();
+  impl->config = config;
+
+  const TrainingEpisodes data = gather_episodes(sources);
+  impl->layout = critic_layout(data, config);
+  impl->cost_model = RemainingCostModel::fit(data.infos, config.cost);
+  impl->tasks = critic_tasks(data, config, sources.front().file);
+  impl->index_tasks();
+  const auto [train_idx, valid_idx] = split_episodes(sources, config);
+  for (int64_t i : valid_idx) {
+    impl->validation.push_back(data.file[static_cast<size_t>(i)] + "#" + data.episodes[static_cast<size_t>(i)]->info.name);
+  }
   if (valid_idx.empty()) log().warn("critic: no validation episodes; early stopping watches the training loss");
 
-  CriticFrames frames(episodes, impl->layout, impl->cost_model, impl->head_of_task, config, sources.front().file);
+  CriticFrames frames(data.episodes, impl->layout, impl->cost_model, impl->head_of_task, config, sources.front().file);
   torch::manual_seed(static_cast<uint64_t>(config.seed));
   impl->model = GlcCritic(config, impl->layout, impl->tasks);
   impl->model->encoder()->fit_normalization(frames.vector_obs(train_idx));
-  log().info("critic: {} variant, {} tasks, {} train / {} valid episodes, {} frames, {} parameters", variant_name(config.variant),
-             impl->tasks.size(), train_idx.size(), valid_idx.size(), frames.num_frames(), [&] {
+  log().info("critic: {} variant, {} tasks, {} train / {} valid episodes, {} frames, {} parameters",
+             variant_name(config.variant), impl->tasks.size(), train_idx.size(), valid_idx.size(), frames.num_frames(),
+             [&] {
                int64_t n = 0;
                for (const auto& p : impl->model->parameters()) n += p.numel();
                return n;
@@ -176,7 +215,7 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
 Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar) {
   std::vector<CriticSource> sources;
   ReadOptions options;
-  if (!config.obs_keys.empty()) options.only_obs_keys = std::set<std::string>(config.obs_keys.begin(), config.obs_keys.end());
+  if (!config.encoder.obs_keys.empty()) options.only_obs_keys = std::set<std::string>(config.encoder.obs_keys.begin(), config.encoder.obs_keys.end());
   for (const auto& path : paths) sources.push_back({path, load_dataset(path, options)});
   // Every file must offer the same observation layout as the first one.
   if (sources.size() > 1) {

@@ -11,6 +11,8 @@
 #include <vector>
 
 #include "core/config.h"
+#include "core/config_fields.h"
+#include "nn/encoder_config.h"
 #include "targets/remaining_cost.h"
 
 namespace pace {
@@ -38,16 +40,9 @@ struct CriticConfig {
   CriticVariant variant = CriticVariant::kFull;
   CostConfig cost;                    // gamma and C_fail of the targets, eq (1)-(2)
 
-  // Frame encoder E_v.
-  std::vector<std::string> obs_keys;  // empty: every observation key of the data
-  bool instruction = true;            // embed the episode's instruction
+  // Frame encoder E_v (the policy's kind, nn/encoder_config.h).
+  nn::EncoderConfig encoder;
   int frame_dim = 64;                 // f_t width (also TempEnc's d_model)
-  int vector_hidden = 64;             // MLP hidden width for state-like keys
-  int key_embed = 64;                 // per-key embedding width
-  int image_channels = 32;            // widest CNN layer for *_rgb keys
-  int instruction_vocab = 1024;       // hashed word buckets
-  int instruction_dim = 16;
-  int max_words = 16;
 
   // Local temporal evidence, eq (3)-(4), and the phase / progress heads, eq (5).
   int window_radius = 8;      // r: the window is [f_{t-r} .. f_{t+r}]
@@ -91,6 +86,47 @@ struct CriticConfig {
   bool uses_progress() const { return uses_correction() && variant != CriticVariant::kNoProgress; }
   // Frames a chunk needs on each side of its centres: r for TempEnc, 1 for the motion branch.
   int context_radius() const;
+
+  // Every field once: the TOML keys of [critic] and the checkpoint's JSON keys, with the
+  // checks a config file must pass.
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("variant", named(variant, variant_name, parse_variant));
+    v("gamma", cost.gamma, InRange{0.0, 1.0, true, false});
+    v("c_fail", cost.c_fail);
+    encoder.fields(v);
+    v("frame_dim", frame_dim, Positive{});
+    v("window_radius", window_radius, Positive{});
+    v("temporal_layers", temporal_layers, Positive{});
+    v("temporal_heads", temporal_heads, Positive{});
+    v("temporal_ff", temporal_ff, Positive{});
+    v("motion_dim", motion_dim, Positive{});
+    v("hidden_dim", hidden_dim, Positive{});
+    v("phase_embed_dim", phase_embed_dim, Positive{});
+    v("dropout", dropout, InRange{0.0, 1.0, false, true});
+    v("num_bins", num_bins, Positive{});
+    v("base_hidden", base_hidden, Positive{});
+    v("correction_hidden", correction_hidden, Positive{});
+    v("lambda", lambda);
+    v("learn_lambda", learn_lambda);
+    v("alpha_z", alpha_z, InRange{0.0, 1e6});
+    v("alpha_p", alpha_p, InRange{0.0, 1e6});
+    v("lr", lr, Positive{});
+    v("stage2_lr", stage2_lr, Positive{});
+    v("weight_decay", weight_decay, InRange{0.0, 1e3});
+    v("grad_clip", grad_clip, InRange{0.0, 1e9});
+    v("stage1_epochs", stage1_epochs);
+    v("stage2_epochs", stage2_epochs);
+    v("patience", patience, Positive{});
+    v("chunk_len", chunk_len, Positive{});
+    v("chunks_per_batch", chunks_per_batch, Positive{});
+    v("eval_chunk_len", eval_chunk_len, Positive{});
+    v("eval_batch_frames", eval_batch_frames, Positive{});
+    v("valid_fraction", valid_fraction, InRange{0.0, 1.0, false, true});
+    v("seed", seed);
+    v("threads", threads, Positive{});
+  }
 
   // Reads [critic]; unknown keys and out-of-range values are pace::Errors naming the key.
   void overlay(ConfigSection& section);

@@ -68,10 +68,10 @@ CriticFrames::CriticFrames(const std::vector<const Episode*>& episodes, const nn
 
   // Instruction words: one row per episode; frames point at their episode's row.
   if (layout_.instruction) {
-    instruction_table_ = torch::zeros({E, config.max_words}, torch::kInt64);
+    instruction_table_ = torch::zeros({E, config.encoder.max_words}, torch::kInt64);
     for (int64_t i = 0; i < E; ++i) {
       std::vector<int64_t> ids =
-          nn::instruction_word_ids(episodes[static_cast<size_t>(i)]->info.instruction, config.instruction_vocab, config.max_words);
+          nn::instruction_word_ids(episodes[static_cast<size_t>(i)]->info.instruction, config.encoder.instruction_vocab, config.encoder.max_words);
       instruction_table_[i].copy_(torch::tensor(ids, torch::kInt64));
     }
     instruction_of_frame_ = torch::repeat_interleave(torch::arange(E, torch::kInt64), lengths_);

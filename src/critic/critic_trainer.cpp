@@ -89,13 +89,9 @@ void CriticTrainer::check_finite(double loss, int stage, const char* where) cons
 
 double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
-  optimizer_->zero_grad();
-  Stage1Losses l = stage1_losses(model_->forward(batch.input), batch, config_);
-  const double loss = l.total.item<double>();
+  const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
+  const double loss = step([&] { return stage1_losses(model_->forward(batch.input), batch, config_).total; });
   check_finite(loss, 1, "training step");
-  l.total.backward();
-  if (config_.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(model_->stage1_parameters(), config_.grad_clip);
-  optimizer_->step();
   return loss;
 }
 
@@ -123,13 +119,9 @@ double CriticTrainer::stage2_step(const CriticBatch& batch) {
   if (stage_ != 2) throw Error("stage2_step before begin_stage2");
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
-  optimizer_->zero_grad();
-  torch::Tensor loss_t = stage2_loss(model_->forward(batch.input), batch);
-  const double loss = loss_t.item<double>();
+  const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
+  const double loss = step([&] { return stage2_loss(model_->forward(batch.input), batch); });
   check_finite(loss, 2, "training step");
-  loss_t.backward();
-  if (config_.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(model_->correction_parameters(), config_.grad_clip);
-  optimizer_->step();
   return loss;
 }
 

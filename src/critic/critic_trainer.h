@@ -15,6 +15,7 @@
 #include "critic/critic.h"
 #include "critic/critic_frames.h"
 #include "critic/glc_critic.h"
+#include "nn/train_step.h"
 
 namespace pace {
 
@@ -29,6 +30,8 @@ class CriticTrainer {
   CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
                 std::vector<int64_t> valid_episodes, const CriticConfig& config);
 
+  // Every optimiser step goes through nn::TrainStep with this hook (e.g. a gradient all-reduce).
+  void set_gradient_hook(nn::GradientHook hook) { gradient_hook_ = std::move(hook); }
   // One optimiser step on one batch; returns the loss.
   double stage1_step(const CriticBatch& batch);
   // Freezes everything but G_psi (+ lambda) and sets up the stage-2 optimiser.
@@ -53,6 +56,7 @@ class CriticTrainer {
   CriticConfig config_;
   Rng rng_;
   std::unique_ptr<torch::optim::AdamW> optimizer_;
+  nn::GradientHook gradient_hook_;
   int stage_ = 1;
   int epoch_ = 0;
 };

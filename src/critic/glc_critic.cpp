@@ -37,16 +37,8 @@ GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLa
     : config_(config), tasks_(tasks) {
   config_.validate();
   if (tasks_.empty()) throw Error("a critic needs at least one task");
-  nn::ObservationEncoderOptions enc;
-  enc.layout = layout;
-  enc.out_dim = config_.frame_dim;
-  enc.vector_hidden = config_.vector_hidden;
-  enc.key_embed = config_.key_embed;
-  enc.image_channels = config_.image_channels;
-  enc.instruction_vocab = config_.instruction_vocab;
-  enc.instruction_dim = config_.instruction_dim;
-  enc.max_words = config_.max_words;
-  encoder_ = register_module("encoder", nn::ObservationEncoder(enc));
+  encoder_ = register_module("encoder",
+                             nn::ObservationEncoder(nn::encoder_options(config_.encoder, layout, config_.frame_dim)));
   const int64_t F = config_.frame_dim;
   base_ = register_module("base", nn::Mlp(F, std::vector<int64_t>{config_.base_hidden}, config_.num_bins));
   // Bin centres b_j = j / (B-1), as CostBins.

@@ -5,7 +5,6 @@ target_sources(pace_base PRIVATE
 target_sources(pace_base PRIVATE
   policy_action_source.cpp
   rollout_evaluation.cpp)
-# Torch-free: the run report and its gnuplot pictures (issue 6).
+# Torch-free: gnuplot pictures (the run report, src/report/, draws with them).
 target_sources(pace_base PRIVATE
-  plots.cpp
-  report.cpp)
+  plots.cpp)

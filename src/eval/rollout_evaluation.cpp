@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
@@ -98,9 +99,7 @@ EvalResult evaluate_rollouts(const RolloutEvalOptions& options, const sim::Actio
   collect.seed = options.seed;
   collect.env = options.env;
   collect.num_threads = options.num_threads;
-  collect.num_envs = options.num_envs > 0
-                         ? options.num_envs
-                         : std::min<size_t>(kDefaultEvalEnvs, static_cast<size_t>(options.trials_per_task));
+  collect.num_envs = options.num_envs > 0 ? options.num_envs : sim::policy_batch_envs(options.trials_per_task);
 
   std::unique_ptr<EpisodeWriter> writer;
   if (!record_path.empty()) {
@@ -150,10 +149,15 @@ std::string EvalResult::to_json() const {
     list.push_back(std::move(tj));
   }
   j["tasks"] = std::move(list);
+  if (!method.empty()) j["method"] = method;
+  if (training_seed >= 0) j["training_seed"] = training_seed;
+  if (round >= 0) j["round"] = round;
+  if (!objective.empty()) j["objective"] = objective;
+  if (!guidance.empty()) j["guidance"] = guidance;
   return j.dump();
 }
 
-EvalResult EvalResult::from_json(const std::string& json) {
+EvalResult EvalResult::from_json(const std::string& json, const std::string& file) {
   try {
     const nlohmann::json j = nlohmann::json::parse(json);
     EvalResult r;
@@ -178,15 +182,22 @@ EvalResult EvalResult::from_json(const std::string& json) {
       if (static_cast<int64_t>(t.success.size()) != t.trials || static_cast<int64_t>(t.lengths.size()) != t.trials ||
           static_cast<int64_t>(t.init_states.size()) != t.trials) {
         throw Error("task " + std::to_string(t.task_id) + ": per-trial lists do not have `trials` entries",
-                    {"", "", "tasks"});
+                    {file, "", "tasks"});
       }
       r.tasks.push_back(std::move(t));
     }
+    r.method = j.value("method", std::string());
+    r.training_seed = j.value("training_seed", int64_t{-1});
+    r.round = j.value("round", int64_t{-1});
+    r.objective = j.value("objective", std::string());
+    r.guidance = j.value("guidance", std::string());
     return r;
   } catch (const nlohmann::json::exception& e) {
-    throw Error(std::string("evaluation result JSON: ") + e.what());
+    throw Error(std::string("evaluation result JSON: ") + e.what(), {file, "", ""});
   }
 }
+
+EvalResult EvalResult::load(const std::string& path) { return from_json(read_text_file(path), path); }
 
 std::string EvalResult::to_text() const {
   std::ostringstream out;

@@ -21,10 +21,8 @@ class ProgressBar;
 
 namespace pace::eval {
 
-// Environments per task when RolloutEvalOptions::num_envs is 0. Fixed rather than tied to the
-// thread count: a policy samples the chunks of all slots that replan together with one seed,
-// so the batch composition (set by the number of envs) must not change with --threads.
-inline constexpr size_t kDefaultEvalEnvs = 8;
+// Environments per task when RolloutEvalOptions::num_envs is 0: sim::policy_batch_envs.
+inline constexpr size_t kDefaultEvalEnvs = sim::kPolicyBatchEnvs;
 
 struct RolloutEvalOptions {
   std::vector<int64_t> task_ids;
@@ -59,11 +57,22 @@ struct EvalResult {
   uint64_t seed = 0;
   int64_t first_init_state = 0;
 
+  // What was evaluated, filled in by the caller (the loop's eval.json, `pace policy eval`);
+  // written to JSON only when set.
+  std::string method;          // loop method
+  int64_t training_seed = -1;  // loop training seed, -1: not from the loop
+  int64_t round = -1;          // loop round, -1: not from the loop
+  std::string objective;       // of the evaluated policy
+  std::string guidance;        // the guidance kind it was sampled with
+
   // {"success_rate", "avg_t_steps" (null when NaN), "trials", "successes", "control_steps",
   //  "seed", "first_init_state", "tasks": [{"task_id", "task_name", "trials", "successes",
-  //  "success_rate", "avg_t_steps", "init_states", "success", "lengths"}]}
+  //  "success_rate", "avg_t_steps", "init_states", "success", "lengths"}]}, and "method",
+  //  "training_seed", "round", "objective", "guidance" when set.
   std::string to_json() const;
-  static EvalResult from_json(const std::string& json);  // pace::Error on a missing or bad field
+  // pace::Error on a missing or bad field, naming `file`.
+  static EvalResult from_json(const std::string& json, const std::string& file = "");
+  static EvalResult load(const std::string& path);
   // One line per task and an overall line.
   std::string to_text() const;
 };

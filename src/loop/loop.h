@@ -18,12 +18,14 @@
 //                                         curves.json, train.h5, labels.h5, router.json,
 //                                         policy.pt, eval.json
 //   RUN/<method>/seed_<s>/round_<R>/curriculum_<prcfg|facd>/  policy.pt, eval.json (ablation)
+// The methods are registered in loop/methods.h; the paths are spelled in loop/run_folder.h.
 // The sft method is the round-0 policy (the paper's SFT rows). Each step is complete when
 // its artefact exists under its real name (all writes are atomic), so --resume skips it.
 #include <string>
 #include <vector>
 
 #include "loop/loop_config.h"
+#include "loop/run_folder.h"  // the run folder's paths
 
 namespace pace::loop {
 
@@ -39,14 +41,5 @@ struct LoopOptions {
 // A fresh run refuses a folder that already holds a run; --resume refuses a folder made from
 // another config (by the stored config text's hash).
 void run_loop(const LoopOptions& options);
-
-// Paths inside a run folder.
-std::string seed_dir_name(int64_t seed);
-std::string shared_round0_dir(const std::string& run_dir, int64_t seed);
-std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round);
-
-// The guidance a policy trained with `objective` is run with (sft: none; prcfg and recap:
-// eq (15); facd: eq (17)), with eta values from `base`.
-GuidanceRule guidance_for(PolicyObjective objective, const GuidanceRule& base);
 
 }  // namespace pace::loop

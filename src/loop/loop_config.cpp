@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "loop/methods.h"
 #include "sim/tasks/tasks.h"
 
 namespace pace::loop {
@@ -17,37 +18,9 @@ namespace {
   throw Error(why, {doc.file(), "", key});
 }
 
-void read_count(ConfigSection& s, const ConfigDocument& doc, const std::string& key, int64_t& value, int64_t min) {
-  s.read(key, value);
-  if (value < min) {
-    fail(doc, s.path() + "." + key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
-  }
-}
-
-void read_count(ConfigSection& s, const ConfigDocument& doc, const std::string& key, int& value, int min) {
-  s.read(key, value);
-  if (value < min) {
-    fail(doc, s.path() + "." + key, "must be at least " + std::to_string(min) + ", got " + std::to_string(value));
-  }
-}
-
 }  // namespace
 
-const std::vector<std::string>& known_methods() {
-  static const std::vector<std::string> names = {"sft",          "filtered-bc",   "recap",         "pace",
-                                                 "pace-no-temporal", "pace-no-motion", "pace-no-phase",
-                                                 "pace-no-progress"};
-  return names;
-}
-
-void check_method(const std::string& method, const std::string& key) {
-  for (const auto& m : known_methods()) {
-    if (m == method) return;
-  }
-  std::string list;
-  for (const auto& m : known_methods()) list += (list.empty() ? "" : ", ") + m;
-  throw Error("unknown method '" + method + "' (valid: " + list + ")", {"", "", key});
-}
+void check_method(const std::string& method, const std::string& key) { method_spec(method, key); }
 
 std::vector<std::string> parse_method_list(const std::string& text) {
   std::vector<std::string> out;
@@ -62,18 +35,6 @@ std::vector<std::string> parse_method_list(const std::string& text) {
   if (out.empty()) throw Error("no method given", {"", "", "--methods"});
   return out;
 }
-
-bool method_uses_critic(const std::string& method) { return method != "sft" && method != "filtered-bc"; }
-
-CriticVariant method_critic_variant(const std::string& method) {
-  if (method == "recap") return CriticVariant::kRaw;  // ReCAP: the base critic alone
-  if (method == "pace") return CriticVariant::kFull;
-  const std::string prefix = "pace-";
-  if (method.rfind(prefix, 0) == 0) return parse_variant(method.substr(prefix.size()));
-  throw Error("method '" + method + "' trains no critic", {"", "", "methods"});
-}
-
-bool method_uses_router(const std::string& method) { return method == "pace" || method.rfind("pace-", 0) == 0; }
 
 std::string config_hash(const std::string& text) {
   uint64_t h = 14695981039346656037ull;  // FNV-1a 64 offset basis
@@ -94,13 +55,13 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   LoopConfig c;
   {
     ConfigSection s = doc.section("run");
-    read_count(s, doc, "rounds", c.run.rounds, 0);
+    s.read_at_least("rounds", c.run.rounds, 0);
     s.read("seeds", c.run.seeds);
     s.read("methods", c.run.methods);
     s.read("curriculum_ablation", c.run.curriculum_ablation);
-    read_count(s, doc, "distill_steps", c.run.distill_steps, 0);
-    read_count(s, doc, "threads", c.run.threads, 1);
-    read_count(s, doc, "collect_threads", c.run.collect_threads, 1);
+    s.read_at_least("distill_steps", c.run.distill_steps, 0);
+    s.read_at_least("threads", c.run.threads, 1);
+    s.read_at_least("collect_threads", c.run.collect_threads, 1);
     s.finish();
     if (c.run.seeds.empty()) fail(doc, "run.seeds", "needs at least one seed");
     std::set<int64_t> seen;
@@ -126,10 +87,10 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     } catch (const Error& e) {
       fail(doc, "sim.tasks", e.message());
     }
-    read_count(s, doc, "demos_per_task", c.sim.demos_per_task, 1);
+    s.read_at_least("demos_per_task", c.sim.demos_per_task, 1);
     s.read_in_range("demo_noise", c.sim.demo_noise, 0.0, 10.0);
-    read_count(s, doc, "rollouts_per_task", c.sim.rollouts_per_task, 1);
-    read_count(s, doc, "valid_demos_per_task", c.sim.valid_demos_per_task, 1);
+    s.read_at_least("rollouts_per_task", c.sim.rollouts_per_task, 1);
+    s.read_at_least("valid_demos_per_task", c.sim.valid_demos_per_task, 1);
     s.read_in_range("valid_noise", c.sim.valid_noise, 0.0, 10.0);
     s.finish();
   }
@@ -139,13 +100,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   }
   {
     ConfigSection s = doc.section("credit");
-    read_count(s, doc, "horizon", c.credit.horizon, 1);
-    s.read_in_range("q_pos", c.credit.q_pos, 0.0, 1.0, true, true);  // quantiles live in (0, 1)
-    s.read_in_range("q_neg", c.credit.q_neg, 0.0, 1.0, true, true);
-    s.read_in_range("rho_fail", c.credit.rho_fail, 0.0, 1.0);
-    s.read("demos_positive", c.credit.demos_positive);
-    s.finish();
-    validate_credit_config(c.credit);
+    c.credit.overlay(s);
   }
   {
     ConfigSection s = doc.section("policy");
@@ -158,12 +113,12 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   }
   {
     ConfigSection s = doc.section("eval");
-    read_count(s, doc, "states_per_task", c.eval.states_per_task, 1);
-    read_count(s, doc, "first_state", c.eval.first_state, 0);
+    s.read_at_least("states_per_task", c.eval.states_per_task, 1);
+    s.read_at_least("first_state", c.eval.first_state, 0);
     int64_t seed = static_cast<int64_t>(c.eval.seed);
-    read_count(s, doc, "seed", seed, 0);
+    s.read_at_least("seed", seed, 0);
     c.eval.seed = static_cast<uint64_t>(seed);
-    read_count(s, doc, "boundary_radius", c.eval.boundary_radius, 0);
+    s.read_at_least("boundary_radius", c.eval.boundary_radius, 0);
     s.finish();
   }
   doc.finish();

@@ -5,8 +5,7 @@
 // and impossible values are pace::Errors naming the file and the key. Torch-free.
 //
 // A method is a configuration of the same loop from the same round-0 policy, demonstrations
-// and seeds (see loop.h): sft, filtered-bc, recap, pace, and the critic ablations
-// pace-no-temporal, pace-no-motion, pace-no-phase, pace-no-progress.
+// and seeds (see loop.h); the methods are registered in loop/methods.h.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -68,17 +67,10 @@ struct LoopConfig {
   int64_t rollout_first_state(int round) const;
 };
 
-// Names accepted in run.methods / --methods.
-const std::vector<std::string>& known_methods();
-// pace::Error naming `key` when a method is unknown.
+// pace::Error naming `key` when a method is not in the registry (loop/methods.h).
 void check_method(const std::string& method, const std::string& key);
 // Parses "sft,recap,pace".
 std::vector<std::string> parse_method_list(const std::string& text);
-
-// The critic variant a method trains (kRaw for recap); methods without a critic return false.
-bool method_uses_critic(const std::string& method);
-CriticVariant method_critic_variant(const std::string& method);
-bool method_uses_router(const std::string& method);  // pace and its critic ablations
 
 // FNV-1a of the config text, as 16 hex digits: the identity of a run folder's config.
 std::string config_hash(const std::string& text);

@@ -43,6 +43,20 @@ std::string ObservationEncoderImpl::module_name(const std::string& key) {
   return name;
 }
 
+ObservationEncoderOptions encoder_options(const EncoderConfig& config, const ObservationLayout& layout,
+                                          int64_t out_dim) {
+  ObservationEncoderOptions o;
+  o.layout = layout;
+  o.out_dim = out_dim;
+  o.vector_hidden = config.vector_hidden;
+  o.key_embed = config.key_embed;
+  o.image_channels = config.image_channels;
+  o.instruction_vocab = config.instruction_vocab;
+  o.instruction_dim = config.instruction_dim;
+  o.max_words = config.max_words;
+  return o;
+}
+
 ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options) : options_(std::move(options)) {
   int64_t joint = 0;
   for (const auto& k : options_.layout.keys) {

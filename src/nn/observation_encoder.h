@@ -12,6 +12,7 @@
 #include <map>
 #include <string>
 
+#include "nn/encoder_config.h"
 #include "nn/mlp.h"
 #include "nn/observation_layout.h"
 
@@ -27,6 +28,9 @@ struct ObservationEncoderOptions {
   int64_t instruction_dim = 16;
   int64_t max_words = 16;
 };
+// The options of an encoder with `config`'s widths over `layout`, projecting to `out_dim`.
+ObservationEncoderOptions encoder_options(const EncoderConfig& config, const ObservationLayout& layout,
+                                          int64_t out_dim);
 
 // One batch of N frames: obs[key] is [N, D] float32 for vector keys, [N, H, W, 3] uint8 for
 // images; instruction_words is [N, max_words] int64 (0 = padding), defined iff the layout

@@ -18,16 +18,7 @@ constexpr double kActionStdFloor = 1e-3;
 }  // namespace
 
 nn::ObservationEncoderOptions policy_encoder_options(const PolicyConfig& config, const nn::ObservationLayout& layout) {
-  nn::ObservationEncoderOptions o;
-  o.layout = layout;
-  o.out_dim = config.obs_dim;
-  o.vector_hidden = config.vector_hidden;
-  o.key_embed = config.key_embed;
-  o.image_channels = config.image_channels;
-  o.instruction_vocab = config.instruction_vocab;
-  o.instruction_dim = config.instruction_dim;
-  o.max_words = config.max_words;
-  return o;
+  return nn::encoder_options(config.encoder, layout, config.obs_dim);
 }
 
 FlowPolicyImpl::FlowPolicyImpl(const PolicyConfig& config, const nn::ObservationLayout& layout) : config_(config) {

@@ -13,6 +13,7 @@
 #include "core/rng.h"
 #include "nn/checkpoint.h"
 #include "nn/torch_runtime.h"
+#include "nn/train_step.h"
 #include "policy/flow_policy.h"
 #include "policy/objectives.h"
 #include "policy/policy_chunks.h"
@@ -21,25 +22,6 @@ namespace pace {
 
 namespace {
 constexpr const char* kCheckpointKind = "pace_flow_policy";
-
-// The architecture of `from` replaces that of `into`: a continued policy keeps its shape.
-void copy_architecture(const PolicyConfig& from, PolicyConfig& into) {
-  into.obs_keys = from.obs_keys;
-  into.instruction = from.instruction;
-  into.obs_dim = from.obs_dim;
-  into.vector_hidden = from.vector_hidden;
-  into.key_embed = from.key_embed;
-  into.image_channels = from.image_channels;
-  into.instruction_vocab = from.instruction_vocab;
-  into.instruction_dim = from.instruction_dim;
-  into.max_words = from.max_words;
-  into.chunk_len = from.chunk_len;
-  into.action_dim = from.action_dim;
-  into.time_embed_dim = from.time_embed_dim;
-  into.condition_embed_dim = from.condition_embed_dim;
-  into.hidden = from.hidden;
-  if (into.execute_steps > into.chunk_len) into.execute_steps = into.chunk_len;
-}
 
 std::vector<ObsKeyInfo> episode_obs_keys(const Episode& e) {
   std::vector<ObsKeyInfo> keys;
@@ -97,19 +79,30 @@ Policy Policy::train_files(const PolicyTrainRequest& request, PolicyTrainSummary
     init = std::make_unique<Policy>(Policy::load(request.init_path));
     init->check_compatible(reader);
     options = init->read_options();
-  } else if (!config.obs_keys.empty()) {
-    options.only_obs_keys = std::set<std::string>(config.obs_keys.begin(), config.obs_keys.end());
+  } else if (!config.encoder.obs_keys.empty()) {
+    options.only_obs_keys = std::set<std::string>(config.encoder.obs_keys.begin(), config.encoder.obs_keys.end());
   }
   Dataset data = load_dataset(request.data_path, options);
-  return train(data, request.data_path, has_labels ? &labels : nullptr, request.labels_path, config, init.get(),
-               request.progress_bar, summary, request.log_every);
+  return train(data, request, has_labels ? &labels : nullptr, init.get(), summary);
 }
 
-Policy Policy::train(const Dataset& data, const std::string& data_file, const LabelsFile* labels,
-                     const std::string& labels_file, const PolicyConfig& requested, const Policy* init, bool progress_bar,
-                     PolicyTrainSummary* summary, int log_every) {
-  PolicyConfig config = requested;
-  if (init) copy_architecture(init->config(), config);
+PolicyTrainRequest policy_train_request(const PolicyConfig& config, const std::string& data_name,
+                                        const std::string& labels_name) {
+  PolicyTrainRequest r;
+  r.config = config;
+  r.data_path = data_name;
+  r.labels_path = labels_name;
+  return r;
+}
+
+Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, const LabelsFile* labels,
+                     const Policy* init, PolicyTrainSummary* summary) {
+  const std::string& data_file = request.data_path;
+  const std::string& labels_file = request.labels_path;
+  const bool progress_bar = request.progress_bar;
+  const int log_every = request.log_every;
+  PolicyConfig config = request.config;
+  if (init) config.keep_architecture_of(init->config());
   config.validate();
   if (objective_needs_labels(config.objective) && !labels) {
     throw Error("objective '" + objective_name(config.objective) + "' needs credit labels", {data_file, "", "labels"});
@@ -129,7 +122,7 @@ Policy Policy::train(const Dataset& data, const std::string& data_file, const La
     impl->layout = init->layout();
     for (const Episode* e : episodes) init->check_compatible(*e, data_file);
   } else {
-    impl->layout = nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.obs_keys, config.instruction,
+    impl->layout = nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.encoder.obs_keys, config.encoder.instruction,
                                                  {data_file, episodes.front()->info.name, ""});
     for (const Episode* e : episodes) nn::check_observation_layout(impl->layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
   }
@@ -147,7 +140,7 @@ Policy Policy::train(const Dataset& data, const std::string& data_file, const La
       conditions[e->info.name] = col->second;
     }
   }
-  PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.instruction_vocab, config.max_words, conditions,
+  PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.encoder.instruction_vocab, config.encoder.max_words, conditions,
                       labels_file.empty() ? data_file : labels_file);
 
   torch::manual_seed(static_cast<uint64_t>(config.seed));
@@ -193,6 +186,7 @@ Policy Policy::train(const Dataset& data, const std::string& data_file, const La
   size_t cursor = order.size();  // forces a shuffle before the first batch
   const size_t batch_size = std::min(order.size(), static_cast<size_t>(config.batch_size));
 
+  const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip, {}};
   impl->model->train();
   ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
   for (int step = 1; step <= config.steps; ++step) {
@@ -207,12 +201,11 @@ Policy Policy::train(const Dataset& data, const std::string& data_file, const La
     cursor += batch_size;
     PolicyBatch batch = chunks.batch(frames);
     batch.actions = impl->model->normalize_actions(batch.actions);
-    ObjectiveLoss loss = objective_loss(impl->model, config.objective, batch, config, generator);
-    optimizer.zero_grad();
-    loss.loss.backward();
-    if (config.grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(impl->model->trainable_parameters(), config.grad_clip);
-    optimizer.step();
-    const double value = loss.loss.item<double>();
+    ObjectiveLoss loss;
+    const double value = train_step([&] {
+      loss = objective_loss(impl->model, config.objective, batch, config, generator);
+      return loss.loss;
+    });
     if (!std::isfinite(value)) throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
     if (step % std::max(log_every, 1) == 0 || step == config.steps) {
       sum.log.push_back({step, value, loss.unconditional, loss.conditional});
@@ -293,8 +286,8 @@ std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::v
   }
   std::vector<std::vector<float>> out;
   if (frames.empty()) return out;
-  PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.instruction_vocab,
-                      impl_->config.max_words, {});
+  PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.encoder.instruction_vocab,
+                      impl_->config.encoder.max_words, {});
   at::Generator generator = at::detail::createCPUGenerator(seed);
   torch::Tensor actions =
       impl_->model->act(chunks.observations(torch::tensor(frames, torch::kInt64)), rule, impl_->config.flow_steps, generator);

@@ -46,6 +46,9 @@ struct PolicyTrainRequest {
   bool progress_bar = false;
   int log_every = 100;
 };
+// A request over data in memory: `data_name` and `labels_name` name them in errors.
+PolicyTrainRequest policy_train_request(const PolicyConfig& config, const std::string& data_name = "",
+                                        const std::string& labels_name = "");
 
 class Policy {
  public:
@@ -54,10 +57,10 @@ class Policy {
   // data, an init checkpoint whose observation or action layout differs from the data's.
   static Policy train_files(const PolicyTrainRequest& request, PolicyTrainSummary* summary = nullptr);
   // The same over data in memory; `labels` may be null for sft. `init` continues from a
-  // trained policy (its architecture, normalisation and trained branches are kept).
-  static Policy train(const Dataset& data, const std::string& data_file, const LabelsFile* labels,
-                      const std::string& labels_file, const PolicyConfig& config, const Policy* init = nullptr,
-                      bool progress_bar = false, PolicyTrainSummary* summary = nullptr, int log_every = 100);
+  // trained policy (its architecture, normalisation and trained branches are kept). The
+  // request's data_path and labels_path only name the data in errors; its init_path is unused.
+  static Policy train(const Dataset& data, const PolicyTrainRequest& request, const LabelsFile* labels = nullptr,
+                      const Policy* init = nullptr, PolicyTrainSummary* summary = nullptr);
   static Policy load(const std::string& path);  // pace::Error naming the file on any mismatch
   void save(const std::string& path) const;     // weights + config JSON, atomically
 

@@ -11,6 +11,8 @@
 #include <vector>
 
 #include "core/config.h"
+#include "core/config_fields.h"
+#include "nn/encoder_config.h"
 
 namespace pace {
 
@@ -51,6 +53,13 @@ struct GuidanceOverrides {
 // Applies them; a negative weight is a pace::Error naming `checkpoint` and --eta.
 GuidanceRule override_guidance(GuidanceRule rule, const GuidanceOverrides& overrides, const std::string& checkpoint);
 
+// The guidance a policy trained with `objective` is sampled with (sft: none; prcfg and recap:
+// eq (15); facd: eq (17)), with the eta weights of `weights`. The one rule for the loop,
+// `pace policy eval` and `pace sim collect --policy`; an explicit --guidance overrides it.
+GuidanceRule guidance_for(PolicyObjective objective, const GuidanceRule& weights);
+// "facd (eta_plus 1, eta_minus 0.5)", "prcfg (eta 1)", "none": what a command reports it used.
+std::string guidance_text(const GuidanceRule& rule);
+
 struct ConditionBranches {
   bool none = false;
   bool positive = false;
@@ -71,15 +80,8 @@ struct PolicyConfig {
   PolicyObjective objective = PolicyObjective::kSft;
 
   // Observation encoder (src/nn/observation_encoder.h), same kind as the critic's.
-  std::vector<std::string> obs_keys;  // empty: every observation key of the data
-  bool instruction = true;
-  int obs_dim = 64;            // encoder output width
-  int vector_hidden = 64;
-  int key_embed = 64;
-  int image_channels = 32;
-  int instruction_vocab = 1024;
-  int instruction_dim = 16;
-  int max_words = 16;
+  nn::EncoderConfig encoder;
+  int obs_dim = 64;             // encoder output width
   bool freeze_encoder = false;  // the paper freezes the VLA backbone after the first round
 
   // v_theta.
@@ -96,7 +98,8 @@ struct PolicyConfig {
   double drop_prob = 0.3;      // eq (16) and ReCAP's condition dropout (RLinf's code: 0.3)
   double facd_w = 1.0;         // eq (16)
 
-  // Guidance defaults stored with the policy (the CLI may override them).
+  // Guidance weights stored with the policy (the CLI may override them). The kind a trained
+  // policy is sampled with follows its objective (guidance_for); `kind` is kept for the record.
   GuidanceRule guidance;
 
   // Training.
@@ -108,11 +111,46 @@ struct PolicyConfig {
   int64_t seed = 0;
   int threads = 1;
 
+  // Every field once: the TOML keys of [policy] and the checkpoint's JSON keys, the checks a
+  // config file must pass, and which fields are architecture (kept by `--init`).
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("objective", named(objective, objective_name, parse_objective));
+    encoder.fields(v);
+    v("obs_dim", obs_dim, Positive{}, kArchitecture);
+    v("freeze_encoder", freeze_encoder);
+    v("chunk_len", chunk_len, Positive{}, kArchitecture);
+    v("action_dim", action_dim, Positive{}, kArchitecture);
+    v("time_embed_dim", time_embed_dim, Positive{}, kArchitecture);
+    v("condition_embed_dim", condition_embed_dim, Positive{}, kArchitecture);
+    v("hidden", hidden, Any{}, kArchitecture);
+    v("flow_steps", flow_steps, Positive{});
+    v("execute_steps", execute_steps, Positive{});
+    v("beta_pos", beta_pos, InRange{0.0, 1e6});
+    v("drop_prob", drop_prob, InRange{0.0, 1.0, false, true});
+    v("facd_w", facd_w, InRange{0.0, 1e6});
+    v("guidance", named(guidance.kind, guidance_name, parse_guidance));
+    v("eta", guidance.eta, InRange{0.0, 1e3});
+    v("eta_plus", guidance.eta_plus, InRange{0.0, 1e3});
+    v("eta_minus", guidance.eta_minus, InRange{0.0, 1e3});
+    v("steps", steps, Positive{});
+    v("batch_size", batch_size, Positive{});
+    v("lr", lr, Positive{});
+    v("weight_decay", weight_decay, InRange{0.0, 1e3});
+    v("grad_clip", grad_clip, InRange{0.0, 1e9});
+    v("seed", seed);
+    v("threads", threads, Positive{});
+  }
+
   // Reads [policy]; unknown keys and out-of-range values are pace::Errors naming the key.
   void overlay(ConfigSection& section);
   void validate() const;
   std::string to_json() const;
   static PolicyConfig from_json(const std::string& json);
+  // The architecture fields of `from` replace those of this config: a continued policy keeps
+  // its shape (every field flagged kArchitecture in fields()).
+  void keep_architecture_of(const PolicyConfig& from);
 };
 
 }  // namespace pace

@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/progress.h"
 #include "core/rng.h"
+#include "data/episode_store.h"
 #include "sim/geometry.h"
 #include "sim/tasks/tasks.h"
 #include "sim/vec_env.h"
@@ -170,6 +171,29 @@ CollectSummary collect_episodes(const CollectOptions& options, const ActionSourc
     summary.task_successes.push_back(task_successes);
   }
   return summary;
+}
+
+CollectSummary collect_to_store(const std::string& path, const CollectOptions& options,
+                                const ActionSourceFactory& make_source, int64_t round, ProgressBar* progress) {
+  EpisodeWriter writer = EpisodeWriter::create(path, sim_env_args(options.env));
+  CollectSummary summary = collect_episodes(
+      options, make_source,
+      [&](const Episode& e) {
+        Episode copy = e;
+        copy.info.round = round;
+        writer.add(copy);
+      },
+      progress);
+  writer.commit();
+  return summary;
+}
+
+ActionSourceFactory expert_factory(const ExpertSettings& settings) {
+  return [settings](const std::vector<const Env*>& envs) { return std::make_unique<ExpertActionSource>(envs, settings); };
+}
+
+size_t policy_batch_envs(int64_t episodes_per_task) {
+  return std::min<size_t>(kPolicyBatchEnvs, static_cast<size_t>(std::max<int64_t>(episodes_per_task, 1)));
 }
 
 }  // namespace pace::sim

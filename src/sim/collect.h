@@ -65,4 +65,19 @@ CollectSummary collect_episodes(const CollectOptions& options, const ActionSourc
 // The JSON kept in data/env_args of a store written by collect.
 std::string sim_env_args(const EnvOptions& options);
 
+// collect_episodes into a new store at `path` (written atomically after the last episode),
+// every episode stamped with `round`. `pace sim collect` and the loop's collection steps.
+CollectSummary collect_to_store(const std::string& path, const CollectOptions& options,
+                                const ActionSourceFactory& make_source, int64_t round,
+                                ProgressBar* progress = nullptr);
+
+// The scripted expert (source demo) for collect_episodes.
+ActionSourceFactory expert_factory(const ExpertSettings& settings);
+
+// Environments per task for a learned policy. A policy samples the chunks of all slots that
+// replan together with one seed, so the batch composition (set by the number of envs) must be
+// fixed rather than tied to the thread count: min(episodes_per_task, kPolicyBatchEnvs).
+inline constexpr size_t kPolicyBatchEnvs = 8;
+size_t policy_batch_envs(int64_t episodes_per_task);
+
 }  // namespace pace::sim

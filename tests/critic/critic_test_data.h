@@ -72,8 +72,8 @@ inline CriticConfig small_config(CriticVariant variant) {
   CriticConfig c;
   c.variant = variant;
   c.frame_dim = 32;
-  c.vector_hidden = 32;
-  c.key_embed = 32;
+  c.encoder.vector_hidden = 32;
+  c.encoder.key_embed = 32;
   c.window_radius = 5;
   c.temporal_layers = 1;
   c.temporal_heads = 2;

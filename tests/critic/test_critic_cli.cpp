@@ -127,6 +127,33 @@ TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
   }
 }
 
+TEST_F(CriticCli, CreditLabelReadsTheCreditSectionOfAConfig) {
+  ASSERT_EQ(train_exit_, 0) << train_output_;
+  {
+    // Other sections belong to other commands; [credit] overlays the defaults, flags win.
+    std::ofstream f(path("credit.toml"));
+    f << "[critic]\nframe_dim = 999\n[credit]\nhorizon = 3\nq_neg = 0.2\n";
+  }
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") + " --out " +
+                       path("labels_cfg.h5") + " --config " + path("credit.toml") + " --q-pos 0.4");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  LabelsFile labels = read_labels(path("labels_cfg.h5"));
+  EXPECT_DOUBLE_EQ(labels.number_attrs.at("horizon"), 3.0);   // from the file
+  EXPECT_DOUBLE_EQ(labels.number_attrs.at("q_neg"), 0.2);     // from the file
+  EXPECT_DOUBLE_EQ(labels.number_attrs.at("q_pos"), 0.4);     // the flag
+  EXPECT_DOUBLE_EQ(labels.number_attrs.at("rho_fail"), 0.3);  // the default
+  {
+    std::ofstream f(path("credit_typo.toml"));
+    f << "[credit]\nhorizn = 3\n";
+  }
+  auto bad = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                         " --out " + path("labels_typo.h5") + " --config " + path("credit_typo.toml"));
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("credit.horizn"), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("credit_typo.toml"), std::string::npos) << bad.output;
+  EXPECT_FALSE(std::filesystem::exists(path("labels_typo.h5")));
+}
+
 TEST_F(CriticCli, MismatchedDataIsOneClearError) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
   auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("wide.h5") + " --out " +

@@ -344,7 +344,7 @@ TEST(Critic, ImageObservationsTrainThroughTheCnn) {
   CriticConfig cfg = small_config(CriticVariant::kFull);
   cfg.stage1_epochs = 1;
   cfg.stage2_epochs = 1;
-  cfg.obs_keys = {"agentview_rgb", "proprio"};
+  cfg.encoder.obs_keys = {"agentview_rgb", "proprio"};
   Critic critic = Critic::train({{"images.h5", data}}, cfg);
   EXPECT_EQ(critic.layout().key_names(), (std::vector<std::string>{"agentview_rgb", "proprio"}));
   EXPECT_TRUE(critic.read_options().images);

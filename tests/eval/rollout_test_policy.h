@@ -40,9 +40,9 @@ inline PolicyConfig tiny_policy_config(PolicyObjective objective) {
   PolicyConfig c;
   c.objective = objective;
   c.obs_dim = 16;
-  c.vector_hidden = 16;
-  c.key_embed = 16;
-  c.image_channels = 4;
+  c.encoder.vector_hidden = 16;
+  c.encoder.key_embed = 16;
+  c.encoder.image_channels = 4;
   c.hidden = {32};
   c.chunk_len = 10;
   c.execute_steps = 5;
@@ -69,9 +69,9 @@ inline LabelsFile cycling_labels(const Dataset& data) {
 
 inline Policy train_tiny_policy(const Dataset& data, PolicyObjective objective) {
   const PolicyConfig config = tiny_policy_config(objective);
-  if (objective == PolicyObjective::kSft) return Policy::train(data, "demos.h5", nullptr, "", config);
+  if (objective == PolicyObjective::kSft) return Policy::train(data, policy_train_request(config, "demos.h5"));
   const LabelsFile labels = cycling_labels(data);
-  return Policy::train(data, "demos.h5", &labels, "labels.h5", config);
+  return Policy::train(data, policy_train_request(config, "demos.h5", "labels.h5"), &labels);
 }
 
 // A policy that reads agentview images only (synthetic 16x16 episodes).
@@ -83,9 +83,9 @@ inline Policy train_image_policy() {
     data.episodes.push_back(e);
   }
   PolicyConfig config = tiny_policy_config(PolicyObjective::kSft);
-  config.obs_keys = {kObsAgentviewRgb};
+  config.encoder.obs_keys = {kObsAgentviewRgb};
   config.steps = 3;
-  return Policy::train(data, "images.h5", nullptr, "", config);
+  return Policy::train(data, policy_train_request(config, "images.h5"));
 }
 
 }  // namespace pace::testing_support

@@ -97,6 +97,25 @@ TEST(PolicyEvalCli, TextOutputAndRecording) {
   EXPECT_EQ(d.episodes[0].info.init_state, 1000);
 }
 
+TEST(PolicyEvalCli, DefaultGuidanceFollowsTheObjective) {
+  // The PR-CFG checkpoint stores guidance "none" (its training config's); unless --guidance
+  // says otherwise it is sampled with eq (15), as the loop evaluates it, and says so.
+  const auto& c = checkpoints();
+  auto j = run_command(eval_command(c.prcfg, "--tasks " + task + " --trials 1 --json"));
+  ASSERT_EQ(j.exit_code, 0) << j.output;
+  EXPECT_EQ(last_line_json(j.output).at("guidance").get<std::string>(), "prcfg");
+  auto t = run_command(eval_command(c.prcfg, "--tasks " + task + " --trials 1"));
+  ASSERT_EQ(t.exit_code, 0) << t.output;
+  EXPECT_NE(t.output.find("guidance prcfg (eta 1)"), std::string::npos) << t.output;
+  auto none = run_command(eval_command(c.prcfg, "--tasks " + task + " --trials 1 --guidance none --json"));
+  ASSERT_EQ(none.exit_code, 0) << none.output;
+  EXPECT_EQ(last_line_json(none.output).at("guidance").get<std::string>(), "none");
+  auto collect = run_command(pace_bin + " sim collect --policy " + c.prcfg + " --tasks " + task +
+                             " --episodes 1 --out " + path_of("collect_default_guidance.h5"));
+  ASSERT_EQ(collect.exit_code, 0) << collect.output;
+  EXPECT_NE(collect.output.find("guidance prcfg (eta 1)"), std::string::npos) << collect.output;
+}
+
 TEST(PolicyEvalCli, SimCollectRecordsPolicyRollouts) {
   const auto& c = checkpoints();
   const std::string out = path_of("collected.h5");

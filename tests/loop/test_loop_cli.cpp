@@ -1,6 +1,5 @@
-// `pace loop` on configs/quick.toml end to end, resume, the refusals, and `pace
-// report`. One run of the quick loop is shared by the tests (it takes a minute
-// or two).
+// `pace loop` on configs/quick.toml end to end, resume, the refusals, and `pace report`.
+// One run of the quick loop is shared by the QuickLoop tests (it takes a minute or two).
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -8,9 +7,13 @@
 #include <sstream>
 #include <string>
 
+#include "data/labels_store.h"
+#include "eval/rollout_evaluation.h"
 #include "support/run_command.h"
 
 namespace fs = std::filesystem;
+using namespace pace;
+using pace::testing_support::CommandResult;
 using pace::testing_support::run_command;
 
 namespace {
@@ -18,7 +21,7 @@ namespace {
 const std::string kPace = PACE_BINARY;
 const std::string kQuick = std::string(PACE_SOURCE_DIR) + "/configs/quick.toml";
 
-std::string read(const fs::path &p) {
+std::string read(const fs::path& p) {
   std::ifstream f(p);
   std::stringstream s;
   s << f.rdbuf();
@@ -27,7 +30,7 @@ std::string read(const fs::path &p) {
 
 // The table lines of `pace loop` / `pace report` output (from the header to the
 // last row).
-std::string table_of(const std::string &output) {
+std::string table_of(const std::string& output) {
   const size_t start = output.find("Method ");
   if (start == std::string::npos)
     return "";
@@ -43,147 +46,172 @@ std::string table_of(const std::string &output) {
   return table;
 }
 
-// CTest runs each TEST in its own process, so the quick loop and everything
-// that inspects it live in one test: the loop runs once.
-TEST(LoopCli, QuickLoopEndToEnd) {
-  const fs::path dir_ = fs::temp_directory_path() /
-                        ("pace_loop_test_" + std::to_string(::getpid()));
-  fs::remove_all(dir_);
-  fs::create_directories(dir_);
-  const fs::path run_ = dir_ / "quick";
-  auto first = run_command(kPace + " --log-level warn loop --config " + kQuick +
-                           " --out " + run_.string());
-  const auto *result_ = &first;
-  ASSERT_EQ(result_->exit_code, 0) << result_->output;
-  {
-    SCOPED_TRACE("WritesEveryArtefactOfEveryRound");
-    const fs::path r0 = run_ / "shared" / "seed_0" / "round_0";
-    for (const char *f : {"demos.h5", "valid.h5", "policy.pt", "eval.json",
-                          "eval_rollouts.h5"}) {
-      EXPECT_TRUE(fs::exists(r0 / f)) << f;
+// One run of the quick loop, shared by the tests of this program: CTest runs the program
+// once (tests/CMakeLists.txt, one CTest entry per program), and gtest runs its cases in
+// order in that process, so the loop runs once in SetUpTestSuite. Each case leaves the run
+// folder as it found it.
+class QuickLoop : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = fs::temp_directory_path() / ("pace_loop_test_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    run_ = dir_ / "quick";
+    first_ = new CommandResult(run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + run_.string()));
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(dir_);
+    delete first_;
+    first_ = nullptr;
+  }
+  void SetUp() override { ASSERT_EQ(first_->exit_code, 0) << first_->output; }
+
+  static std::string resume() {
+    auto r = run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + run_.string() + " --resume");
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    return r.output;
+  }
+  static fs::path round1(const std::string& method) { return run_ / method / "seed_0" / "round_1"; }
+
+  static fs::path dir_, run_;
+  static CommandResult* first_;
+};
+fs::path QuickLoop::dir_, QuickLoop::run_;
+CommandResult* QuickLoop::first_ = nullptr;
+
+TEST_F(QuickLoop, WritesEveryArtefactOfEveryRound) {
+  const fs::path r0 = run_ / "shared" / "seed_0" / "round_0";
+  for (const char* f : {"demos.h5", "valid.h5", "policy.pt", "eval.json", "eval_rollouts.h5"}) {
+    EXPECT_TRUE(fs::exists(r0 / f)) << f;
+  }
+  for (const char* m : {"recap", "pace"}) {
+    for (const char* f : {"rollouts.h5", "critic.pt", "critic_metrics.json", "curves.json", "train.h5", "labels.h5",
+                          "policy.pt", "eval.json"}) {
+      EXPECT_TRUE(fs::exists(round1(m) / f)) << m << "/" << f;
     }
-    for (const char *m : {"recap", "pace"}) {
-      const fs::path r1 = run_ / m / "seed_0" / "round_1";
-      for (const char *f :
-           {"rollouts.h5", "critic.pt", "critic_metrics.json", "curves.json",
-            "train.h5", "labels.h5", "policy.pt", "eval.json"}) {
-        EXPECT_TRUE(fs::exists(r1 / f)) << m << "/" << f;
-      }
+  }
+  // Only PACE routes; its decision and inputs are stored.
+  EXPECT_TRUE(fs::exists(round1("pace") / "router.json"));
+  EXPECT_FALSE(fs::exists(round1("recap") / "router.json"));
+  const std::string router = read(round1("pace") / "router.json");
+  EXPECT_NE(router.find("success_rate"), std::string::npos);
+  EXPECT_NE(router.find("task_success"), std::string::npos);
+  EXPECT_TRUE(fs::exists(run_ / "config.toml"));
+  EXPECT_TRUE(fs::exists(run_ / "config.hash"));
+  EXPECT_TRUE(fs::exists(run_ / "pace.log"));
+  EXPECT_EQ(read(run_ / "config.toml"), read(kQuick));
+  // No temporary file is left behind.
+  for (const auto& e : fs::recursive_directory_iterator(run_)) {
+    EXPECT_EQ(e.path().string().find(".tmp."), std::string::npos) << e.path();
+  }
+}
+
+TEST_F(QuickLoop, LabelsHoldEveryColumnOfTheLabelsFormat) {
+  // The loop labels through the same function as `pace credit label`.
+  const LabelsFile labels = read_labels((round1("pace") / "labels.h5").string());
+  ASSERT_FALSE(labels.episodes.empty());
+  for (const auto& [name, l] : labels.episodes) {
+    for (const char* col : {"cost_target", "cost_raw", "cost_hat", "progress_pred", "credit"}) {
+      EXPECT_EQ(l.floats.count(col), 1u) << name << " " << col;
     }
-    // Only PACE routes; its decision and inputs are stored.
-    EXPECT_TRUE(
-        fs::exists(run_ / "pace" / "seed_0" / "round_1" / "router.json"));
-    EXPECT_FALSE(
-        fs::exists(run_ / "recap" / "seed_0" / "round_1" / "router.json"));
-    const std::string router =
-        read(run_ / "pace" / "seed_0" / "round_1" / "router.json");
-    EXPECT_NE(router.find("success_rate"), std::string::npos);
-    EXPECT_NE(router.find("task_success"), std::string::npos);
-    EXPECT_TRUE(fs::exists(run_ / "config.toml"));
-    EXPECT_TRUE(fs::exists(run_ / "config.hash"));
-    EXPECT_TRUE(fs::exists(run_ / "pace.log"));
-    EXPECT_EQ(read(run_ / "config.toml"), read(kQuick));
-    // No temporary file is left behind.
-    for (const auto &e : fs::recursive_directory_iterator(run_)) {
-      EXPECT_EQ(e.path().string().find(".tmp."), std::string::npos) << e.path();
-    }
+    for (const char* col : {"phase_pred", "condition"}) EXPECT_EQ(l.ints.count(col), 1u) << name << " " << col;
   }
+  EXPECT_EQ(labels.string_attrs.at("critic_variant"), "full");
+}
 
-  {
-    SCOPED_TRACE("PrintsTheMainTableAndWritesTheReport");
-    const std::string table = table_of(result_->output);
-    EXPECT_NE(table.find("Avg SR"), std::string::npos) << result_->output;
-    for (const char *m : {"\nsft ", "\nrecap ", "\npace "})
-      EXPECT_NE(table.find(m), std::string::npos) << m << table;
-    const std::string report = read(run_ / "report.md");
-    EXPECT_NE(report.find("## Main table"), std::string::npos);
-    EXPECT_NE(report.find("## Task-wise SR"), std::string::npos);
-    EXPECT_NE(report.find("## Router decisions"), std::string::npos);
-    EXPECT_NE(report.find("pace vs recap"), std::string::npos);
-    EXPECT_NE(report.find("pace vs sft"), std::string::npos);
-    // The critic rows carry MAEs; SFT has no critic.
-    EXPECT_TRUE(fs::exists(run_ / "figures" / "task_sr.png"));
-    EXPECT_TRUE(fs::exists(run_ / "figures" / "sr_per_round.png"));
-  }
+TEST_F(QuickLoop, EvalJsonIsTheEvaluationResult) {
+  const eval::EvalResult r = eval::EvalResult::load((round1("pace") / "eval.json").string());
+  EXPECT_EQ(r.method, "pace");
+  EXPECT_EQ(r.training_seed, 0);
+  EXPECT_EQ(r.round, 1);
+  EXPECT_EQ(r.tasks.size(), 2u);  // quick.toml: tasks 0 and 3
+  EXPECT_EQ(r.trials, 8);         // 4 evaluation states per task
+  EXPECT_EQ(r.first_init_state, 1000);
+  const eval::EvalResult r0 = eval::EvalResult::load((run_ / "shared" / "seed_0" / "round_0" / "eval.json").string());
+  EXPECT_EQ(r0.method, "sft");
+  EXPECT_EQ(r0.guidance, "none");
+}
 
-  {
-    SCOPED_TRACE("ReportRebuildsTheSameTableFromTheArtefacts");
-    fs::remove(run_ / "report.md");
-    auto r = run_command(kPace + " report " + run_.string());
-    ASSERT_EQ(r.exit_code, 0) << r.output;
-    EXPECT_TRUE(fs::exists(run_ / "report.md"));
-    EXPECT_EQ(table_of(r.output), table_of(result_->output));
-  }
+TEST_F(QuickLoop, PrintsTheMainTableAndWritesTheReport) {
+  const std::string table = table_of(first_->output);
+  EXPECT_NE(table.find("Avg SR"), std::string::npos) << first_->output;
+  for (const char* m : {"\nsft ", "\nrecap ", "\npace "}) EXPECT_NE(table.find(m), std::string::npos) << m << table;
+  const std::string report = read(run_ / "report.md");
+  EXPECT_NE(report.find("## Main table"), std::string::npos);
+  EXPECT_NE(report.find("| PACE |"), std::string::npos);  // the registry's display names
+  EXPECT_NE(report.find("| ReCAP |"), std::string::npos);
+  EXPECT_NE(report.find("## Task-wise SR"), std::string::npos);
+  EXPECT_NE(report.find("## Router decisions"), std::string::npos);
+  EXPECT_NE(report.find("pace vs recap"), std::string::npos);
+  EXPECT_NE(report.find("pace vs sft"), std::string::npos);
+  EXPECT_TRUE(fs::exists(run_ / "figures" / "task_sr.png"));
+  EXPECT_TRUE(fs::exists(run_ / "figures" / "sr_per_round.png"));
+}
 
-  {
-    SCOPED_TRACE("ResumeOfACompleteRunRedoesNothing");
-    const fs::path policy = run_ / "pace" / "seed_0" / "round_1" / "policy.pt";
-    const auto before = fs::last_write_time(policy);
-    auto r = run_command(kPace + " --log-level warn loop --config " + kQuick +
-                         " --out " + run_.string() + " --resume");
-    ASSERT_EQ(r.exit_code, 0) << r.output;
-    EXPECT_EQ(fs::last_write_time(policy), before);
-    EXPECT_EQ(table_of(r.output), table_of(result_->output));
-  }
+TEST_F(QuickLoop, ReportRebuildsTheSameTableFromTheArtefacts) {
+  fs::remove(run_ / "report.md");
+  auto r = run_command(kPace + " report " + run_.string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_TRUE(fs::exists(run_ / "report.md"));
+  EXPECT_EQ(table_of(r.output), table_of(first_->output));
+}
 
-  {
-    SCOPED_TRACE("ResumeAfterLosingAStepRedoesItWithTheSameNumbers");
-    // As if the process had been killed after the labels were written.
-    const fs::path eval = run_ / "pace" / "seed_0" / "round_1" / "eval.json";
-    const std::string old = read(eval);
-    // Lose the distilled policy and its evaluation: resume redoes both from the stored
-    // inputs and, with the same seeds on one thread, gets the same numbers.
-    fs::remove(eval);
-    fs::remove(run_ / "pace" / "seed_0" / "round_1" / "policy.pt");
-    auto r = run_command(kPace + " --log-level warn loop --config " + kQuick +
-                         " --out " + run_.string() + " --resume");
-    ASSERT_EQ(r.exit_code, 0) << r.output;
-    EXPECT_EQ(read(eval), old);
-  }
+TEST_F(QuickLoop, ResumeOfACompleteRunRedoesNothing) {
+  const fs::path policy = round1("pace") / "policy.pt";
+  const auto before = fs::last_write_time(policy);
+  const std::string output = resume();
+  EXPECT_EQ(fs::last_write_time(policy), before);
+  EXPECT_EQ(table_of(output), table_of(first_->output));
+}
 
-  {
-    SCOPED_TRACE("KilledAndResumedEndsWithTheSameNumbers");
-    // SIGKILL the loop once PACE's Delta_1 exists (it is then in its critic training or
-    // later), resume, and compare with the uninterrupted run.
-    const fs::path killed = dir_ / "killed";
-    const fs::path marker = killed / "pace" / "seed_0" / "round_1" / "rollouts.h5";
-    const std::string script = "(" + kPace + " --log-level off loop --config " + kQuick + " --out " + killed.string() +
-                               " > /dev/null 2>&1 & pid=$!; n=0; while [ ! -f " + marker.string() +
-                               " ] && [ $n -lt 3000 ] && kill -0 $pid 2>/dev/null; do sleep 0.05; n=$((n+1)); done; " +
-                               "kill -9 $pid 2>/dev/null; wait $pid 2>/dev/null; true)";
-    run_command(script);
-    EXPECT_FALSE(fs::exists(killed / "pace" / "seed_0" / "round_1" / "eval.json"));
-    auto r = run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + killed.string() + " --resume");
-    ASSERT_EQ(r.exit_code, 0) << r.output;
-    for (const char* m : {"recap", "pace"}) {
-      EXPECT_EQ(read(killed / m / "seed_0" / "round_1" / "eval.json"), read(run_ / m / "seed_0" / "round_1" / "eval.json"))
-          << m;
-    }
-    EXPECT_EQ(read(killed / "shared" / "seed_0" / "round_0" / "eval.json"),
-              read(run_ / "shared" / "seed_0" / "round_0" / "eval.json"));
-    EXPECT_EQ(table_of(r.output), table_of(result_->output));
-  }
+TEST_F(QuickLoop, ResumeAfterLosingAStepRedoesItWithTheSameNumbers) {
+  // As if the process had been killed after the labels were written: resume redoes the
+  // distilled policy and its evaluation from the stored inputs and, with the same seeds on
+  // one thread, gets the same numbers.
+  const fs::path eval = round1("pace") / "eval.json";
+  const std::string old = read(eval);
+  fs::remove(eval);
+  fs::remove(round1("pace") / "policy.pt");
+  resume();
+  EXPECT_EQ(read(eval), old);
+}
 
-  {
-    SCOPED_TRACE("RefusesToOverwriteOrToResumeAnotherConfig");
-    const std::string hash = read(run_ / "config.hash");
-    auto again = run_command(kPace + " loop --config " + kQuick + " --out " +
-                             run_.string());
-    EXPECT_NE(again.exit_code, 0);
-    EXPECT_NE(again.output.find("--resume"), std::string::npos) << again.output;
-    const fs::path other = dir_ / "other.toml";
-    {
-      std::ofstream f(other);
-      f << read(kQuick) << "\n# changed\n";
-    }
-    auto r = run_command(kPace + " loop --config " + other.string() +
-                         " --out " + run_.string() + " --resume");
-    EXPECT_NE(r.exit_code, 0);
-    EXPECT_NE(r.output.find("another config"), std::string::npos) << r.output;
-    EXPECT_EQ(read(run_ / "config.hash"), hash);
-    EXPECT_EQ(read(run_ / "config.toml"), read(kQuick));
+TEST_F(QuickLoop, KilledAndResumedEndsWithTheSameNumbers) {
+  // SIGKILL the loop once PACE's Delta_1 exists (it is then in its critic training or
+  // later), resume, and compare with the uninterrupted run.
+  const fs::path killed = dir_ / "killed";
+  const fs::path marker = killed / "pace" / "seed_0" / "round_1" / "rollouts.h5";
+  const std::string script = "(" + kPace + " --log-level off loop --config " + kQuick + " --out " + killed.string() +
+                             " > /dev/null 2>&1 & pid=$!; n=0; while [ ! -f " + marker.string() +
+                             " ] && [ $n -lt 3000 ] && kill -0 $pid 2>/dev/null; do sleep 0.05; n=$((n+1)); done; " +
+                             "kill -9 $pid 2>/dev/null; wait $pid 2>/dev/null; true)";
+  run_command(script);
+  EXPECT_FALSE(fs::exists(killed / "pace" / "seed_0" / "round_1" / "eval.json"));
+  auto r = run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + killed.string() + " --resume");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* m : {"recap", "pace"}) {
+    EXPECT_EQ(read(killed / m / "seed_0" / "round_1" / "eval.json"), read(round1(m) / "eval.json")) << m;
   }
-  fs::remove_all(dir_);
+  EXPECT_EQ(read(killed / "shared" / "seed_0" / "round_0" / "eval.json"),
+            read(run_ / "shared" / "seed_0" / "round_0" / "eval.json"));
+  EXPECT_EQ(table_of(r.output), table_of(first_->output));
+}
+
+TEST_F(QuickLoop, RefusesToOverwriteOrToResumeAnotherConfig) {
+  const std::string hash = read(run_ / "config.hash");
+  auto again = run_command(kPace + " loop --config " + kQuick + " --out " + run_.string());
+  EXPECT_NE(again.exit_code, 0);
+  EXPECT_NE(again.output.find("--resume"), std::string::npos) << again.output;
+  const fs::path other = dir_ / "other.toml";
+  {
+    std::ofstream f(other);
+    f << read(kQuick) << "\n# changed\n";
+  }
+  auto r = run_command(kPace + " loop --config " + other.string() + " --out " + run_.string() + " --resume");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("another config"), std::string::npos) << r.output;
+  EXPECT_EQ(read(run_ / "config.hash"), hash);
+  EXPECT_EQ(read(run_ / "config.toml"), read(kQuick));
 }
 
 TEST(LoopCli, BadConfigIsOneErrorAndWritesNothing) {

@@ -1,13 +1,18 @@
-// LoopConfig overlay and validation, method names, config hash, evaluation records.
+// LoopConfig overlay and validation, the method registry, the config hash, the run folder.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <set>
 #include <string>
+#include <unistd.h>
 
 #include "core/error.h"
 #include "loop/loop.h"
 #include "loop/loop_config.h"
-#include "loop/loop_eval.h"
+#include "loop/methods.h"
+#include "loop/run_folder.h"
 
 using namespace pace;
 using namespace pace::loop;
@@ -91,16 +96,69 @@ TEST(LoopConfig, Methods) {
   EXPECT_EQ(parse_method_list("sft,recap,pace"), (std::vector<std::string>{"sft", "recap", "pace"}));
   EXPECT_THROW(parse_method_list("sft,nope"), Error);
   EXPECT_THROW(parse_method_list(""), Error);
-  EXPECT_FALSE(method_uses_critic("sft"));
-  EXPECT_FALSE(method_uses_critic("filtered-bc"));
-  EXPECT_EQ(method_critic_variant("recap"), CriticVariant::kRaw);
-  EXPECT_EQ(method_critic_variant("pace"), CriticVariant::kFull);
-  EXPECT_EQ(method_critic_variant("pace-no-motion"), CriticVariant::kNoMotion);
-  EXPECT_TRUE(method_uses_router("pace-no-phase"));
-  EXPECT_FALSE(method_uses_router("recap"));
-  EXPECT_EQ(guidance_for(PolicyObjective::kFacd, {}).kind, GuidanceKind::kFacd);
-  EXPECT_EQ(guidance_for(PolicyObjective::kRecap, {}).kind, GuidanceKind::kPositive);
-  EXPECT_EQ(guidance_for(PolicyObjective::kSft, {}).kind, GuidanceKind::kNone);
+}
+
+TEST(MethodRegistry, SpecsSayWhatEachMethodDoes) {
+  EXPECT_FALSE(method_spec("sft").critic.has_value());
+  EXPECT_TRUE(method_spec("sft").round0_only);
+  EXPECT_FALSE(method_spec("filtered-bc").critic.has_value());
+  EXPECT_EQ(method_spec("filtered-bc").training_set, TrainingSet::kSuccessfulSoFar);
+  EXPECT_EQ(method_spec("recap").critic, CriticVariant::kRaw);
+  EXPECT_EQ(method_spec("recap").objective, PolicyObjective::kRecap);
+  EXPECT_FALSE(method_spec("recap").uses_router());
+  EXPECT_EQ(method_spec("pace").critic, CriticVariant::kFull);
+  EXPECT_TRUE(method_spec("pace").uses_router());
+  EXPECT_EQ(method_spec("pace").training_set, TrainingSet::kLatestRound);
+  EXPECT_EQ(method_spec("pace-no-motion").critic, CriticVariant::kNoMotion);
+  EXPECT_TRUE(method_spec("pace-no-phase").uses_router());
+  EXPECT_EQ(method_spec("pace").display_name, "PACE");
+  EXPECT_EQ(method_spec("recap").display_name, "ReCAP");
+  EXPECT_EQ(method_spec("sft").display_name, "SFT");
+  EXPECT_EQ(method_spec("pace").compared_with, (std::vector<std::string>{"recap", "sft"}));
+  EXPECT_EQ(find_method_spec("nope"), nullptr);
+}
+
+TEST(MethodRegistry, NamesAreUniqueAndInReportOrder) {
+  const auto& specs = method_specs();
+  ASSERT_GE(specs.size(), 8u);
+  std::set<std::string> names;
+  for (size_t i = 0; i < specs.size(); ++i) {
+    EXPECT_TRUE(names.insert(specs[i].name).second) << specs[i].name;
+    EXPECT_FALSE(specs[i].display_name.empty()) << specs[i].name;
+    if (i > 0) EXPECT_LT(specs[i - 1].report_order, specs[i].report_order) << specs[i].name;
+    // An objective that needs labels needs a critic to make them.
+    if (objective_needs_labels(specs[i].objective) || specs[i].uses_router()) {
+      EXPECT_TRUE(specs[i].critic.has_value()) << specs[i].name;
+    }
+    for (const auto& other : specs[i].compared_with) EXPECT_NE(find_method_spec(other), nullptr) << other;
+  }
+  // Every registered method is accepted by the config, and nothing else.
+  for (const auto& m : specs) EXPECT_NO_THROW(check_method(m.name, "run.methods"));
+  try {
+    check_method("magic", "run.methods");
+    FAIL() << "magic is not a method";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("pace-no-temporal"), std::string::npos) << e.what();  // lists the valid ones
+  }
+}
+
+TEST(RunFolder, PathsAndDiscovery) {
+  namespace fs = std::filesystem;
+  const fs::path run = fs::temp_directory_path() / ("pace_run_folder_" + std::to_string(::getpid()));
+  fs::remove_all(run);
+  EXPECT_EQ(method_round_dir(run.string(), "pace", 3, 0), shared_round0_dir(run.string(), 3));
+  EXPECT_EQ(method_round_dir(run.string(), "pace", 3, 2), (run / "pace" / "seed_3" / "round_2").string());
+  EXPECT_EQ(curriculum_dir("R", "facd"), (fs::path("R") / "curriculum_facd").string());
+  fs::create_directories(shared_round0_dir(run.string(), 1));
+  fs::create_directories(shared_round0_dir(run.string(), 0));
+  for (int r : {1, 2, 10}) fs::create_directories(method_round_dir(run.string(), "pace", 0, r));
+  std::ofstream(round_file(method_round_dir(run.string(), "pace", 0, 10), kEvalFile)) << "{}";
+  std::ofstream(round_file(method_round_dir(run.string(), "pace", 0, 2), kEvalFile)) << "{}";
+  EXPECT_EQ(shared_seeds(run.string()), (std::vector<int64_t>{0, 1}));
+  EXPECT_EQ(method_seeds(run.string(), "pace"), (std::vector<int64_t>{0}));
+  EXPECT_EQ(method_rounds_with(run.string(), "pace", 0, kEvalFile), (std::vector<int>{2, 10}));  // numeric order
+  EXPECT_TRUE(method_seeds(run.string(), "recap").empty());
+  fs::remove_all(run);
 }
 
 TEST(LoopConfig, HashIdentifiesTheText) {
@@ -108,21 +166,4 @@ TEST(LoopConfig, HashIdentifiesTheText) {
   EXPECT_NE(config_hash("[run]\nrounds = 1\n"), config_hash("[run]\nrounds = 2\n"));
   EXPECT_EQ(config_hash("").size(), 16u);
   EXPECT_EQ(config_hash(""), "cbf29ce484222325");  // FNV-1a 64 offset basis
-}
-
-TEST(EvalRecord, SuccessRatesAndAvgT) {
-  EvalRecord r;
-  r.method = "pace";
-  r.tasks[0] = {"a", {1, 0, 1, 1}, {100, 400, 120, 140}, 0, 0};
-  r.tasks[3] = {"b", {0, 0}, {400, 400}, 0, 0};
-  r.finalize();
-  EXPECT_DOUBLE_EQ(r.tasks[0].sr, 0.75);
-  EXPECT_DOUBLE_EQ(r.tasks[0].avg_t, 120.0);
-  EXPECT_TRUE(std::isnan(r.tasks[3].avg_t));
-  EXPECT_DOUBLE_EQ(r.avg_sr, 0.375);  // tasks count once each
-  EXPECT_DOUBLE_EQ(r.avg_t, 120.0);   // pooled over successful episodes
-  EvalRecord back = EvalRecord::from_json(r.to_json());
-  EXPECT_DOUBLE_EQ(back.avg_sr, 0.375);
-  EXPECT_EQ(back.tasks[3].success, (std::vector<int>{0, 0}));
-  EXPECT_THROW(EvalRecord::from_json(nlohmann::json::parse("{\"method\": 1}"), "e.json"), Error);
 }

@@ -33,8 +33,8 @@ PolicyConfig small_config(PolicyObjective objective) {
   c.action_dim = 1;
   c.execute_steps = 1;
   c.obs_dim = 16;
-  c.vector_hidden = 16;
-  c.key_embed = 16;
+  c.encoder.vector_hidden = 16;
+  c.encoder.key_embed = 16;
   c.hidden = {128, 128};
   c.flow_steps = 20;
   return c;

@@ -1,0 +1,48 @@
+// Labelling a store with a critic: see credit_labelling.h.
+#include "credit/credit_labelling.h"
+
+#include "data/episode_store.h"
+
+namespace pace {
+
+CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,
+                               const CreditConfig& config) {
+  validate_credit_config(config);
+  EpisodeReader reader(data_path);
+  critic.check_compatible(reader);
+  const RemainingCostModel& costs = critic.cost_model();
+  CreditLabelling out;
+  LabelsFile& labels = out.labels;
+  std::vector<EpisodeCredit> credits;
+  for (const auto& info : reader.episodes()) {
+    Episode e = reader.read(info.name, critic.read_options());
+    CriticPrediction p = critic.predict({&e}, data_path).at(0);
+    std::vector<double> target = costs.targets(e.info);
+    // eq (10) in return units, with the critic's gamma and this task's C_fail.
+    std::vector<double> credit =
+        credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(), config.horizon);
+    EpisodeLabels& l = labels.episodes[info.name];
+    l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
+    l.floats["cost_raw"] = std::vector<float>(p.cost_raw.begin(), p.cost_raw.end());
+    l.floats["cost_hat"] = std::vector<float>(p.cost_hat.begin(), p.cost_hat.end());
+    l.floats["progress_pred"] = p.progress_pred;
+    l.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
+    l.ints["phase_pred"] = p.phase_pred;
+    credits.push_back({info.name, e.info, std::move(credit)});
+  }
+  out.conditions = assign_conditions(credits, config);
+  for (auto& [name, l] : labels.episodes) l.ints["condition"] = out.conditions.condition.at(name);
+  labels.number_attrs["gamma"] = costs.gamma();
+  labels.number_attrs["horizon"] = config.horizon;
+  labels.number_attrs["q_pos"] = config.q_pos;
+  labels.number_attrs["q_neg"] = config.q_neg;
+  labels.number_attrs["rho_fail"] = config.rho_fail;
+  labels.string_attrs["thresholds"] = out.conditions.thresholds_json();
+  labels.string_attrs["cost_model"] = costs.to_json();
+  labels.string_attrs["critic"] = critic_path;
+  labels.string_attrs["critic_variant"] = variant_name(critic.config().variant);
+  labels.string_attrs["source_data"] = data_path;
+  return out;
+}
+
+}  // namespace pace

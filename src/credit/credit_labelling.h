@@ -1,0 +1,30 @@
+#pragma once
+// Labelling a store with a trained critic: per frame the remaining-cost target, C_raw, C_hat,
+// the predicted phase and progress, the credit of eq (10) and the condition, with the
+// task-wise thresholds and the settings as attributes (the labels file of README "Labels
+// file"). The one implementation behind `pace credit label` and the loop's labelling step.
+// Torch-free header.
+//
+//   Critic critic = Critic::load("critic.pt");
+//   CreditLabelling l = label_episodes(critic, "critic.pt", "rollouts.h5", CreditConfig{});
+//   write_labels("labels.h5", l.labels);
+#include <string>
+
+#include "credit/credit_labels.h"
+#include "critic/critic.h"
+#include "data/labels_store.h"
+
+namespace pace {
+
+struct CreditLabelling {
+  LabelsFile labels;       // what write_labels stores
+  CreditLabels conditions;  // the conditions and thresholds (also inside `labels`)
+};
+
+// Labels every episode of the store at `data_path`. gamma and C_fail come from the critic's
+// cost model; `critic_path` is recorded as an attribute. A store the critic cannot read, or a
+// bad config, is a pace::Error before anything is written.
+CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,
+                               const CreditConfig& config);
+
+}  // namespace pace

@@ -1,0 +1,81 @@
+// The method registry: see methods.h. One entry per method.
+#include "loop/methods.h"
+
+#include "core/error.h"
+
+namespace pace::loop {
+
+namespace {
+
+MethodSpec critic_method(std::string name, std::string display, int order, CriticVariant variant) {
+  MethodSpec m;
+  m.name = std::move(name);
+  m.display_name = std::move(display);
+  m.report_order = order;
+  m.critic = variant;
+  m.objective_rule = ObjectiveRule::kRouter;
+  return m;
+}
+
+std::vector<MethodSpec> make_method_specs() {
+  std::vector<MethodSpec> specs;
+  {
+    MethodSpec sft;  // the round-0 policy: the paper's SFT rows
+    sft.name = "sft";
+    sft.display_name = "SFT";
+    sft.report_order = 0;
+    sft.round0_only = true;
+    specs.push_back(sft);
+  }
+  {
+    MethodSpec bc;  // behaviour cloning on the demos and every successful rollout so far
+    bc.name = "filtered-bc";
+    bc.display_name = "Filtered BC";
+    bc.report_order = 1;
+    bc.training_set = TrainingSet::kSuccessfulSoFar;
+    specs.push_back(bc);
+  }
+  {
+    // ReCAP: the base critic alone (the paper's "Raw Critic"), its indicator objective.
+    MethodSpec recap = critic_method("recap", "ReCAP", 2, CriticVariant::kRaw);
+    recap.objective_rule = ObjectiveRule::kFixed;
+    recap.objective = PolicyObjective::kRecap;
+    recap.critic_figure = true;
+    specs.push_back(recap);
+  }
+  {
+    MethodSpec pace = critic_method("pace", "PACE", 3, CriticVariant::kFull);
+    pace.compared_with = {"recap", "sft"};
+    pace.critic_figure = true;
+    specs.push_back(pace);
+  }
+  // Critic ablations: PACE with one part of the critic removed.
+  specs.push_back(critic_method("pace-no-motion", "PACE w/o motion", 4, CriticVariant::kNoMotion));
+  specs.push_back(critic_method("pace-no-phase", "PACE w/o phase", 5, CriticVariant::kNoPhase));
+  specs.push_back(critic_method("pace-no-progress", "PACE w/o progress", 6, CriticVariant::kNoProgress));
+  specs.push_back(critic_method("pace-no-temporal", "PACE w/o temporal", 7, CriticVariant::kNoTemporal));
+  return specs;
+}
+
+}  // namespace
+
+const std::vector<MethodSpec>& method_specs() {
+  static const std::vector<MethodSpec> specs = make_method_specs();
+  return specs;
+}
+
+const MethodSpec* find_method_spec(const std::string& name) {
+  for (const auto& m : method_specs()) {
+    if (m.name == name) return &m;
+  }
+  return nullptr;
+}
+
+const MethodSpec& method_spec(const std::string& name, const std::string& key) {
+  if (const MethodSpec* m = find_method_spec(name)) return *m;
+  std::string list;
+  for (const auto& m : method_specs()) list += (list.empty() ? "" : ", ") + m.name;
+  throw Error("unknown method '" + name + "' (valid: " + list + ")", {"", "", key});
+}
+
+}  // namespace pace::loop

@@ -1,0 +1,69 @@
+// The run folder's layout: see run_folder.h.
+#include "loop/run_folder.h"
+
+#include <algorithm>
+#include <filesystem>
+
+namespace fs = std::filesystem;
+
+namespace pace::loop {
+
+namespace {
+
+// Numbers N of the sub-folders <prefix>N of `dir` (for which `keep` holds), ascending.
+template <class Keep>
+std::vector<int64_t> numbered_dirs(const fs::path& dir, const std::string& prefix, Keep keep) {
+  std::vector<int64_t> out;
+  if (!fs::is_directory(dir)) return out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string n = e.path().filename().string();
+    if (!e.is_directory() || n.rfind(prefix, 0) != 0 || !keep(e.path())) continue;
+    try {
+      out.push_back(std::stoll(n.substr(prefix.size())));
+    } catch (const std::exception&) {
+    }
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+std::string seed_dir_name(int64_t seed) { return "seed_" + std::to_string(seed); }
+
+std::string shared_round0_dir(const std::string& run_dir, int64_t seed) {
+  return (fs::path(run_dir) / "shared" / seed_dir_name(seed) / "round_0").string();
+}
+
+std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round) {
+  if (round == 0) return shared_round0_dir(run_dir, seed);
+  return (fs::path(run_dir) / method / seed_dir_name(seed) / ("round_" + std::to_string(round))).string();
+}
+
+std::string curriculum_dir(const std::string& round_dir, const std::string& objective) {
+  return (fs::path(round_dir) / ("curriculum_" + objective)).string();
+}
+
+std::string round_file(const std::string& round_dir, const std::string& file) {
+  return (fs::path(round_dir) / file).string();
+}
+
+std::vector<int64_t> shared_seeds(const std::string& run_dir) {
+  return numbered_dirs(fs::path(run_dir) / "shared", "seed_", [](const fs::path&) { return true; });
+}
+
+std::vector<int64_t> method_seeds(const std::string& run_dir, const std::string& method) {
+  return numbered_dirs(fs::path(run_dir) / method, "seed_", [](const fs::path&) { return true; });
+}
+
+std::vector<int> method_rounds_with(const std::string& run_dir, const std::string& method, int64_t seed,
+                                    const std::string& file) {
+  std::vector<int> out;
+  for (int64_t r : numbered_dirs(fs::path(run_dir) / method / seed_dir_name(seed), "round_",
+                                 [&](const fs::path& p) { return fs::exists(p / file); })) {
+    out.push_back(static_cast<int>(r));
+  }
+  return out;
+}
+
+}  // namespace pace::loop

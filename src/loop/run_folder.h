@@ -1,0 +1,35 @@
+#pragma once
+// The layout of a `pace loop` run folder (see loop.h): the loop writes it, `pace report`
+// reads it, and both spell it through these functions only. Torch-free.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace pace::loop {
+
+// Files of a round folder.
+inline constexpr const char* kEvalFile = "eval.json";             // eval::EvalResult
+inline constexpr const char* kCriticMetricsFile = "critic_metrics.json";
+inline constexpr const char* kCurvesFile = "curves.json";         // Figure 1 episodes
+inline constexpr const char* kRouterFile = "router.json";         // RouterDecision
+inline constexpr const char* kPolicyFile = "policy.pt";
+
+std::string seed_dir_name(int64_t seed);
+// RUN/shared/seed_<s>/round_0: demos, validation set, SFT policy and its evaluation.
+std::string shared_round0_dir(const std::string& run_dir, int64_t seed);
+// RUN/<method>/seed_<s>/round_<R>; round 0 is the shared one.
+std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round);
+// ROUND/curriculum_<objective>: the curriculum ablation's policy of one objective.
+std::string curriculum_dir(const std::string& round_dir, const std::string& objective);
+// ROUND/<file>.
+std::string round_file(const std::string& round_dir, const std::string& file);
+
+// Readers of a finished run: seeds with a shared round-0 folder, ascending.
+std::vector<int64_t> shared_seeds(const std::string& run_dir);
+// Seeds of a method's folder, ascending.
+std::vector<int64_t> method_seeds(const std::string& run_dir, const std::string& method);
+// Rounds R >= 1 of (method, seed) whose folder holds `file`, ascending.
+std::vector<int> method_rounds_with(const std::string& run_dir, const std::string& method, int64_t seed,
+                                    const std::string& file);
+
+}  // namespace pace::loop

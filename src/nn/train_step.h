@@ -1,0 +1,36 @@
+#pragma once
+// One optimiser update, the seam that the critic's and the policy's trainers both go through:
+//   zero the gradients, loss = compute_loss() on this process's batch, backward,
+//   after_backward(parameters), clip the gradient norm, step.
+// A data-parallel layer (src/dist/) plugs in here: it shards the batches its caller draws and
+// averages the gradients across ranks in `after_backward` (all-reduce), so every rank takes
+// the same step. Learning code only (includes LibTorch).
+#include <torch/torch.h>
+
+#include <functional>
+#include <vector>
+
+namespace pace::nn {
+
+// Sees the trained parameters between backward and the step; empty: one process.
+using GradientHook = std::function<void(const std::vector<torch::Tensor>& parameters)>;
+
+struct TrainStep {
+  torch::optim::Optimizer* optimizer = nullptr;
+  std::vector<torch::Tensor> parameters;  // the parameters the optimizer trains (clipped, handed to the hook)
+  double grad_clip = 0.0;                 // max gradient norm, 0 = off
+  GradientHook after_backward;
+
+  // One update; returns the loss's value (the caller decides what a non-finite one means).
+  double operator()(const std::function<torch::Tensor()>& compute_loss) const {
+    optimizer->zero_grad();
+    torch::Tensor loss = compute_loss();
+    loss.backward();
+    if (after_backward) after_backward(parameters);
+    if (grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(parameters, grad_clip);
+    optimizer->step();
+    return loss.item<double>();
+  }
+};
+
+}  // namespace pace::nn

@@ -1,0 +1,535 @@
+// The run report: see report.h.
+#include "report/report.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "eval/plots.h"
+#include "eval/rollout_evaluation.h"
+#include "eval/statistics.h"
+#include "loop/methods.h"
+#include "loop/run_folder.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace pace::report {
+
+namespace {
+
+json load_json(const std::string& path) {
+  try {
+    return json::parse(read_text_file(path));
+  } catch (const json::exception& e) {
+    throw Error(std::string("bad JSON: ") + e.what(), {path, "", ""});
+  }
+}
+
+double num(const json& j) { return j.is_null() ? std::nan("") : j.get<double>(); }
+
+// An evaluation's Avg SR, AvgT and per-task trials into `r`; task names into `names`.
+void read_eval(const eval::EvalResult& e, SeedResult& r, std::map<int64_t, std::string>& names) {
+  r.avg_sr = e.success_rate;
+  r.avg_t = e.avg_t_steps;
+  for (const auto& t : e.tasks) {
+    r.trials[t.task_id] = std::vector<int>(t.success.begin(), t.success.end());
+    r.task_sr[t.task_id] = t.success_rate;
+    names[t.task_id] = t.task_name;
+  }
+}
+
+void read_metrics(const json& j, SeedResult& r) {
+  const json& hat = j.at("overall").at("cost_hat");
+  r.heldout_mae = num(hat.at("heldout_mae"));
+  r.boundary_mae = num(hat.at("boundary_mae"));
+  r.boundary_spearman = num(hat.at("boundary_spearman"));
+  for (const auto& [key, g] : j.at("per_task").items()) {
+    r.task_boundary_mae[std::stoll(key)] = num(g.at("cost_hat").at("boundary_mae"));
+  }
+}
+
+struct MeanStd {
+  double mean = std::nan(""), std = std::nan("");
+  int64_t n = 0;
+};
+MeanStd mean_std(const std::vector<double>& v) {
+  MeanStd m;
+  double s = 0;
+  for (double x : v) {
+    if (std::isfinite(x)) {
+      s += x;
+      ++m.n;
+    }
+  }
+  if (m.n == 0) return m;
+  m.mean = s / m.n;
+  double ss = 0;
+  for (double x : v) {
+    if (std::isfinite(x)) ss += (x - m.mean) * (x - m.mean);
+  }
+  // Sample std over training seeds (0 with one seed).
+  m.std = m.n > 1 ? std::sqrt(ss / (m.n - 1)) : 0.0;
+  return m;
+}
+
+std::string fmt_ms(const MeanStd& m, double scale, int digits) {
+  if (m.n == 0) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f +- %.*f", digits, m.mean * scale, digits, m.std * scale);
+  return buf;
+}
+
+std::string fmt(double v, int digits) {
+  if (!std::isfinite(v)) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+  return buf;
+}
+
+std::string fmt_p(double p) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.4g", p);
+  return buf;
+}
+
+std::vector<double> collect(const MethodResults& m, double SeedResult::*field) {
+  std::vector<double> v;
+  for (const auto& s : m.seeds) v.push_back(s.*field);
+  return v;
+}
+
+// Task-wise SR of a method, mean over seeds.
+std::map<int64_t, double> task_sr_mean(const MethodResults& m) {
+  std::map<int64_t, std::vector<double>> per;
+  for (const auto& s : m.seeds) {
+    for (const auto& [t, sr] : s.task_sr) per[t].push_back(sr);
+  }
+  std::map<int64_t, double> out;
+  for (const auto& [t, v] : per) out[t] = mean_std(v).mean;
+  return out;
+}
+
+}  // namespace
+
+const MethodResults* RunResults::find(const std::string& method) const {
+  for (const auto& m : methods) {
+    if (m.method == method) return &m;
+  }
+  return nullptr;
+}
+
+namespace {
+
+// The evaluated rounds 1..R of one method and seed: SR per round, router decisions, the
+// curriculum ablation, and the final round's evaluation and critic metrics.
+bool load_method_seed(const std::string& run_dir, const std::string& method, int64_t seed, const SeedResult& round0,
+                      MethodResults& m, RunResults& out) {
+  const auto rounds = loop::method_rounds_with(run_dir, method, seed, loop::kEvalFile);
+  if (rounds.empty()) return false;
+  SeedResult r;
+  r.seed = seed;
+  r.sr_per_round[0] = round0.avg_sr;
+  for (int round : rounds) {
+    const std::string dir = loop::method_round_dir(run_dir, method, seed, round);
+    r.sr_per_round[round] = eval::EvalResult::load(loop::round_file(dir, loop::kEvalFile)).success_rate;
+    const std::string router = loop::round_file(dir, loop::kRouterFile);
+    if (fs::exists(router)) {
+      json d = load_json(router);
+      m.router.push_back({seed, round, d.value("choice", std::string("?")), d.value("success_rate", 0.0),
+                          d.value("reason", std::string())});
+    }
+    const std::string prcfg = loop::round_file(loop::curriculum_dir(dir, "prcfg"), loop::kEvalFile);
+    const std::string facd = loop::round_file(loop::curriculum_dir(dir, "facd"), loop::kEvalFile);
+    if (fs::exists(prcfg) && fs::exists(facd)) {
+      CurriculumRow c{seed, round, "", 0.0, 0.0};
+      c.prcfg_sr = eval::EvalResult::load(prcfg).success_rate;
+      c.facd_sr = eval::EvalResult::load(facd).success_rate;
+      if (fs::exists(router)) c.router_choice = load_json(router).value("choice", std::string());
+      m.curriculum.push_back(c);
+    }
+  }
+  r.round = rounds.back();
+  const std::string last = loop::method_round_dir(run_dir, method, seed, rounds.back());
+  read_eval(eval::EvalResult::load(loop::round_file(last, loop::kEvalFile)), r, out.task_names);
+  r.heldout_mae = r.boundary_mae = r.boundary_spearman = std::nan("");
+  const std::string metrics = loop::round_file(last, loop::kCriticMetricsFile);
+  if (fs::exists(metrics)) read_metrics(load_json(metrics), r);
+  m.seeds.push_back(r);
+  return true;
+}
+
+}  // namespace
+
+RunResults load_run_results(const std::string& run_dir) {
+  RunResults out;
+  out.run_dir = run_dir;
+  const auto shared = loop::shared_seeds(run_dir);
+  if (shared.empty()) throw Error("not a pace loop run folder (no shared/seed_*/round_0)", {run_dir, "", ""});
+  // Round 0 per seed: the SFT rows and every method's starting point.
+  std::map<int64_t, SeedResult> round0;
+  for (int64_t seed : shared) {
+    const std::string e = loop::round_file(loop::shared_round0_dir(run_dir, seed), loop::kEvalFile);
+    if (!fs::exists(e)) continue;
+    SeedResult r;
+    r.seed = seed;
+    r.heldout_mae = r.boundary_mae = r.boundary_spearman = std::nan("");
+    read_eval(eval::EvalResult::load(e), r, out.task_names);
+    r.sr_per_round[0] = r.avg_sr;
+    round0[seed] = r;
+  }
+  if (round0.empty()) throw Error("no evaluated round 0 (shared/seed_*/round_0/eval.json)", {run_dir, "", ""});
+  // Every registered method with results, in report order; the round-0 method's rows are round 0.
+  for (const loop::MethodSpec& spec : loop::method_specs()) {
+    MethodResults m;
+    m.method = spec.name;
+    m.display_name = spec.display_name;
+    if (spec.round0_only) {
+      for (const auto& [seed, r] : round0) m.seeds.push_back(r);
+    } else {
+      for (int64_t seed : loop::method_seeds(run_dir, spec.name)) {
+        if (round0.count(seed)) load_method_seed(run_dir, spec.name, seed, round0.at(seed), m, out);
+      }
+    }
+    if (!m.seeds.empty()) out.methods.push_back(m);
+  }
+  return out;
+}
+
+std::string main_table_text(const RunResults& results) {
+  std::ostringstream o;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", "Method", "Avg SR (%)", "AvgT (steps)", "Held-out MAE",
+                "Boundary MAE");
+  o << line << std::string(90, '-') << "\n";
+  for (const auto& m : results.methods) {
+    std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", m.method.c_str(),
+                  fmt_ms(mean_std(collect(m, &SeedResult::avg_sr)), 100.0, 1).c_str(),
+                  fmt_ms(mean_std(collect(m, &SeedResult::avg_t)), 1.0, 1).c_str(),
+                  fmt_ms(mean_std(collect(m, &SeedResult::heldout_mae)), 1.0, 2).c_str(),
+                  fmt_ms(mean_std(collect(m, &SeedResult::boundary_mae)), 1.0, 2).c_str());
+    o << line;
+  }
+  return o.str();
+}
+
+namespace {
+
+Comparison compare_pair(const MethodResults& a, const MethodResults& b) {
+  Comparison c;
+  c.a = a.method;
+  c.b = b.method;
+  // Wilcoxon over task-wise SRs (mean over seeds), tasks both methods have.
+  auto sa = task_sr_mean(a), sb = task_sr_mean(b);
+  std::vector<double> va, vb;
+  for (const auto& [t, v] : sa) {
+    if (sb.count(t)) {
+      va.push_back(v);
+      vb.push_back(sb[t]);
+    }
+  }
+  WilcoxonResult w = wilcoxon_signed_rank(va, vb);
+  c.wilcoxon_w = w.w;
+  c.wilcoxon_p = w.p;
+  c.wilcoxon_n = w.n;
+  // Sign-flip over (seed, task) evaluation blocks; Fisher on the pooled trials.
+  std::vector<double> ba, bb;
+  for (const auto& s : a.seeds) {
+    for (const auto& s2 : b.seeds) {
+      if (s2.seed != s.seed) continue;
+      for (const auto& [t, trials] : s.trials) {
+        auto it = s2.trials.find(t);
+        if (it == s2.trials.end()) continue;
+        ba.push_back(s.task_sr.at(t));
+        bb.push_back(s2.task_sr.at(t));
+        for (int x : trials) (x ? c.a_succ : c.a_fail)++;
+        for (int x : it->second) (x ? c.b_succ : c.b_fail)++;
+      }
+    }
+  }
+  SignFlipResult sf = sign_flip_test(ba, bb);
+  c.signflip_p = sf.p;
+  c.signflip_n = sf.n;
+  FisherResult f = fisher_exact(c.a_succ, c.a_fail, c.b_succ, c.b_fail);
+  c.fisher_p = f.p;
+  c.odds_ratio = f.odds_ratio;
+  return c;
+}
+
+}  // namespace
+
+std::vector<Comparison> compare_methods(const RunResults& results) {
+  std::vector<Comparison> out;
+  for (const loop::MethodSpec& spec : loop::method_specs()) {
+    const MethodResults* a = results.find(spec.name);
+    if (!a) continue;
+    for (const std::string& other : spec.compared_with) {
+      if (const MethodResults* b = results.find(other)) out.push_back(compare_pair(*a, *b));
+    }
+  }
+  // Holm across the comparisons, per test.
+  std::vector<double> pw, ps, pf;
+  for (const auto& c : out) {
+    pw.push_back(c.wilcoxon_p);
+    ps.push_back(c.signflip_p);
+    pf.push_back(c.fisher_p);
+  }
+  auto hw = holm_adjust(pw), hs = holm_adjust(ps), hf = holm_adjust(pf);
+  for (size_t i = 0; i < out.size(); ++i) {
+    out[i].wilcoxon_holm = hw[i];
+    out[i].signflip_holm = hs[i];
+    out[i].fisher_holm = hf[i];
+  }
+  return out;
+}
+
+namespace {
+
+// The report's parts, each a Markdown section of report.md.
+
+// Task-wise means over seeds, computed once for the tables and the pictures.
+struct TaskTables {
+  std::vector<std::map<int64_t, double>> sr;  // per method of RunResults::methods
+  std::vector<const MethodResults*> critics;  // methods with critic metrics
+  std::vector<std::map<int64_t, double>> boundary_mae;  // per entry of `critics`
+  int64_t max_round = 0;
+};
+
+TaskTables task_tables(const RunResults& r) {
+  TaskTables t;
+  for (const auto& m : r.methods) t.sr.push_back(task_sr_mean(m));
+  for (const auto& m : r.methods) {
+    if (!m.seeds.empty() && std::isfinite(m.seeds[0].boundary_mae)) t.critics.push_back(&m);
+  }
+  for (const MethodResults* m : t.critics) {
+    std::map<int64_t, std::vector<double>> per;
+    for (const auto& s : m->seeds) {
+      for (const auto& [task, v] : s.task_boundary_mae) per[task].push_back(v);
+    }
+    std::map<int64_t, double> mean;
+    for (const auto& [task, v] : per) mean[task] = mean_std(v).mean;
+    t.boundary_mae.push_back(mean);
+  }
+  for (const auto& m : r.methods) {
+    for (const auto& s : m.seeds) t.max_round = std::max(t.max_round, s.sr_per_round.rbegin()->first);
+  }
+  return t;
+}
+
+void main_table_md(const RunResults& r, std::ostream& md) {
+  md << "## Main table\n\n| Method | Avg SR (%) | AvgT | Held-out MAE | Boundary MAE | Boundary rho | seeds |\n"
+        "|---|---|---|---|---|---|---|\n";
+  for (const auto& m : r.methods) {
+    md << "| " << m.display_name << " | " << fmt_ms(mean_std(collect(m, &SeedResult::avg_sr)), 100.0, 1) << " | "
+       << fmt_ms(mean_std(collect(m, &SeedResult::avg_t)), 1.0, 1) << " | "
+       << fmt_ms(mean_std(collect(m, &SeedResult::heldout_mae)), 1.0, 2) << " | "
+       << fmt_ms(mean_std(collect(m, &SeedResult::boundary_mae)), 1.0, 2) << " | "
+       << fmt_ms(mean_std(collect(m, &SeedResult::boundary_spearman)), 1.0, 3) << " | " << m.seeds.size() << " |\n";
+  }
+}
+
+// One row per task, one column per method: `values[i]` of `methods[i]`, "-" where missing.
+void task_table_md(const RunResults& r, const std::vector<const MethodResults*>& methods,
+                   const std::vector<std::map<int64_t, double>>& values, double scale, int digits, std::ostream& md) {
+  md << "| Task |";
+  for (const MethodResults* m : methods) md << ' ' << m->method << " |";
+  md << "\n|---|";
+  for (size_t i = 0; i < methods.size(); ++i) md << "---|";
+  md << "\n";
+  for (const auto& [t, name] : r.task_names) {
+    md << "| " << t << " " << name << " |";
+    for (const auto& v : values) md << ' ' << (v.count(t) ? fmt(scale * v.at(t), digits) : "-") << " |";
+    md << "\n";
+  }
+}
+
+void sr_per_round_md(const RunResults& r, int64_t max_round, std::ostream& md) {
+  md << "\n## Avg SR (%) per round\n\n| Method | seed |";
+  for (int64_t k = 0; k <= max_round; ++k) md << " round " << k << " |";
+  md << "\n|---|---|";
+  for (int64_t k = 0; k <= max_round; ++k) md << "---|";
+  md << "\n";
+  for (const auto& m : r.methods) {
+    for (const auto& s : m.seeds) {
+      md << "| " << m.method << " | " << s.seed << " |";
+      for (int64_t k = 0; k <= max_round; ++k) {
+        auto it = s.sr_per_round.find(k);
+        md << ' ' << (it == s.sr_per_round.end() ? "-" : fmt(100.0 * it->second, 1)) << " |";
+      }
+      md << "\n";
+    }
+  }
+}
+
+void router_md(const RunResults& r, std::ostream& md) {
+  bool any = false;
+  for (const auto& m : r.methods) any |= !m.router.empty();
+  if (!any) return;
+  md << "\n## Router decisions (PPD)\n\n| Method | seed | round | incoming SR | choice | reason |\n"
+        "|---|---|---|---|---|---|\n";
+  for (const auto& m : r.methods) {
+    for (const auto& d : m.router) {
+      md << "| " << m.method << " | " << d.seed << " | " << d.round << " | " << fmt(100.0 * d.success_rate, 1)
+         << "% | " << d.choice << " | " << d.reason << " |\n";
+    }
+  }
+}
+
+void curriculum_md(const RunResults& r, std::ostream& md) {
+  bool any = false;
+  for (const auto& m : r.methods) any |= !m.curriculum.empty();
+  if (!any) return;
+  md << "\n## Curriculum ablation (paper Table 3)\n\nBoth objectives distilled from the same incoming checkpoint, "
+        "Delta_R, labels and update budget; the loop continued with the router's choice.\n\n"
+        "| Method | seed | round | router | PR-CFG SR (%) | FACD SR (%) |\n|---|---|---|---|---|---|\n";
+  for (const auto& m : r.methods) {
+    for (const auto& c : m.curriculum) {
+      md << "| " << m.method << " | " << c.seed << " | " << c.round << " | " << c.router_choice << " | "
+         << fmt(100.0 * c.prcfg_sr, 1) << " | " << fmt(100.0 * c.facd_sr, 1) << " |\n";
+    }
+  }
+}
+
+void statistics_md(const RunResults& r, std::ostream& md) {
+  auto comps = compare_methods(r);
+  if (comps.empty()) return;
+  md << "\n## Statistics (exact, two-sided; Holm across the comparisons of each test)\n\n"
+        "| Comparison | Wilcoxon W (n) | p | Holm | sign-flip blocks | p | Holm | Fisher (succ/fail) | OR | p | Holm |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& c : comps) {
+    md << "| " << c.a << " vs " << c.b << " | " << fmt(c.wilcoxon_w, 1) << " (" << c.wilcoxon_n << ") | "
+       << fmt_p(c.wilcoxon_p) << " | " << fmt_p(c.wilcoxon_holm) << " | " << c.signflip_n << " | "
+       << fmt_p(c.signflip_p) << " | " << fmt_p(c.signflip_holm) << " | " << c.a_succ << "/" << c.a_fail << " vs "
+       << c.b_succ << "/" << c.b_fail << " | " << fmt(c.odds_ratio, 2) << " | " << fmt_p(c.fisher_p) << " | "
+       << fmt_p(c.fisher_holm) << " |\n";
+  }
+  md << "\nWilcoxon: signed-rank over task-wise SRs (mean over seeds; zero differences dropped). Sign-flip: "
+        "over (seed, task) evaluation blocks. Fisher: pooled trials.\n";
+}
+
+// Figure 1: raw vs corrected remaining cost against the target (first seed's critic).
+void critic_figures(const RunResults& r, const fs::path& figures, std::vector<std::string>& pictures) {
+  for (const loop::MethodSpec& spec : loop::method_specs()) {
+    const MethodResults* m = r.find(spec.name);
+    if (!spec.critic_figure || !m || m->seeds.empty()) continue;
+    const std::string curves = loop::round_file(
+        loop::method_round_dir(r.run_dir, spec.name, m->seeds[0].seed, static_cast<int>(m->seeds[0].round)),
+        loop::kCurvesFile);
+    if (!fs::exists(curves)) continue;
+    json j = load_json(curves);
+    for (const std::string kind : {"success", "failure"}) {
+      if (!j.contains(kind)) continue;
+      const json& e = j[kind];
+      auto target = e.at("target").get<std::vector<double>>();
+      std::vector<double> x(target.size());
+      for (size_t t = 0; t < x.size(); ++t) x[t] = static_cast<double>(t);
+      std::vector<plots::Series> s = {{"target y_t", x, target, "lines"},
+                                      {"raw C_raw", x, e.at("cost_raw").get<std::vector<double>>(), "lines"},
+                                      {"corrected C_hat", x, e.at("cost_hat").get<std::vector<double>>(), "lines"}};
+      const std::string png = "fig1_" + spec.name + "_" + kind + ".png";
+      plots::line_plot((figures / png).string(),
+                       spec.name + " critic, " + kind + " episode (" + e.at("task_name").get<std::string>() + ")",
+                       "frame t", "remaining cost (steps)", s);
+      pictures.push_back(png);
+    }
+  }
+}
+
+// Task-wise SR and Boundary MAE bars, SR per round.
+void summary_figures(const RunResults& r, const TaskTables& t, const fs::path& figures,
+                     std::vector<std::string>& pictures) {
+  std::vector<std::string> cats, series;
+  std::vector<std::vector<double>> vals;
+  for (const auto& [task, name] : r.task_names) cats.push_back(name);
+  for (size_t i = 0; i < r.methods.size(); ++i) {
+    series.push_back(r.methods[i].method);
+    std::vector<double> v;
+    for (const auto& [task, name] : r.task_names) v.push_back(t.sr[i].count(task) ? 100.0 * t.sr[i].at(task) : 0.0);
+    vals.push_back(v);
+  }
+  plots::bar_plot((figures / "task_sr.png").string(), "Task-wise SR", "SR (%)", cats, series, vals);
+  pictures.push_back("task_sr.png");
+  if (!t.critics.empty()) {
+    std::vector<std::string> cs;
+    std::vector<std::vector<double>> bv;
+    for (size_t i = 0; i < t.critics.size(); ++i) {
+      cs.push_back(t.critics[i]->method);
+      std::vector<double> v;
+      for (const auto& [task, name] : r.task_names) {
+        v.push_back(t.boundary_mae[i].count(task) ? t.boundary_mae[i].at(task) : 0.0);
+      }
+      bv.push_back(v);
+    }
+    plots::bar_plot((figures / "task_boundary_mae.png").string(), "Task-wise Boundary MAE", "MAE (steps)", cats, cs,
+                    bv);
+    pictures.push_back("task_boundary_mae.png");
+  }
+  std::vector<plots::Series> rounds;
+  for (const auto& m : r.methods) {
+    std::map<int64_t, std::vector<double>> per;
+    for (const auto& s : m.seeds) {
+      for (const auto& [k, v] : s.sr_per_round) per[k].push_back(100.0 * v);
+    }
+    plots::Series s{m.method, {}, {}, "linespoints"};
+    for (const auto& [k, v] : per) {
+      s.x.push_back(static_cast<double>(k));
+      s.y.push_back(mean_std(v).mean);
+    }
+    // The round-0 policy (SFT) is drawn as a flat reference across the rounds.
+    const loop::MethodSpec* spec = loop::find_method_spec(m.method);
+    if (spec && spec->round0_only && !s.y.empty() && t.max_round > 0) {
+      s.x.push_back(static_cast<double>(t.max_round));
+      s.y.push_back(s.y.front());
+      s.style = "lines dashtype 2";
+    }
+    rounds.push_back(s);
+  }
+  plots::line_plot((figures / "sr_per_round.png").string(), "Avg SR per round (mean over seeds)", "round", "SR (%)",
+                   rounds);
+  pictures.push_back("sr_per_round.png");
+}
+
+}  // namespace
+
+std::string write_report(const std::string& run_dir) {
+  const RunResults r = load_run_results(run_dir);
+  const TaskTables tables = task_tables(r);
+  const fs::path run(run_dir);
+  const fs::path figures = run / "figures";
+  fs::create_directories(figures);
+  std::ostringstream md;
+  md << "# PACE loop report: " << run.filename().string() << "\n\n"
+     << "Rebuilt by `pace report` from the artefacts in this folder. SR on the fixed evaluation states, "
+        "mean +- std over training seeds; AvgT over successful episodes; critic MAEs (return units) of the "
+        "final round's critic on the shared validation episodes.\n\n";
+  main_table_md(r, md);
+  std::vector<const MethodResults*> all;
+  for (const auto& m : r.methods) all.push_back(&m);
+  md << "\n## Task-wise SR (%)\n\n";
+  task_table_md(r, all, tables.sr, 100.0, 1, md);
+  md << "\n## Task-wise Boundary MAE\n\n";
+  task_table_md(r, tables.critics, tables.boundary_mae, 1.0, 2, md);
+  sr_per_round_md(r, tables.max_round, md);
+  router_md(r, md);
+  curriculum_md(r, md);
+  statistics_md(r, md);
+  std::vector<std::string> pictures;
+  if (plots::gnuplot_available()) {
+    critic_figures(r, figures, pictures);
+    summary_figures(r, tables, figures, pictures);
+  }
+  md << "\n## Figures\n\n";
+  if (pictures.empty()) md << "gnuplot is not installed: no pictures.\n";
+  for (const auto& p : pictures) md << "![" << p << "](figures/" << p << ")\n\n";
+  const std::string path = (run / "report.md").string();
+  write_text_file_atomically(path, md.str());
+  return path;
+}
+
+}  // namespace pace::report
