@@ -41,7 +41,8 @@ void BM_TrainStep(benchmark::State& state) {
   config.steps = 20;
   int64_t chunks = 0;
   for (auto _ : state) {
-    pace::Policy policy = pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+    pace::Policy policy =
+        pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
     benchmark::DoNotOptimize(&policy);
     chunks += static_cast<int64_t>(config.steps) * config.batch_size;
   }

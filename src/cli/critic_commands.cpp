@@ -33,13 +33,15 @@ struct TrainArgs {
 };
 
 void add_train(CLI::App& critic) {
-  auto* cmd = critic.add_subcommand("train",
-                                    "Train the GLC-Critic, eq (3)-(9): stage 1 base + phase/progress, stage 2 correction.\n"
-                                    "Example: pace critic train --data demos.h5,rollouts.h5 --out critic.pt --variant full");
+  auto* cmd =
+      critic.add_subcommand("train",
+                            "Train the GLC-Critic, eq (3)-(9): stage 1 base + phase/progress, stage 2 correction.\n"
+                            "Example: pace critic train --data demos.h5,rollouts.h5 --out critic.pt --variant full");
   auto args = std::make_shared<TrainArgs>();
   cmd->add_option("--data", args->data, "episode stores (.h5), comma-separated")->required()->delimiter(',');
   cmd->add_option("--out", args->out, "checkpoint to write (.pt)")->required();
-  cmd->add_option("--variant", args->variant, "full, raw, no-temporal, no-motion, no-phase, no-progress (default full)");
+  cmd->add_option("--variant", args->variant,
+                  "full, raw, no-temporal, no-motion, no-phase, no-progress (default full)");
   cmd->add_option("--gamma", args->gamma, "discount in (0,1] (default 1.0)");
   cmd->add_option("--c-fail", args->c_fail, "failure penalty (default: the task's step limit)");
   cmd->add_option("--config", args->config_path, "TOML file whose [critic] section overlays the defaults");
@@ -83,16 +85,18 @@ std::vector<std::string> eval_episode_names(const EpisodeReader& reader, const s
   const bool has_valid = valid != reader.dataset_info().masks.end() && !valid->second.empty();
   if (split == "valid" && !has_valid) throw Error("the store has no mask/valid", {reader.path(), "", "mask/valid"});
   if (split == "valid" || (split == "auto" && has_valid)) return valid->second;
-  if (split != "all" && split != "auto") throw Error("split must be auto, all or valid, got '" + split + "'", {"", "", "--split"});
+  if (split != "all" && split != "auto")
+    throw Error("split must be auto, all or valid, got '" + split + "'", {"", "", "--split"});
   for (const auto& info : reader.episodes()) names.push_back(info.name);
   return names;
 }
 
 void add_eval(CLI::App& critic) {
-  auto* cmd = critic.add_subcommand("eval",
-                                    "Critic metrics in return units: held-out MAE, boundary MAE (+-10 steps of a phase\n"
-                                    "transition), boundary Spearman; overall and per task, for C_hat and C_raw.\n"
-                                    "Example: pace critic eval --critic critic.pt --data valid.h5 --json");
+  auto* cmd =
+      critic.add_subcommand("eval",
+                            "Critic metrics in return units: held-out MAE, boundary MAE (+-10 steps of a phase\n"
+                            "transition), boundary Spearman; overall and per task, for C_hat and C_raw.\n"
+                            "Example: pace critic eval --critic critic.pt --data valid.h5 --json");
   auto critic_path = std::make_shared<std::string>();
   auto data = std::make_shared<std::string>();
   auto json = std::make_shared<bool>(false);
@@ -100,7 +104,8 @@ void add_eval(CLI::App& critic) {
   auto threads = std::make_shared<int>(1);
   cmd->add_option("--critic", *critic_path, "critic checkpoint (.pt)")->required();
   cmd->add_option("--data", *data, "episode store (.h5)")->required();
-  cmd->add_option("--split", *split, "auto (mask/valid when the store has one, else all), all, valid")->capture_default_str();
+  cmd->add_option("--split", *split, "auto (mask/valid when the store has one, else all), all, valid")
+      ->capture_default_str();
   cmd->add_option("--threads", *threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->add_flag("--json", *json, "print JSON instead of text");
   cmd->callback([critic_path, data, json, split, threads] {
@@ -139,9 +144,9 @@ void add_label(CLI::App& credit) {
   auto* q_pos = cmd->add_option("--q-pos", a->flags.q_pos, "top fraction of a task's frames that is positive")
                     ->capture_default_str();
   auto* q_neg = cmd->add_option("--q-neg", a->flags.q_neg, "bottom fraction that is negative")->capture_default_str();
-  auto* rho_fail =
-      cmd->add_option("--rho-fail", a->flags.rho_fail, "cap on failed-episode positives as a fraction of a task's positives")
-          ->capture_default_str();
+  auto* rho_fail = cmd->add_option("--rho-fail", a->flags.rho_fail,
+                                   "cap on failed-episode positives as a fraction of a task's positives")
+                       ->capture_default_str();
   cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->callback([a, horizon, q_pos, q_neg, rho_fail] {
     CreditConfig config;
@@ -165,10 +170,11 @@ void add_label(CLI::App& credit) {
       negatives += t.negatives;
       frames += t.frames;
     }
-    std::printf("wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (H %d, q_pos %g, q_neg %g, rho_fail %g)\n",
-                a->out.c_str(), result.labels.episodes.size(), static_cast<long long>(frames),
-                static_cast<long long>(positives), static_cast<long long>(negatives), config.horizon, config.q_pos,
-                config.q_neg, config.rho_fail);
+    std::printf(
+        "wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (H %d, q_pos %g, q_neg %g, rho_fail %g)\n",
+        a->out.c_str(), result.labels.episodes.size(), static_cast<long long>(frames),
+        static_cast<long long>(positives), static_cast<long long>(negatives), config.horizon, config.q_pos,
+        config.q_neg, config.rho_fail);
   });
 }
 

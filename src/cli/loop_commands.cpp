@@ -29,12 +29,14 @@ std::string find_config(const std::string& name, const char* argv0_dir) {
   }
   // CMake compiles with absolute paths, so __FILE__ (src/cli/loop_commands.cpp) names the source tree.
   const fs::path source_file(__FILE__);
-  if (source_file.is_absolute()) candidates.push_back(source_file.parent_path().parent_path().parent_path() / "configs" / name);
+  if (source_file.is_absolute())
+    candidates.push_back(source_file.parent_path().parent_path().parent_path() / "configs" / name);
   for (const auto& c : candidates) {
     if (fs::exists(c)) return c.lexically_normal().string();
   }
-  throw Error("cannot find configs/" + name + " (looked in the working directory, next to the binary and in the source tree)",
-              {"", "", "--config"});
+  throw Error(
+      "cannot find configs/" + name + " (looked in the working directory, next to the binary and in the source tree)",
+      {"", "", "--config"});
 }
 
 std::string binary_dir() {
@@ -52,10 +54,11 @@ void print_table(const std::string& run_dir) {
 
 void add_loop_commands(CLI::App& app) {
   {
-    auto* cmd = app.add_subcommand("loop",
-                                   "The iterative loop (round 0: demos + SFT; rounds 1..N: collect, critic, credit, router,\n"
-                                   "distillation, evaluation) for each method, with every artefact under the run folder.\n"
-                                   "Example: pace loop --config configs/quick.toml --out runs/quick --methods sft,recap,pace");
+    auto* cmd =
+        app.add_subcommand("loop",
+                           "The iterative loop (round 0: demos + SFT; rounds 1..N: collect, critic, credit, router,\n"
+                           "distillation, evaluation) for each method, with every artefact under the run folder.\n"
+                           "Example: pace loop --config configs/quick.toml --out runs/quick --methods sft,recap,pace");
     auto o = std::make_shared<loop::LoopOptions>();
     auto methods = std::make_shared<std::string>();
     auto no_report = std::make_shared<bool>(false);
@@ -64,7 +67,8 @@ void add_loop_commands(CLI::App& app) {
     std::string names;
     for (const auto& m : loop::method_specs()) names += (names.empty() ? "" : ", ") + m.name;
     cmd->add_option("--methods", *methods, "comma-separated: " + names + " (default: the config's run.methods)");
-    cmd->add_flag("--resume", o->resume, "continue a run folder made from the same config from its last completed step");
+    cmd->add_flag("--resume", o->resume,
+                  "continue a run folder made from the same config from its last completed step");
     cmd->add_flag("--no-report", *no_report, "do not write report.md at the end");
     cmd->callback([o, methods, no_report] {
       if (!methods->empty()) o->methods = loop::parse_method_list(*methods);
@@ -75,15 +79,17 @@ void add_loop_commands(CLI::App& app) {
         std::printf("wrote %s\n", path.c_str());
       }
       print_table(o->out_dir);
-      std::printf("wall time %s\n",
-                  format_duration(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()).c_str());
+      std::printf(
+          "wall time %s\n",
+          format_duration(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()).c_str());
     });
   }
   {
-    auto* cmd = app.add_subcommand("demo",
-                                   "PACE end to end on the embedded benchmark: the loop on configs/default.toml, then the\n"
-                                   "main table (SFT, ReCAP, PACE) and runs/demo/report.md. --resume continues a killed demo.\n"
-                                   "Example: pace demo --out runs/demo");
+    auto* cmd =
+        app.add_subcommand("demo",
+                           "PACE end to end on the embedded benchmark: the loop on configs/default.toml, then the\n"
+                           "main table (SFT, ReCAP, PACE) and runs/demo/report.md. --resume continues a killed demo.\n"
+                           "Example: pace demo --out runs/demo");
     auto out = std::make_shared<std::string>("runs/demo");
     auto config = std::make_shared<std::string>();
     auto resume = std::make_shared<bool>(false);
@@ -102,14 +108,16 @@ void add_loop_commands(CLI::App& app) {
       std::string path = report::write_report(o.out_dir);
       std::printf("\nPACE demo (%s): main table, mean +- std over training seeds\n\n", o.config_path.c_str());
       print_table(o.out_dir);
-      std::printf("\nwrote %s; wall time %s\n", path.c_str(),
-                  format_duration(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()).c_str());
+      std::printf(
+          "\nwrote %s; wall time %s\n", path.c_str(),
+          format_duration(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()).c_str());
     });
   }
   {
-    auto* cmd = app.add_subcommand("report",
-                                   "Rebuild RUN_DIR/report.md and its pictures from the stored artefacts of a pace loop run.\n"
-                                   "Example: pace report runs/demo");
+    auto* cmd =
+        app.add_subcommand("report",
+                           "Rebuild RUN_DIR/report.md and its pictures from the stored artefacts of a pace loop run.\n"
+                           "Example: pace report runs/demo");
     auto run = std::make_shared<std::string>();
     cmd->add_option("RUN_DIR", *run, "run folder of pace loop")->required();
     cmd->callback([run] {

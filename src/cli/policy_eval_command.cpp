@@ -44,7 +44,8 @@ void add_policy_eval_command(CLI::App& app) {
   cmd->add_option("--guidance", a->guidance, "none, prcfg or facd (default: that of the policy's objective)");
   auto* eta = cmd->add_option("--eta", a->eta, "PR-CFG guidance weight, eq (15) (default: the policy's)");
   auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "FACD positive weight, eq (17) (default: the policy's)");
-  auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "FACD negative weight, eq (17) (default: the policy's)");
+  auto* eta_minus =
+      cmd->add_option("--eta-minus", a->eta_minus, "FACD negative weight, eq (17) (default: the policy's)");
   cmd->add_option("--obs", a->obs, "auto (what the policy reads), state, rgb or state+rgb")->capture_default_str();
   cmd->add_option("--image-size", a->image_size, "square image size for rgb, 0 = the policy's")->capture_default_str();
   cmd->add_option("--threads", a->threads, "simulation threads, 0 = all cores (results do not depend on it)")

@@ -70,7 +70,8 @@ void add_collect(CLI::App& sim) {
   cmd->add_option("--policy", a->policy, "expert, or a policy checkpoint (.pt) from `pace policy train`")
       ->capture_default_str();
   cmd->add_option("--noise", a->noise, "expert noise, 0 = noiseless")->capture_default_str();
-  cmd->add_option("--guidance", a->guidance, "policy only: none, prcfg or facd (default: that of the policy's objective)");
+  cmd->add_option("--guidance", a->guidance,
+                  "policy only: none, prcfg or facd (default: that of the policy's objective)");
   auto* eta = cmd->add_option("--eta", a->eta, "policy only: PR-CFG weight, eq (15) (default: the policy's)");
   auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "policy only: FACD positive weight, eq (17)");
   auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "policy only: FACD negative weight, eq (17)");
@@ -123,8 +124,8 @@ void add_collect(CLI::App& sim) {
       factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
       // A policy samples all replanning slots with one seed: fix the batch layout.
       if (options.num_envs == 0) options.num_envs = sim::policy_batch_envs(a->episodes);
-      std::printf("%s (%s policy): guidance %s\n", a->policy.c_str(), objective_name(policy->config().objective).c_str(),
-                  guidance_text(rule).c_str());
+      std::printf("%s (%s policy): guidance %s\n", a->policy.c_str(),
+                  objective_name(policy->config().objective).c_str(), guidance_text(rule).c_str());
     }
     ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
     auto summary = sim::collect_to_store(a->out, options, factory, a->round, &bar);

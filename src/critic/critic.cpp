@@ -49,12 +49,17 @@ std::string Critic::Impl::to_json() const {
   j["cost_model"] = nlohmann::json::parse(cost_model.to_json());
   j["obs_layout"] = nlohmann::json::parse(layout.to_json());
   j["tasks"] = nlohmann::json::array();
-  for (const auto& t : tasks) j["tasks"].push_back({{"task_id", t.task_id}, {"num_phases", t.num_phases}, {"name", t.name}});
+  for (const auto& t : tasks)
+    j["tasks"].push_back({{"task_id", t.task_id}, {"num_phases", t.num_phases}, {"name", t.name}});
   j["training_log"] = nlohmann::json::array();
   for (const auto& e : log) {
     auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-    j["training_log"].push_back({{"stage", e.stage}, {"epoch", e.epoch}, {"train_loss", num(e.train_loss)},
-                                 {"valid_loss", num(e.valid_loss)}, {"valid_mae", num(e.valid_mae)}, {"improved", e.improved}});
+    j["training_log"].push_back({{"stage", e.stage},
+                                 {"epoch", e.epoch},
+                                 {"train_loss", num(e.train_loss)},
+                                 {"valid_loss", num(e.valid_loss)},
+                                 {"valid_mae", num(e.valid_mae)},
+                                 {"improved", e.improved}});
   }
   j["validation_episodes"] = validation;
   return j.dump();
@@ -119,8 +124,9 @@ std::vector<CriticTask> critic_tasks(const TrainingEpisodes& data, const CriticC
   std::vector<CriticTask> out;
   for (const auto& [id, t] : tasks) {
     if ((config.uses_phase() || config.uses_progress()) && !has_phase_labels[id]) {
-      throw Error("critic variant '" + variant_name(config.variant) + "' needs phase labels, but no episode of task_id " +
-                      std::to_string(id) + " has any (use --variant raw)",
+      throw Error("critic variant '" + variant_name(config.variant) +
+                      "' needs phase labels, but no episode of task_id " + std::to_string(id) +
+                      " has any (use --variant raw)",
                   {first_file, "", "phase"});
     }
     out.push_back(t);
@@ -192,7 +198,8 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
   impl->index_tasks();
   const auto [train_idx, valid_idx] = split_episodes(sources, config);
   for (int64_t i : valid_idx) {
-    impl->validation.push_back(data.file[static_cast<size_t>(i)] + "#" + data.episodes[static_cast<size_t>(i)]->info.name);
+    impl->validation.push_back(data.file[static_cast<size_t>(i)] + "#" +
+                               data.episodes[static_cast<size_t>(i)]->info.name);
   }
   if (valid_idx.empty()) log().warn("critic: no validation episodes; early stopping watches the training loss");
 
@@ -215,7 +222,8 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
 Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar) {
   std::vector<CriticSource> sources;
   ReadOptions options;
-  if (!config.encoder.obs_keys.empty()) options.only_obs_keys = std::set<std::string>(config.encoder.obs_keys.begin(), config.encoder.obs_keys.end());
+  if (!config.encoder.obs_keys.empty())
+    options.only_obs_keys = std::set<std::string>(config.encoder.obs_keys.begin(), config.encoder.obs_keys.end());
   for (const auto& path : paths) sources.push_back({path, load_dataset(path, options)});
   // Every file must offer the same observation layout as the first one.
   if (sources.size() > 1) {
@@ -223,8 +231,10 @@ Critic Critic::train_files(const std::vector<std::string>& paths, const CriticCo
       for (const auto& e : sources[i].dataset.episodes) {
         for (const auto& [key, arr] : sources[0].dataset.episodes.at(0).float_obs) {
           auto it = e.float_obs.find(key);
-          if (it == e.float_obs.end()) throw Error("episode lacks an observation key of the first file", {paths[i], e.info.name, "obs/" + key});
-          if (it->second.row_size() != arr.row_size()) throw Error("observation dimension differs from the first file", {paths[i], e.info.name, "obs/" + key});
+          if (it == e.float_obs.end())
+            throw Error("episode lacks an observation key of the first file", {paths[i], e.info.name, "obs/" + key});
+          if (it->second.row_size() != arr.row_size())
+            throw Error("observation dimension differs from the first file", {paths[i], e.info.name, "obs/" + key});
         }
       }
     }
@@ -242,18 +252,23 @@ Critic Critic::load(const std::string& path) {
   auto impl = std::make_shared<Impl>();
   try {
     auto j = nlohmann::json::parse(text);
-    if (j.value("kind", "") != kCheckpointKind) throw Error("not a GLC-Critic checkpoint (kind '" + j.value("kind", "") + "')", {path, "", "kind"});
-    if (j.at("version").get<int>() != kCheckpointVersion) throw Error("unsupported critic checkpoint version", {path, "", "version"});
+    if (j.value("kind", "") != kCheckpointKind)
+      throw Error("not a GLC-Critic checkpoint (kind '" + j.value("kind", "") + "')", {path, "", "kind"});
+    if (j.at("version").get<int>() != kCheckpointVersion)
+      throw Error("unsupported critic checkpoint version", {path, "", "version"});
     impl->config = CriticConfig::from_json(j.at("critic").dump());
     impl->cost_model = RemainingCostModel::from_json(j.at("cost_model").dump());
     impl->layout = nn::ObservationLayout::from_json(j.at("obs_layout").dump());
     for (const auto& t : j.at("tasks")) {
-      impl->tasks.push_back({t.at("task_id").get<int64_t>(), t.at("num_phases").get<int64_t>(), t.at("name").get<std::string>()});
+      impl->tasks.push_back(
+          {t.at("task_id").get<int64_t>(), t.at("num_phases").get<int64_t>(), t.at("name").get<std::string>()});
     }
     for (const auto& e : j.at("training_log")) {
-      auto num = [](const nlohmann::json& v) { return v.is_null() ? std::numeric_limits<double>::quiet_NaN() : v.get<double>(); };
-      impl->log.push_back({e.at("stage").get<int>(), e.at("epoch").get<int>(), num(e.at("train_loss")), num(e.at("valid_loss")),
-                           num(e.at("valid_mae")), e.at("improved").get<bool>()});
+      auto num = [](const nlohmann::json& v) {
+        return v.is_null() ? std::numeric_limits<double>::quiet_NaN() : v.get<double>();
+      };
+      impl->log.push_back({e.at("stage").get<int>(), e.at("epoch").get<int>(), num(e.at("train_loss")),
+                           num(e.at("valid_loss")), num(e.at("valid_mae")), e.at("improved").get<bool>()});
     }
     impl->validation = j.at("validation_episodes").get<std::vector<std::string>>();
   } catch (const Error& e) {
@@ -281,7 +296,8 @@ const std::vector<std::string>& Critic::validation_episodes() const { return imp
 
 ReadOptions Critic::read_options() const {
   ReadOptions options;
-  options.images = std::any_of(impl_->layout.keys.begin(), impl_->layout.keys.end(), [](const ObsKeyInfo& k) { return k.is_image; });
+  options.images =
+      std::any_of(impl_->layout.keys.begin(), impl_->layout.keys.end(), [](const ObsKeyInfo& k) { return k.is_image; });
   for (const auto& k : impl_->layout.keys) options.only_obs_keys.insert(k.key);
   if (options.only_obs_keys.empty()) options.images = false;
   return options;
@@ -298,8 +314,9 @@ std::string task_list(const std::vector<CriticTask>& tasks) {
 void Critic::check_compatible(const EpisodeReader& reader) const {
   for (const auto& info : reader.episodes()) {
     if (!impl_->head_of_task.count(info.task_id)) {
-      throw Error("task_id " + std::to_string(info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
-                  {reader.path(), info.name, "task_id"});
+      throw Error(
+          "task_id " + std::to_string(info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
+          {reader.path(), info.name, "task_id"});
     }
     nn::check_observation_layout(impl_->layout, reader.obs_keys(info.name), {reader.path(), info.name, ""});
   }
@@ -307,18 +324,24 @@ void Critic::check_compatible(const EpisodeReader& reader) const {
 
 void Critic::check_compatible(const Episode& episode, const std::string& file) const {
   if (!impl_->head_of_task.count(episode.info.task_id)) {
-    throw Error("task_id " + std::to_string(episode.info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
+    throw Error("task_id " + std::to_string(episode.info.task_id) + " is not in the critic's task set " +
+                    task_list(impl_->tasks),
                 {file, episode.info.name, "task_id"});
   }
   std::vector<ObsKeyInfo> available;
-  for (const auto& [key, arr] : episode.float_obs) available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
-  for (const auto& [key, arr] : episode.image_obs) available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
+  for (const auto& [key, arr] : episode.float_obs)
+    available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
+  for (const auto& [key, arr] : episode.image_obs)
+    available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
   nn::check_observation_layout(impl_->layout, available, {file, episode.info.name, ""});
 }
 
-CriticPrediction Critic::predict(const Episode& episode) const { return predict(std::vector<const Episode*>{&episode}).at(0); }
+CriticPrediction Critic::predict(const Episode& episode) const {
+  return predict(std::vector<const Episode*>{&episode}).at(0);
+}
 
-std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>& episodes, const std::string& file) const {
+std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>& episodes,
+                                              const std::string& file) const {
   if (episodes.empty()) return {};
   for (const Episode* e : episodes) check_compatible(*e, file);
   torch::NoGradGuard no_grad;
@@ -338,15 +361,17 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   torch::Tensor phase = torch::full({frames.num_frames()}, -1, torch::kInt64);
   torch::Tensor progress = torch::full({frames.num_frames()}, std::numeric_limits<float>::quiet_NaN());
   for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
-    std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
-                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
+    std::vector<FrameChunk> part(
+        chunks.begin() + static_cast<std::ptrdiff_t>(i),
+        chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames.batch(part, L, cfg.context_radius());
     CriticOutput out = model->forward(b.input);
     torch::Tensor valid = b.valid.nonzero().squeeze(1);
     torch::Tensor where = b.frame.index_select(0, valid);
     cost_raw.index_copy_(0, where, out.cost_raw.index_select(0, valid));
     cost_hat.index_copy_(0, where, out.cost_hat.index_select(0, valid));
-    if (out.phase_log_probs.defined()) phase.index_copy_(0, where, out.phase_log_probs.index_select(0, valid).argmax(1));
+    if (out.phase_log_probs.defined())
+      phase.index_copy_(0, where, out.phase_log_probs.index_select(0, valid).argmax(1));
     if (out.progress.defined()) progress.index_copy_(0, where, out.progress.index_select(0, valid));
   }
   auto raw_a = cost_raw.accessor<float, 1>();
@@ -373,7 +398,8 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   return result;
 }
 
-std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic, const std::vector<const Episode*>& episodes,
+std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic,
+                                                        const std::vector<const Episode*>& episodes,
                                                         const std::string& file) {
   std::vector<CriticPrediction> predictions = critic.predict(episodes, file);
   std::vector<CriticEpisodeResult> results;
@@ -384,7 +410,9 @@ std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic, co
     r.target = critic.cost_model().targets(e.info);
     r.cost_hat = predictions[i].cost_hat;
     r.cost_raw = predictions[i].cost_raw;
-    r.phase = e.phase.size() == static_cast<size_t>(e.length()) ? e.phase : std::vector<int16_t>(static_cast<size_t>(e.length()), -1);
+    r.phase = e.phase.size() == static_cast<size_t>(e.length())
+                  ? e.phase
+                  : std::vector<int16_t>(static_cast<size_t>(e.length()), -1);
     results.push_back(std::move(r));
   }
   return results;

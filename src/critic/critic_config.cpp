@@ -36,7 +36,9 @@ void CriticConfig::overlay(ConfigSection& s) {
 }
 
 void CriticConfig::validate() const {
-  auto fail = [](const std::string& key, const std::string& message) { throw Error(message, {"", "", "critic." + key}); };
+  auto fail = [](const std::string& key, const std::string& message) {
+    throw Error(message, {"", "", "critic." + key});
+  };
   if (num_bins < 2) fail("num_bins", "need at least 2 bins, got " + std::to_string(num_bins));
   if (frame_dim % temporal_heads != 0) {
     fail("temporal_heads", "frame_dim " + std::to_string(frame_dim) + " must be divisible by temporal_heads " +

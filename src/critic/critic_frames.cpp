@@ -16,7 +16,8 @@ CriticFrames::CriticFrames(const std::vector<const Episode*>& episodes, const nn
   if (episodes.empty()) throw Error("no episodes for the critic", {file, "", ""});
   for (const Episode* e : episodes) {
     if (!head_of_task.count(e->info.task_id)) {
-      throw Error("task_id " + std::to_string(e->info.task_id) + " is not one of the critic's tasks", {file, e->info.name, "task_id"});
+      throw Error("task_id " + std::to_string(e->info.task_id) + " is not one of the critic's tasks",
+                  {file, e->info.name, "task_id"});
     }
     infos_.push_back(e->info);
     offsets_vec_.push_back(total_);
@@ -57,8 +58,9 @@ CriticFrames::CriticFrames(const std::vector<const Episode*>& episodes, const nn
       std::vector<int64_t> expect{e.length()};
       expect.insert(expect.end(), k.shape.begin(), k.shape.end());
       if (*got != expect) {
-        throw Error("observation shape " + shape_to_string(*got) + " does not match the critic's " + shape_to_string(expect),
-                    {file, e.info.name, "obs/" + k.key});
+        throw Error(
+            "observation shape " + shape_to_string(*got) + " does not match the critic's " + shape_to_string(expect),
+            {file, e.info.name, "obs/" + k.key});
       }
       const size_t elem = k.is_image ? 1 : sizeof(float);
       std::memcpy(static_cast<char*>(table.data_ptr()) + offsets_vec_[static_cast<size_t>(i)] * row * elem, src, bytes);
@@ -70,8 +72,8 @@ CriticFrames::CriticFrames(const std::vector<const Episode*>& episodes, const nn
   if (layout_.instruction) {
     instruction_table_ = torch::zeros({E, config.encoder.max_words}, torch::kInt64);
     for (int64_t i = 0; i < E; ++i) {
-      std::vector<int64_t> ids =
-          nn::instruction_word_ids(episodes[static_cast<size_t>(i)]->info.instruction, config.encoder.instruction_vocab, config.encoder.max_words);
+      std::vector<int64_t> ids = nn::instruction_word_ids(episodes[static_cast<size_t>(i)]->info.instruction,
+                                                          config.encoder.instruction_vocab, config.encoder.max_words);
       instruction_table_[i].copy_(torch::tensor(ids, torch::kInt64));
     }
     instruction_of_frame_ = torch::repeat_interleave(torch::arange(E, torch::kInt64), lengths_);
@@ -104,7 +106,8 @@ CriticFrames::CriticFrames(const std::vector<const Episode*>& episodes, const nn
 
   std::vector<float> max_cost(head_of_task.size(), 1.0f);
   for (const auto& [task, h] : head_of_task) {
-    if (cost_model.normalizer().has_task(task)) max_cost[static_cast<size_t>(h)] = static_cast<float>(cost_model.normalizer().max_cost(task));
+    if (cost_model.normalizer().has_task(task))
+      max_cost[static_cast<size_t>(h)] = static_cast<float>(cost_model.normalizer().max_cost(task));
   }
   max_cost_by_head_ = torch::tensor(max_cost, torch::kFloat32);
 }
@@ -126,7 +129,8 @@ CriticBatch CriticFrames::batch(const std::vector<FrameChunk>& chunks, int64_t c
   torch::Tensor ep_t = torch::tensor(ep, torch::kInt64);
   torch::Tensor len = lengths_.index_select(0, ep_t).unsqueeze(1);  // [C, 1]
   torch::Tensor off = offsets_.index_select(0, ep_t).unsqueeze(1);
-  torch::Tensor pos = torch::tensor(start, torch::kInt64).unsqueeze(1) + torch::arange(-context, chunk_len + context, torch::kInt64).unsqueeze(0);
+  torch::Tensor pos = torch::tensor(start, torch::kInt64).unsqueeze(1) +
+                      torch::arange(-context, chunk_len + context, torch::kInt64).unsqueeze(0);
   torch::Tensor outside = (pos < 0).logical_or(pos >= len);  // [C, S]
   // Clamping repeats the edge frame: its motion difference is zero and TempEnc masks it.
   torch::Tensor clamped = torch::minimum(torch::maximum(pos, torch::zeros_like(pos)), len - 1);
@@ -139,7 +143,8 @@ CriticBatch CriticFrames::batch(const std::vector<FrameChunk>& chunks, int64_t c
   b.input.outside = outside;
   for (const auto& [key, table] : obs_) b.input.frames.obs[key] = table.index_select(0, global);
   if (layout_.instruction) {
-    b.input.frames.instruction_words = instruction_table_.index_select(0, instruction_of_frame_.index_select(0, global));
+    b.input.frames.instruction_words =
+        instruction_table_.index_select(0, instruction_of_frame_.index_select(0, global));
   }
   torch::Tensor centre = (off + clamped).narrow(1, context, chunk_len).reshape({-1});
   b.frame = centre;

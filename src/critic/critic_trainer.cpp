@@ -105,8 +105,9 @@ void CriticTrainer::begin_stage2() {
     (p.unsafeGetTensorImpl() == model_->lambda().unsafeGetTensorImpl() ? lambda : correction).push_back(p);
   }
   std::vector<torch::optim::OptimizerParamGroup> groups;
-  groups.emplace_back(correction, std::make_unique<torch::optim::AdamWOptions>(
-                                      torch::optim::AdamWOptions(config_.stage2_lr).weight_decay(config_.weight_decay)));
+  groups.emplace_back(correction,
+                      std::make_unique<torch::optim::AdamWOptions>(
+                          torch::optim::AdamWOptions(config_.stage2_lr).weight_decay(config_.weight_decay)));
   if (!lambda.empty()) {
     // lambda is a scale, not a weight: no decay toward 0.
     groups.emplace_back(lambda, std::make_unique<torch::optim::AdamWOptions>(
@@ -137,7 +138,8 @@ std::vector<std::vector<FrameChunk>> CriticTrainer::epoch_batches() {
   std::vector<std::vector<FrameChunk>> batches;
   for (size_t i = 0; i < chunks.size(); i += static_cast<size_t>(config_.chunks_per_batch)) {
     size_t end = std::min(chunks.size(), i + static_cast<size_t>(config_.chunks_per_batch));
-    batches.emplace_back(chunks.begin() + static_cast<std::ptrdiff_t>(i), chunks.begin() + static_cast<std::ptrdiff_t>(end));
+    batches.emplace_back(chunks.begin() + static_cast<std::ptrdiff_t>(i),
+                         chunks.begin() + static_cast<std::ptrdiff_t>(end));
   }
   return batches;
 }
@@ -157,8 +159,9 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
   double loss_sum = 0.0, abs_sum = 0.0;
   int64_t frames = 0;
   for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
-    std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
-                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
+    std::vector<FrameChunk> part(
+        chunks.begin() + static_cast<std::ptrdiff_t>(i),
+        chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames_.batch(part, L, config_.context_radius());
     CriticOutput out = model_->forward(b.input);
     const int64_t n = b.valid.sum().item<int64_t>();
@@ -215,7 +218,8 @@ std::vector<CriticEpochLog> CriticTrainer::run_stage(int stage, int epochs, bool
     log_entries.push_back(entry);
     if (since_best >= config_.patience) {
       bar.advance(steps_per_epoch * (epochs - epoch_));
-      log().info("critic stage {}: early stop after epoch {} (no improvement for {} epochs)", stage, epoch_, since_best);
+      log().info("critic stage {}: early stop after epoch {} (no improvement for {} epochs)", stage, epoch_,
+                 since_best);
       break;
     }
   }
@@ -233,7 +237,8 @@ std::vector<CriticEpochLog> CriticTrainer::run(bool progress_bar) {
   }
   // A weight that went non-finite in the last step must not reach a checkpoint.
   for (const auto& p : model_->parameters()) {
-    if (!torch::isfinite(p).all().item<bool>()) throw Error("non-finite critic weights after training; nothing was written");
+    if (!torch::isfinite(p).all().item<bool>())
+      throw Error("non-finite critic weights after training; nothing was written");
   }
   return all;
 }

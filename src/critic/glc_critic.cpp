@@ -20,8 +20,8 @@ TaskHeadsImpl::TaskHeadsImpl(const CriticConfig& config, int64_t num_phases) : n
   if (config.uses_progress()) {
     int64_t progress_in = h;
     if (config.uses_phase()) {
-      phase_embed = register_module("phase_embed",
-                                    torch::nn::Linear(torch::nn::LinearOptions(num_phases, config.phase_embed_dim).bias(false)));
+      phase_embed = register_module(
+          "phase_embed", torch::nn::Linear(torch::nn::LinearOptions(num_phases, config.phase_embed_dim).bias(false)));
       progress_in += config.phase_embed_dim;  // [h; E^T z]
     }
     progress = register_module("progress", torch::nn::Linear(progress_in, 1));
@@ -62,8 +62,8 @@ GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLa
                                                         .dim_feedforward(config_.temporal_ff)
                                                         .dropout(config_.dropout)
                                                         .activation(torch::kGELU));
-    temporal_ = register_module("temporal",
-                                torch::nn::TransformerEncoder(torch::nn::TransformerEncoderOptions(layer, config_.temporal_layers)));
+    temporal_ = register_module("temporal", torch::nn::TransformerEncoder(
+                                                torch::nn::TransformerEncoderOptions(layer, config_.temporal_layers)));
   }
   fused_in += F;  // h_temp, or f_t itself without temporal aggregation
   if (config_.uses_motion()) {
@@ -165,14 +165,16 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
       z = log_z.exp();
       const int64_t K = heads->num_phases();
       torch::Tensor padded =
-          K < max_phases ? torch::cat({log_z, torch::full({idx.size(0), max_phases - K}, kMissingPhaseLogProb, hk.options())}, 1)
-                         : log_z;
+          K < max_phases
+              ? torch::cat({log_z, torch::full({idx.size(0), max_phases - K}, kMissingPhaseLogProb, hk.options())}, 1)
+              : log_z;
       out.phase_log_probs = out.phase_log_probs.index_copy(0, idx, padded);
       g_in.push_back(z);
     }
     if (config_.uses_progress()) {
       torch::Tensor p_in = config_.uses_phase() ? torch::cat({hk, heads->phase_embed->forward(z)}, 1) : hk;
-      torch::Tensor pk = torch::sigmoid(heads->progress->forward(p_in)).squeeze(1);  // eq (5), p = sigmoid(W_p [h; E^T z])
+      torch::Tensor pk =
+          torch::sigmoid(heads->progress->forward(p_in)).squeeze(1);  // eq (5), p = sigmoid(W_p [h; E^T z])
       out.progress = out.progress.index_copy(0, idx, pk);
       g_in.push_back(pk.unsqueeze(1));
     }

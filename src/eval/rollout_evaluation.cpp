@@ -73,7 +73,8 @@ EvalResult score_episodes(const std::vector<int64_t>& task_ids, const std::vecto
     t.trials = static_cast<int64_t>(list.size());
     t.success_rate = static_cast<double>(t.successes) / static_cast<double>(t.trials);
     // AvgT: only successful episodes have a meaningful length (a failure runs to the limit).
-    t.avg_t_steps = t.successes > 0 ? static_cast<double>(task_successful_steps) / static_cast<double>(t.successes) : kNaN;
+    t.avg_t_steps =
+        t.successes > 0 ? static_cast<double>(task_successful_steps) / static_cast<double>(t.successes) : kNaN;
     result.trials += t.trials;
     result.successes += t.successes;
     successful_steps += task_successful_steps;
@@ -210,7 +211,8 @@ std::string EvalResult::to_text() const {
   for (const TaskEvalResult& t : tasks) {
     std::snprintf(line, sizeof line, "task %2lld %-24s SR %5.1f%% (%lld/%lld)  AvgT %s\n",
                   static_cast<long long>(t.task_id), t.task_name.c_str(), 100.0 * t.success_rate,
-                  static_cast<long long>(t.successes), static_cast<long long>(t.trials), steps_text(t.avg_t_steps).c_str());
+                  static_cast<long long>(t.successes), static_cast<long long>(t.trials),
+                  steps_text(t.avg_t_steps).c_str());
     out << line;
   }
   std::snprintf(line, sizeof line, "overall: SR %.1f%% (mean over %zu tasks, %lld/%lld trials)  AvgT %s steps\n",

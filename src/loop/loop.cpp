@@ -241,9 +241,9 @@ void Runner::collect_rollouts(const MethodSpec& method, int64_t seed, int round,
   auto incoming = std::make_shared<const Policy>(Policy::load(p.incoming_policy));
   const GuidanceRule rule = guidance_for(incoming->config().objective, incoming->config().guidance);
   log().info("{} seed {} round {}: collecting Delta_R", method.name, seed, round);
-  collect_to(p.rollouts,
-             collect_options(c_.sim.rollouts_per_task, c_.rollout_first_state(round), step_seed(seed, round, 3)),
-             eval::make_policy_action_source_factory(incoming, rule, p.incoming_policy), round, "rollouts " + method.name);
+  collect_to(
+      p.rollouts, collect_options(c_.sim.rollouts_per_task, c_.rollout_first_state(round), step_seed(seed, round, 3)),
+      eval::make_policy_action_source_factory(incoming, rule, p.incoming_policy), round, "rollouts " + method.name);
 }
 
 // 2. The distillation's training set from the buffer D_R = demos + Delta_1..Delta_R.
@@ -357,7 +357,8 @@ void run_loop(const LoopOptions& options) {
     }
   } else {
     if (fs::exists(options.out_dir) && !fs::is_empty(options.out_dir)) {
-      throw Error("the folder exists and is not a run folder of pace loop; choose another --out", {options.out_dir, "", "--out"});
+      throw Error("the folder exists and is not a run folder of pace loop; choose another --out",
+                  {options.out_dir, "", "--out"});
     }
     fs::create_directories(options.out_dir);
     write_text_file_atomically(stored_config, text);

@@ -62,7 +62,8 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
   for (const auto& k : options_.layout.keys) {
     const std::string name = module_name(k.key);
     if (k.is_image) {
-      branches_[k.key] = torch::nn::AnyModule(register_module(name, ImageEncoder(options_.image_channels, options_.key_embed)));
+      branches_[k.key] =
+          torch::nn::AnyModule(register_module(name, ImageEncoder(options_.image_channels, options_.key_embed)));
     } else {
       const int64_t dim = k.shape.at(0);
       mean_[k.key] = register_buffer(name + "_mean", torch::zeros({dim}));
@@ -70,8 +71,8 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
       if (k.key == "features") {
         branches_[k.key] = torch::nn::AnyModule(register_module(name, torch::nn::Linear(dim, options_.key_embed)));
       } else {
-        branches_[k.key] =
-            torch::nn::AnyModule(register_module(name, Mlp(dim, std::vector<int64_t>{options_.vector_hidden}, options_.key_embed)));
+        branches_[k.key] = torch::nn::AnyModule(
+            register_module(name, Mlp(dim, std::vector<int64_t>{options_.vector_hidden}, options_.key_embed)));
       }
     }
     joint += options_.key_embed;
@@ -79,8 +80,9 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
   if (options_.layout.instruction) {
     // Row 0 is the padding word: it stays zero and gets no gradient.
     instruction_ = register_module(
-        "instruction", torch::nn::Embedding(torch::nn::EmbeddingOptions(options_.instruction_vocab + 1, options_.instruction_dim)
-                                                .padding_idx(0)));
+        "instruction",
+        torch::nn::Embedding(
+            torch::nn::EmbeddingOptions(options_.instruction_vocab + 1, options_.instruction_dim).padding_idx(0)));
     joint += options_.instruction_dim;
   }
   if (joint == 0) throw Error("observation encoder has no inputs");

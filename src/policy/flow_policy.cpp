@@ -41,10 +41,11 @@ torch::Tensor FlowPolicyImpl::encode(const nn::ObsBatch& obs) {
   return encoder_->forward(obs);
 }
 
-torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torch::Tensor& a_tau, const torch::Tensor& tau,
-                                       const torch::Tensor& condition) {
+torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torch::Tensor& a_tau,
+                                       const torch::Tensor& tau, const torch::Tensor& condition) {
   const int64_t n = a_tau.size(0);
-  torch::Tensor t_emb = nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
+  torch::Tensor t_emb =
+      nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
   torch::Tensor g_emb = condition_embedding_->forward(condition.reshape({-1}).to(torch::kInt64));
   torch::Tensor x = torch::cat({features, t_emb, g_emb, a_tau.reshape({n, -1})}, 1);
   return head_->forward(x).reshape({n, config_.chunk_len, config_.action_dim});
@@ -83,7 +84,8 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   return a;
 }
 
-torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps, at::Generator& generator) {
+torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps,
+                                  at::Generator& generator) {
   torch::NoGradGuard no_grad;
   torch::Tensor features = encode(obs);
   torch::Tensor noise = torch::randn({features.size(0), config_.chunk_len, config_.action_dim}, generator,
@@ -93,7 +95,8 @@ torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& r
 
 void FlowPolicyImpl::fit_action_normalization(const torch::Tensor& actions) {
   if (actions.dim() != 2 || actions.size(1) != config_.action_dim || actions.size(0) == 0) {
-    throw Error("action statistics need a non-empty [M, " + std::to_string(config_.action_dim) + "] tensor", {"", "", "actions"});
+    throw Error("action statistics need a non-empty [M, " + std::to_string(config_.action_dim) + "] tensor",
+                {"", "", "actions"});
   }
   torch::NoGradGuard no_grad;
   torch::Tensor a = actions.to(torch::kFloat64);

@@ -25,8 +25,10 @@ constexpr const char* kCheckpointKind = "pace_flow_policy";
 
 std::vector<ObsKeyInfo> episode_obs_keys(const Episode& e) {
   std::vector<ObsKeyInfo> keys;
-  for (const auto& [key, arr] : e.float_obs) keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
-  for (const auto& [key, arr] : e.image_obs) keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
+  for (const auto& [key, arr] : e.float_obs)
+    keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
+  for (const auto& [key, arr] : e.image_obs)
+    keys.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
   return keys;
 }
 
@@ -63,7 +65,8 @@ Policy Policy::train_files(const PolicyTrainRequest& request, PolicyTrainSummary
   const PolicyConfig& config = request.config;
   config.validate();
   if (objective_needs_labels(config.objective) && request.labels_path.empty()) {
-    throw Error("objective '" + objective_name(config.objective) + "' needs credit labels: pass --labels (from `pace credit label`)",
+    throw Error("objective '" + objective_name(config.objective) +
+                    "' needs credit labels: pass --labels (from `pace credit label`)",
                 {request.data_path, "", "labels"});
   }
   EpisodeReader reader(request.data_path);
@@ -122,9 +125,11 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     impl->layout = init->layout();
     for (const Episode* e : episodes) init->check_compatible(*e, data_file);
   } else {
-    impl->layout = nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.encoder.obs_keys, config.encoder.instruction,
-                                                 {data_file, episodes.front()->info.name, ""});
-    for (const Episode* e : episodes) nn::check_observation_layout(impl->layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
+    impl->layout =
+        nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.encoder.obs_keys,
+                                      config.encoder.instruction, {data_file, episodes.front()->info.name, ""});
+    for (const Episode* e : episodes)
+      nn::check_observation_layout(impl->layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
   }
 
   // Conditions from the labels' `condition` column; sft ignores labels.
@@ -132,16 +137,18 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   if (labels && config.objective != PolicyObjective::kSft) {
     for (const Episode* e : episodes) {
       auto it = labels->episodes.find(e->info.name);
-      if (it == labels->episodes.end()) throw Error("labels have no entry for this demo", {labels_file, e->info.name, ""});
+      if (it == labels->episodes.end())
+        throw Error("labels have no entry for this demo", {labels_file, e->info.name, ""});
       auto col = it->second.ints.find("condition");
       if (col == it->second.ints.end()) {
-        throw Error("labels have no condition column (run `pace credit label`)", {labels_file, e->info.name, "condition"});
+        throw Error("labels have no condition column (run `pace credit label`)",
+                    {labels_file, e->info.name, "condition"});
       }
       conditions[e->info.name] = col->second;
     }
   }
-  PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.encoder.instruction_vocab, config.encoder.max_words, conditions,
-                      labels_file.empty() ? data_file : labels_file);
+  PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.encoder.instruction_vocab,
+                      config.encoder.max_words, conditions, labels_file.empty() ? data_file : labels_file);
 
   torch::manual_seed(static_cast<uint64_t>(config.seed));
   impl->model = FlowPolicy(config, impl->layout);
@@ -195,9 +202,10 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
       rng.shuffle(order);
       cursor = 0;
     }
-    torch::Tensor frames = torch::tensor(std::vector<int64_t>(order.begin() + static_cast<std::ptrdiff_t>(cursor),
-                                                              order.begin() + static_cast<std::ptrdiff_t>(cursor + batch_size)),
-                                         torch::kInt64);
+    torch::Tensor frames =
+        torch::tensor(std::vector<int64_t>(order.begin() + static_cast<std::ptrdiff_t>(cursor),
+                                           order.begin() + static_cast<std::ptrdiff_t>(cursor + batch_size)),
+                      torch::kInt64);
     cursor += batch_size;
     PolicyBatch batch = chunks.batch(frames);
     batch.actions = impl->model->normalize_actions(batch.actions);
@@ -206,7 +214,8 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
       loss = objective_loss(impl->model, config.objective, batch, config, generator);
       return loss.loss;
     });
-    if (!std::isfinite(value)) throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
+    if (!std::isfinite(value))
+      throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
     if (step % std::max(log_every, 1) == 0 || step == config.steps) {
       sum.log.push_back({step, value, loss.unconditional, loss.conditional});
     }
@@ -280,8 +289,9 @@ std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::v
   check_compatible(episode);
   for (int64_t f : frames) {
     if (f < 0 || f >= episode.length()) {
-      throw Error("frame " + std::to_string(f) + " is outside the episode (" + std::to_string(episode.length()) + " frames)",
-                  {"", episode.info.name, ""});
+      throw Error(
+          "frame " + std::to_string(f) + " is outside the episode (" + std::to_string(episode.length()) + " frames)",
+          {"", episode.info.name, ""});
     }
   }
   std::vector<std::vector<float>> out;
@@ -289,8 +299,8 @@ std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::v
   PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.encoder.instruction_vocab,
                       impl_->config.encoder.max_words, {});
   at::Generator generator = at::detail::createCPUGenerator(seed);
-  torch::Tensor actions =
-      impl_->model->act(chunks.observations(torch::tensor(frames, torch::kInt64)), rule, impl_->config.flow_steps, generator);
+  torch::Tensor actions = impl_->model->act(chunks.observations(torch::tensor(frames, torch::kInt64)), rule,
+                                            impl_->config.flow_steps, generator);
   actions = actions.reshape({static_cast<int64_t>(frames.size()), -1}).contiguous();
   for (int64_t i = 0; i < actions.size(0); ++i) out.push_back(tensor_values(actions[i]));
   return out;

@@ -136,9 +136,11 @@ ConditionBranches needed_branches(GuidanceKind kind) {
   return {};
 }
 
-void check_guidance_supported(const ConditionBranches& trained, const GuidanceRule& rule, const std::string& checkpoint) {
+void check_guidance_supported(const ConditionBranches& trained, const GuidanceRule& rule,
+                              const std::string& checkpoint) {
   const ConditionBranches need = needed_branches(rule.kind);
-  const bool ok = (!need.none || trained.none) && (!need.positive || trained.positive) && (!need.negative || trained.negative);
+  const bool ok =
+      (!need.none || trained.none) && (!need.positive || trained.positive) && (!need.negative || trained.negative);
   if (!ok) {
     throw Error("guidance '" + guidance_name(rule.kind) + "' needs the branches {" + need.to_string() +
                     "} but the policy was trained with {" + trained.to_string() + "}",

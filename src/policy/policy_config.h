@@ -74,7 +74,8 @@ ConditionBranches trained_branches(PolicyObjective objective);
 ConditionBranches needed_branches(GuidanceKind kind);
 // pace::Error naming `checkpoint` when the rule needs a branch that was never trained
 // (e.g. FACD guidance on a PR-CFG policy).
-void check_guidance_supported(const ConditionBranches& trained, const GuidanceRule& rule, const std::string& checkpoint);
+void check_guidance_supported(const ConditionBranches& trained, const GuidanceRule& rule,
+                              const std::string& checkpoint);
 
 struct PolicyConfig {
   PolicyObjective objective = PolicyObjective::kSft;

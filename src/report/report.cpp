@@ -205,8 +205,8 @@ RunResults load_run_results(const std::string& run_dir) {
 std::string main_table_text(const RunResults& results) {
   std::ostringstream o;
   char line[256];
-  std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", "Method", "Avg SR (%)", "AvgT (steps)", "Held-out MAE",
-                "Boundary MAE");
+  std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", "Method", "Avg SR (%)", "AvgT (steps)",
+                "Held-out MAE", "Boundary MAE");
   o << line << std::string(90, '-') << "\n";
   for (const auto& m : results.methods) {
     std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", m.method.c_str(),
@@ -400,7 +400,8 @@ void statistics_md(const RunResults& r, std::ostream& md) {
   auto comps = compare_methods(r);
   if (comps.empty()) return;
   md << "\n## Statistics (exact, two-sided; Holm across the comparisons of each test)\n\n"
-        "| Comparison | Wilcoxon W (n) | p | Holm | sign-flip blocks | p | Holm | Fisher (succ/fail) | OR | p | Holm |\n"
+        "| Comparison | Wilcoxon W (n) | p | Holm | sign-flip blocks | p | Holm | Fisher (succ/fail) | OR | p | Holm "
+        "|\n"
         "|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& c : comps) {
     md << "| " << c.a << " vs " << c.b << " | " << fmt(c.wilcoxon_w, 1) << " (" << c.wilcoxon_n << ") | "

@@ -62,7 +62,8 @@ struct RunResults {
 };
 
 // Reads every registered method found in the run folder, through the loop's run-folder paths
-// (loop/run_folder.h) and eval::EvalResult; a method folder with no evaluated round is skipped. A run folder without the shared round 0 is a pace::Error naming it.
+// (loop/run_folder.h) and eval::EvalResult; a method folder with no evaluated round is
+// skipped. A run folder without the shared round 0 is a pace::Error naming it.
 RunResults load_run_results(const std::string& run_dir);
 
 // The main table as aligned text: method, Avg SR, AvgT, Held-out MAE, Boundary MAE
@@ -80,8 +81,9 @@ struct Comparison {
   int64_t a_succ = 0, a_fail = 0, b_succ = 0, b_fail = 0;
   double wilcoxon_holm = 1.0, signflip_holm = 1.0, fisher_holm = 1.0;
 };
-// Each method against its MethodSpec::compared_with (PACE vs ReCAP and vs SFT), those present: Wilcoxon over task-wise SRs (mean over
-// seeds), sign-flip over (seed, task) evaluation blocks, Fisher on pooled trials.
+// Each method against its MethodSpec::compared_with (PACE vs ReCAP and vs SFT), those present:
+// Wilcoxon over task-wise SRs (mean over seeds), sign-flip over (seed, task) evaluation
+// blocks, Fisher on pooled trials.
 std::vector<Comparison> compare_methods(const RunResults& results);
 
 // Writes RUN/report.md and its pictures (gnuplot, when installed) atomically; returns the

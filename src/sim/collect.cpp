@@ -189,7 +189,8 @@ CollectSummary collect_to_store(const std::string& path, const CollectOptions& o
 }
 
 ActionSourceFactory expert_factory(const ExpertSettings& settings) {
-  return [settings](const std::vector<const Env*>& envs) { return std::make_unique<ExpertActionSource>(envs, settings); };
+  return
+      [settings](const std::vector<const Env*>& envs) { return std::make_unique<ExpertActionSource>(envs, settings); };
 }
 
 size_t policy_batch_envs(int64_t episodes_per_task) {

@@ -11,7 +11,8 @@
 
 namespace pace::critic_test {
 
-inline Episode blank_episode(int64_t T, int64_t task_id, bool success, int64_t step_limit, int64_t num_phases, int64_t state_dim) {
+inline Episode blank_episode(int64_t T, int64_t task_id, bool success, int64_t step_limit, int64_t num_phases,
+                             int64_t state_dim) {
   Episode e;
   e.info.num_samples = T;
   e.info.task_id = task_id;

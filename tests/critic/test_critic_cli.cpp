@@ -46,14 +46,15 @@ class CriticCli : public ::testing::Test {
       w.add(e);
       w.commit();
     }
-    write_text_file_atomically(path("small.toml"),
-                               "[critic]\nframe_dim = 16\nvector_hidden = 16\nkey_embed = 16\nwindow_radius = 3\n"
-                               "temporal_layers = 1\ntemporal_heads = 2\ntemporal_ff = 32\nmotion_dim = 16\nhidden_dim = 16\n"
-                               "base_hidden = 32\ncorrection_hidden = 16\nnum_bins = 51\nstage1_epochs = 3\nstage2_epochs = 2\n"
-                               "[policy]\nwhatever = 1\n");
+    write_text_file_atomically(
+        path("small.toml"),
+        "[critic]\nframe_dim = 16\nvector_hidden = 16\nkey_embed = 16\nwindow_radius = 3\n"
+        "temporal_layers = 1\ntemporal_heads = 2\ntemporal_ff = 32\nmotion_dim = 16\nhidden_dim = 16\n"
+        "base_hidden = 32\ncorrection_hidden = 16\nnum_bins = 51\nstage1_epochs = 3\nstage2_epochs = 2\n"
+        "[policy]\nwhatever = 1\n");
     write_text_file_atomically(path("typo.toml"), "[critic]\nframe_dimm = 16\n");
-    auto r = run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("critic.pt") + " --config " +
-                         path("small.toml") + " --seed 3");
+    auto r = run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("critic.pt") +
+                         " --config " + path("small.toml") + " --seed 3");
     train_output_ = r.output;
     train_exit_ = r.exit_code;
   }
@@ -78,21 +79,23 @@ TEST_F(CriticCli, TrainWritesACheckpoint) {
 
 TEST_F(CriticCli, EvalPrintsMetricsInJson) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
-  auto r = run_command(bin() + " --log-level warn critic eval --critic " + path("critic.pt") + " --data " + path("data.h5") + " --json");
+  auto r = run_command(bin() + " --log-level warn critic eval --critic " + path("critic.pt") + " --data " +
+                       path("data.h5") + " --json");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   auto j = nlohmann::json::parse(r.output);
   EXPECT_EQ(j["overall"]["episodes"].get<int>(), 3);  // mask/valid by default
   EXPECT_TRUE(j["overall"]["cost_hat"]["heldout_mae"].is_number());
   EXPECT_TRUE(j["per_task"].contains("0"));
-  auto all = run_command(bin() + " critic eval --critic " + path("critic.pt") + " --data " + path("data.h5") + " --split all");
+  auto all =
+      run_command(bin() + " critic eval --critic " + path("critic.pt") + " --data " + path("data.h5") + " --split all");
   ASSERT_EQ(all.exit_code, 0) << all.output;
   EXPECT_NE(all.output.find("16 ep"), std::string::npos) << all.output;
 }
 
 TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
-  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") + " --out " +
-                       path("labels.h5") + " --horizon 5 --q-pos 0.25");
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --out " + path("labels.h5") + " --horizon 5 --q-pos 0.25");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   LabelsFile labels = read_labels(path("labels.h5"));
   EpisodeReader reader(path("data.h5"));
@@ -103,7 +106,8 @@ TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
   EXPECT_TRUE(nlohmann::json::parse(labels.string_attrs.at("thresholds")).contains("tasks"));
   int positives = 0, negatives = 0;
   for (const auto& [name, l] : labels.episodes) {
-    for (const char* col : {"cost_target", "cost_raw", "cost_hat", "progress_pred", "credit"}) EXPECT_EQ(l.floats.count(col), 1u) << col;
+    for (const char* col : {"cost_target", "cost_raw", "cost_hat", "progress_pred", "credit"})
+      EXPECT_EQ(l.floats.count(col), 1u) << col;
     for (const char* col : {"phase_pred", "condition"}) EXPECT_EQ(l.ints.count(col), 1u) << col;
     for (int16_t c : l.ints.at("condition")) {
       EXPECT_TRUE(c == 0 || c == 1 || c == 2);
@@ -123,7 +127,8 @@ TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
     const auto& l = labels.episodes.at(e.name);
     std::vector<double> hat(l.floats.at("cost_hat").begin(), l.floats.at("cost_hat").end());
     std::vector<double> expect = credit_scores(hat, e.success, 80.0, 1.0, 5);
-    for (size_t t = 0; t < hat.size(); ++t) ASSERT_NEAR(l.floats.at("credit")[t], expect[t], 1e-3) << e.name << " t " << t;
+    for (size_t t = 0; t < hat.size(); ++t)
+      ASSERT_NEAR(l.floats.at("credit")[t], expect[t], 1e-3) << e.name << " t " << t;
   }
 }
 
@@ -134,8 +139,8 @@ TEST_F(CriticCli, CreditLabelReadsTheCreditSectionOfAConfig) {
     std::ofstream f(path("credit.toml"));
     f << "[critic]\nframe_dim = 999\n[credit]\nhorizon = 3\nq_neg = 0.2\n";
   }
-  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") + " --out " +
-                       path("labels_cfg.h5") + " --config " + path("credit.toml") + " --q-pos 0.4");
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --out " + path("labels_cfg.h5") + " --config " + path("credit.toml") + " --q-pos 0.4");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   LabelsFile labels = read_labels(path("labels_cfg.h5"));
   EXPECT_DOUBLE_EQ(labels.number_attrs.at("horizon"), 3.0);   // from the file
@@ -156,8 +161,8 @@ TEST_F(CriticCli, CreditLabelReadsTheCreditSectionOfAConfig) {
 
 TEST_F(CriticCli, MismatchedDataIsOneClearError) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
-  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("wide.h5") + " --out " +
-                       path("wide_labels.h5"));
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("wide.h5") +
+                       " --out " + path("wide_labels.h5"));
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("pace: error:"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("obs/state"), std::string::npos) << r.output;
@@ -167,10 +172,12 @@ TEST_F(CriticCli, MismatchedDataIsOneClearError) {
 }
 
 TEST_F(CriticCli, BadOptionsAreErrors) {
-  auto v = run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("bad.pt") + " --variant fancy");
+  auto v =
+      run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("bad.pt") + " --variant fancy");
   EXPECT_NE(v.exit_code, 0);
   EXPECT_NE(v.output.find("fancy"), std::string::npos) << v.output;
-  auto t = run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("bad.pt") + " --config " + path("typo.toml"));
+  auto t = run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("bad.pt") + " --config " +
+                       path("typo.toml"));
   EXPECT_NE(t.exit_code, 0);
   EXPECT_NE(t.output.find("frame_dimm"), std::string::npos) << t.output;
   EXPECT_FALSE(std::filesystem::exists(path("bad.pt")));

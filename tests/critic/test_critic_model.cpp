@@ -86,8 +86,8 @@ TEST(GlcCritic, SoftmaxShiftDoesNotMoveTheRawExpectation) {
 
 TEST(GlcCritic, OutputShapesPerVariant) {
   Fixture fx;
-  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal, CriticVariant::kNoMotion,
-                          CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
+  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal,
+                          CriticVariant::kNoMotion, CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
     SCOPED_TRACE(variant_name(v));
     torch::manual_seed(0);
     CriticConfig cfg = small_config(v);
@@ -151,8 +151,10 @@ TEST(GlcCritic, PaddingIsMaskedAndChunkingDoesNotMatter) {
   CriticOutput perturbed = model->forward(noisy);
   torch::Tensor valid = b.valid.nonzero().squeeze(1);
   EXPECT_EQ(valid.numel(), 13);
-  EXPECT_TRUE(torch::allclose(clean.cost_hat.index_select(0, valid), perturbed.cost_hat.index_select(0, valid), 1e-5, 1e-6));
-  EXPECT_TRUE(torch::allclose(clean.progress.index_select(0, valid), perturbed.progress.index_select(0, valid), 1e-5, 1e-6));
+  EXPECT_TRUE(
+      torch::allclose(clean.cost_hat.index_select(0, valid), perturbed.cost_hat.index_select(0, valid), 1e-5, 1e-6));
+  EXPECT_TRUE(
+      torch::allclose(clean.progress.index_select(0, valid), perturbed.progress.index_select(0, valid), 1e-5, 1e-6));
   // The same frame in differently cut chunks gets the same prediction.
   const int64_t T = frames.length(0);
   CriticBatch whole = frames.batch(frames.chunks_of(0, 128), 128, ctx);
@@ -182,7 +184,8 @@ TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
     std::vector<int64_t> train;
     for (int64_t i = 0; i < frames.num_episodes(); ++i) train.push_back(i);
     CriticTrainer trainer(model, frames, train, {}, cfg);
-    for (const auto& chunks : trainer.epoch_batches()) trainer.stage1_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
+    for (const auto& chunks : trainer.epoch_batches())
+      trainer.stage1_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
     std::map<std::string, torch::Tensor> before;
     for (const auto& item : model->named_parameters()) before[item.key()] = item.value().detach().clone();
     for (const auto& item : model->named_buffers()) before["buffer:" + item.key()] = item.value().detach().clone();
@@ -190,7 +193,8 @@ TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
     for (auto& p : model->correction_parameters()) correction.insert(p.unsafeGetTensorImpl());
     trainer.begin_stage2();
     for (int round = 0; round < 2; ++round) {
-      for (const auto& chunks : trainer.epoch_batches()) trainer.stage2_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
+      for (const auto& chunks : trainer.epoch_batches())
+        trainer.stage2_step(frames.batch(chunks, cfg.chunk_len, cfg.context_radius()));
     }
     int moved = 0, frozen = 0;
     for (const auto& item : model->named_parameters()) {
@@ -203,7 +207,8 @@ TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
         EXPECT_TRUE(same) << item.key() << " moved in stage 2";
       }
     }
-    for (const auto& item : model->named_buffers()) EXPECT_TRUE(torch::equal(before.at("buffer:" + item.key()), item.value()));
+    for (const auto& item : model->named_buffers())
+      EXPECT_TRUE(torch::equal(before.at("buffer:" + item.key()), item.value()));
     EXPECT_GT(frozen, 10);
     EXPECT_GE(moved, 4);  // both tasks' G_psi (weights and biases of both layers)
     if (learn_lambda) {
@@ -315,8 +320,8 @@ TEST(Critic, EveryVariantTrainsSavesAndLoads) {
   Dataset data;
   data.episodes = fx.episodes;
   auto dir = testing_support::scratch_dir("critic_variants");
-  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal, CriticVariant::kNoMotion,
-                          CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
+  for (CriticVariant v : {CriticVariant::kFull, CriticVariant::kRaw, CriticVariant::kNoTemporal,
+                          CriticVariant::kNoMotion, CriticVariant::kNoPhase, CriticVariant::kNoProgress}) {
     SCOPED_TRACE(variant_name(v));
     CriticConfig cfg = small_config(v);
     cfg.stage1_epochs = 1;
@@ -340,7 +345,8 @@ TEST(Critic, EveryVariantTrainsSavesAndLoads) {
 
 TEST(Critic, ImageObservationsTrainThroughTheCnn) {
   Dataset data;
-  for (int64_t i = 0; i < 4; ++i) data.episodes.push_back(testing_support::make_episode(24, i, i % 2 == 0, /*image_size=*/8));
+  for (int64_t i = 0; i < 4; ++i)
+    data.episodes.push_back(testing_support::make_episode(24, i, i % 2 == 0, /*image_size=*/8));
   CriticConfig cfg = small_config(CriticVariant::kFull);
   cfg.stage1_epochs = 1;
   cfg.stage2_epochs = 1;
@@ -358,7 +364,8 @@ TEST(Critic, ImageObservationsTrainThroughTheCnn) {
 }
 
 TEST(CriticConfig, TomlOverlayAndJson) {
-  ConfigDocument doc = ConfigDocument::from_string("[critic]\nvariant = \"no-motion\"\nwindow_radius = 4\nlambda = 0.5\n");
+  ConfigDocument doc =
+      ConfigDocument::from_string("[critic]\nvariant = \"no-motion\"\nwindow_radius = 4\nlambda = 0.5\n");
   ConfigSection s = doc.section("critic");
   CriticConfig c;
   c.overlay(s);

@@ -57,7 +57,8 @@ class QuickLoop : public ::testing::Test {
     fs::remove_all(dir_);
     fs::create_directories(dir_);
     run_ = dir_ / "quick";
-    first_ = new CommandResult(run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + run_.string()));
+    first_ =
+        new CommandResult(run_command(kPace + " --log-level warn loop --config " + kQuick + " --out " + run_.string()));
   }
   static void TearDownTestSuite() {
     fs::remove_all(dir_);

@@ -86,7 +86,8 @@ TEST(LoopConfig, BadInputIsOneErrorNamingTheKey) {
   EXPECT_NE(error_of("[run]\nseeds = [1, 1]\n").find("run.seeds"), std::string::npos);
   EXPECT_NE(error_of("[sim]\ntasks = \"99\"\n").find("sim.tasks"), std::string::npos);
   // Training states would reach the validation / evaluation states.
-  EXPECT_NE(error_of("[run]\nrounds = 100\n[sim]\nrollouts_per_task = 20\n").find("rollouts_per_task"), std::string::npos);
+  EXPECT_NE(error_of("[run]\nrounds = 100\n[sim]\nrollouts_per_task = 20\n").find("rollouts_per_task"),
+            std::string::npos);
   EXPECT_NE(error_of("[eval]\nfirst_state = 10\n").find("eval.first_state"), std::string::npos);
   // Every message names the file.
   EXPECT_NE(error_of("[run]\nrounds = -1\n").find("x.toml"), std::string::npos);

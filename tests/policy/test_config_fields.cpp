@@ -128,7 +128,8 @@ TEST(ConfigFields, UnknownKeysAndBadValuesNameFileAndKey) {
 }
 
 TEST(ConfigFields, CreditOverlayReadsItsSection) {
-  const CreditConfig c = overlay_of<CreditConfig>("[credit]\nhorizon = 4\nq_pos = 0.2\ndemos_positive = false\n", "credit");
+  const CreditConfig c =
+      overlay_of<CreditConfig>("[credit]\nhorizon = 4\nq_pos = 0.2\ndemos_positive = false\n", "credit");
   EXPECT_EQ(c.horizon, 4);
   EXPECT_DOUBLE_EQ(c.q_pos, 0.2);
   EXPECT_DOUBLE_EQ(c.q_neg, CreditConfig{}.q_neg);

@@ -48,8 +48,8 @@ nn::ObsBatch constant_obs(int64_t n) {
 
 // A batch of 1-D actions from the right mode with probability p_right, else the left mode;
 // condition: right samples get `right_condition`, left ones `left_condition`.
-PolicyBatch mixture_batch(FlowPolicy& policy, int64_t n, double p_right, int64_t right_condition, int64_t left_condition,
-                          at::Generator& gen) {
+PolicyBatch mixture_batch(FlowPolicy& policy, int64_t n, double p_right, int64_t right_condition,
+                          int64_t left_condition, at::Generator& gen) {
   torch::Tensor right = torch::rand({n}, gen) < p_right;
   torch::Tensor x = torch::where(right, torch::full({n}, kModeRight), torch::full({n}, kModeLeft)) +
                     kModeStd * torch::randn({n}, gen, torch::TensorOptions().dtype(torch::kFloat32));
@@ -57,7 +57,8 @@ PolicyBatch mixture_batch(FlowPolicy& policy, int64_t n, double p_right, int64_t
   b.obs = constant_obs(n);
   b.actions = policy->normalize_actions(x.reshape({n, 1})).reshape({n, 1, 1});
   b.mask = torch::ones({n, 1});
-  b.condition = torch::where(right, torch::full({n}, right_condition, torch::kInt64), torch::full({n}, left_condition, torch::kInt64));
+  b.condition = torch::where(right, torch::full({n}, right_condition, torch::kInt64),
+                             torch::full({n}, left_condition, torch::kInt64));
   b.task = torch::zeros({n}, torch::kInt64);
   b.demo = torch::zeros({n}, torch::kBool);
   return b;
@@ -181,7 +182,8 @@ TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
   facd.kind = GuidanceKind::kFacd;
   facd.eta_plus = 1.3;
   facd.eta_minus = 0.7;
-  torch::Tensor u = branch(kBranchNone, a, tau), p = branch(kBranchPositive, a, tau), g = branch(kBranchNegative, a, tau);
+  torch::Tensor u = branch(kBranchNone, a, tau), p = branch(kBranchPositive, a, tau),
+                g = branch(kBranchNegative, a, tau);
   EXPECT_TRUE(torch::allclose(policy->guided_velocity(f, a, tau, facd), u + 1.3 * (p - u) - 0.7 * (g - u), 1e-5, 1e-5));
   GuidanceRule pos;
   pos.kind = GuidanceKind::kPositive;
@@ -194,7 +196,8 @@ TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
   torch::Tensor x = noise.clone();
   for (int k = 0; k < 10; ++k) {
     torch::Tensor t = torch::full({n}, k / 10.0);
-    torch::Tensor vu = branch(kBranchNone, x, t), vp = branch(kBranchPositive, x, t), vn = branch(kBranchNegative, x, t);
+    torch::Tensor vu = branch(kBranchNone, x, t), vp = branch(kBranchPositive, x, t),
+                  vn = branch(kBranchNegative, x, t);
     x = x + 0.1 * (vu + 1.3 * (vp - vu) - 0.7 * (vn - vu));
   }
   EXPECT_TRUE(torch::allclose(batched, x, 1e-4, 1e-5));
