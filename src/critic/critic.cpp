@@ -49,12 +49,17 @@ std::string Critic::Impl::to_json() const {
   j["cost_model"] = nlohmann::json::parse(cost_model.to_json());
   j["obs_layout"] = nlohmann::json::parse(layout.to_json());
   j["tasks"] = nlohmann::json::array();
-  for (const auto& t : tasks) j["tasks"].push_back({{"task_id", t.task_id}, {"num_phases", t.num_phases}, {"name", t.name}});
+  for (const auto& t : tasks)
+    j["tasks"].push_back({{"task_id", t.task_id}, {"num_phases", t.num_phases}, {"name", t.name}});
   j["training_log"] = nlohmann::json::array();
   for (const auto& e : log) {
     auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-    j["training_log"].push_back({{"stage", e.stage}, {"epoch", e.epoch}, {"train_loss", num(e.train_loss)},
-                                 {"valid_loss", num(e.valid_loss)}, {"valid_mae", num(e.valid_mae)}, {"improved", e.improved}});
+    j["training_log"].push_back({{"stage", e.stage},
+                                 {"epoch", e.epoch},
+                                 {"train_loss", num(e.train_loss)},
+                                 {"valid_loss", num(e.valid_loss)},
+                                 {"valid_mae", num(e.valid_mae)},
+                                 {"improved", e.improved}});
   }
   j["validation_episodes"] = validation;
   return j.dump();
@@ -63,40 +68,49 @@ std::string Critic::Impl::to_json() const {
 // ---------------------------------------------------------------------------------------
 // Training
 
-Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar) {
-  config.validate();
-  if (sources.empty()) throw Error("no data to train the critic on");
-  set_torch_threads(config.threads);
-  auto impl = std::make_shared<Impl>();
-  impl->config = config;
+namespace {
 
-  // Episodes, the observation layout (from the first episode; all others must match it).
+// The episodes of all sources in order, with the file each came from.
+struct TrainingEpisodes {
   std::vector<const Episode*> episodes;
-  std::vector<std::string> episode_file;
+  std::vector<std::string> file;
   std::vector<EpisodeInfo> infos;
+};
+
+TrainingEpisodes gather_episodes(const std::vector<CriticSource>& sources) {
+  TrainingEpisodes out;
   for (const auto& s : sources) {
     for (const auto& e : s.dataset.episodes) {
-      episodes.push_back(&e);
-      episode_file.push_back(s.file);
-      infos.push_back(e.info);
+      out.episodes.push_back(&e);
+      out.file.push_back(s.file);
+      out.infos.push_back(e.info);
     }
   }
-  if (episodes.empty()) throw Error("no episodes to train the critic on", {sources.front().file, "", ""});
+  if (out.episodes.empty()) throw Error("no episodes to train the critic on", {sources.front().file, "", ""});
+  return out;
+}
+
+// The observation layout, from the first episode (all others must match it).
+nn::ObservationLayout critic_layout(const TrainingEpisodes& data, const CriticConfig& config) {
+  const Episode& first = *data.episodes.front();
   std::vector<ObsKeyInfo> available;
-  for (const auto& [key, arr] : episodes.front()->float_obs) {
+  for (const auto& [key, arr] : first.float_obs) {
     available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
   }
-  for (const auto& [key, arr] : episodes.front()->image_obs) {
+  for (const auto& [key, arr] : first.image_obs) {
     available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
   }
-  impl->layout = nn::choose_observation_layout(available, config.obs_keys, config.instruction,
-                                               {episode_file.front(), episodes.front()->info.name, ""});
-  impl->cost_model = RemainingCostModel::fit(infos, config.cost);
+  return nn::choose_observation_layout(available, config.encoder.obs_keys, config.encoder.instruction,
+                                       {data.file.front(), first.info.name, ""});
+}
 
-  // Task set: K_ph from the stored phase count or the largest label seen.
+// The task set: K_ph from the stored phase count or the largest label seen. A variant with a
+// phase or progress head needs phase labels for every task.
+std::vector<CriticTask> critic_tasks(const TrainingEpisodes& data, const CriticConfig& config,
+                                     const std::string& first_file) {
   std::map<int64_t, CriticTask> tasks;
   std::map<int64_t, bool> has_phase_labels;
-  for (const Episode* e : episodes) {
+  for (const Episode* e : data.episodes) {
     CriticTask& t = tasks[e->info.task_id];
     t.task_id = e->info.task_id;
     if (t.name.empty()) t.name = e->info.task_name;
@@ -107,63 +121,95 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
       if (ph >= 0) has_phase_labels[t.task_id] = true;
     }
   }
+  std::vector<CriticTask> out;
   for (const auto& [id, t] : tasks) {
     if ((config.uses_phase() || config.uses_progress()) && !has_phase_labels[id]) {
-      throw Error("critic variant '" + variant_name(config.variant) + "' needs phase labels, but no episode of task_id " +
-                      std::to_string(id) + " has any (use --variant raw)",
-                  {sources.front().file, "", "phase"});
+      throw Error("critic variant '" + variant_name(config.variant) +
+                      "' needs phase labels, but no episode of task_id " + std::to_string(id) +
+                      " has any (use --variant raw)",
+                  {first_file, "", "phase"});
     }
-    impl->tasks.push_back(t);
+    out.push_back(t);
   }
-  impl->index_tasks();
+  return out;
+}
 
-  // Episode-level split.
+// Episode-level split (indices into gather_episodes' order, ascending): a source's mask/valid
+// demos are validation (mask/train, when present, the training set, else the rest); sources
+// without masks are split per task by a seeded shuffle.
+std::pair<std::vector<int64_t>, std::vector<int64_t>> split_episodes(const std::vector<CriticSource>& sources,
+                                                                     const CriticConfig& config) {
   std::vector<int64_t> train_idx, valid_idx;
   std::map<int64_t, std::vector<int64_t>> unsplit_by_task;
-  {
-    int64_t index = 0;
-    for (const auto& s : sources) {
-      auto valid_mask = s.dataset.info.masks.find("valid");
-      auto train_mask = s.dataset.info.masks.find("train");
-      const bool has_valid = valid_mask != s.dataset.info.masks.end() && !valid_mask->second.empty();
-      std::set<std::string> valid_names, train_names;
-      if (has_valid) valid_names.insert(valid_mask->second.begin(), valid_mask->second.end());
-      if (has_valid && train_mask != s.dataset.info.masks.end()) train_names.insert(train_mask->second.begin(), train_mask->second.end());
-      for (const auto& e : s.dataset.episodes) {
-        if (!has_valid) {
-          unsplit_by_task[e.info.task_id].push_back(index);
-        } else if (valid_names.count(e.info.name)) {
-          valid_idx.push_back(index);
-        } else if (train_names.empty() || train_names.count(e.info.name)) {
-          train_idx.push_back(index);
-        }
-        ++index;
-      }
+  int64_t index = 0;
+  for (const auto& s : sources) {
+    auto valid_mask = s.dataset.info.masks.find("valid");
+    auto train_mask = s.dataset.info.masks.find("train");
+    const bool has_valid = valid_mask != s.dataset.info.masks.end() && !valid_mask->second.empty();
+    std::set<std::string> valid_names, train_names;
+    if (has_valid) valid_names.insert(valid_mask->second.begin(), valid_mask->second.end());
+    if (has_valid && train_mask != s.dataset.info.masks.end()) {
+      train_names.insert(train_mask->second.begin(), train_mask->second.end());
     }
-    Rng split_rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
-    for (auto& [task, list] : unsplit_by_task) {
-      split_rng.shuffle(list);
-      int64_t n_valid = 0;
-      if (list.size() >= 2 && config.valid_fraction > 0.0) {
-        n_valid = std::max<int64_t>(1, static_cast<int64_t>(std::llround(config.valid_fraction * static_cast<double>(list.size()))));
-        n_valid = std::min<int64_t>(n_valid, static_cast<int64_t>(list.size()) - 1);
+    for (const auto& e : s.dataset.episodes) {
+      if (!has_valid) {
+        unsplit_by_task[e.info.task_id].push_back(index);
+      } else if (valid_names.count(e.info.name)) {
+        valid_idx.push_back(index);
+      } else if (train_names.empty() || train_names.count(e.info.name)) {
+        train_idx.push_back(index);
       }
-      valid_idx.insert(valid_idx.end(), list.begin(), list.begin() + n_valid);
-      train_idx.insert(train_idx.end(), list.begin() + n_valid, list.end());
+      ++index;
     }
-    std::sort(train_idx.begin(), train_idx.end());
-    std::sort(valid_idx.begin(), valid_idx.end());
   }
-  if (train_idx.empty()) throw Error("no training episodes left after the train/validation split", {sources.front().file, "", "mask/train"});
-  for (int64_t i : valid_idx) impl->validation.push_back(episode_file[static_cast<size_t>(i)] + "#" + episodes[static_cast<size_t>(i)]->info.name);
+  Rng split_rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
+  for (auto& [task, list] : unsplit_by_task) {
+    split_rng.shuffle(list);
+    int64_t n_valid = 0;
+    if (list.size() >= 2 && config.valid_fraction > 0.0) {
+      n_valid = std::max<int64_t>(
+          1, static_cast<int64_t>(std::llround(config.valid_fraction * static_cast<double>(list.size()))));
+      n_valid = std::min<int64_t>(n_valid, static_cast<int64_t>(list.size()) - 1);
+    }
+    valid_idx.insert(valid_idx.end(), list.begin(), list.begin() + n_valid);
+    train_idx.insert(train_idx.end(), list.begin() + n_valid, list.end());
+  }
+  std::sort(train_idx.begin(), train_idx.end());
+  std::sort(valid_idx.begin(), valid_idx.end());
+  if (train_idx.empty()) {
+    throw Error("no training episodes left after the train/validation split", {sources.front().file, "", "mask/train"});
+  }
+  return {train_idx, valid_idx};
+}
+
+}  // namespace
+
+Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar) {
+  config.validate();
+  if (sources.empty()) throw Error("no data to train the critic on");
+  set_torch_threads(config.threads);
+  auto impl = std::make_shared<Impl>();
+  impl->config = config;
+
+  const TrainingEpisodes data = gather_episodes(sources);
+  impl->layout = critic_layout(data, config);
+  impl->cost_model = RemainingCostModel::fit(data.infos, config.cost);
+  impl->tasks = critic_tasks(data, config, sources.front().file);
+  impl->index_tasks();
+  const auto [train_idx, valid_idx] = split_episodes(sources, config);
+  for (int64_t i : valid_idx) {
+    impl->validation.push_back(data.file[static_cast<size_t>(i)] + "#" +
+                               data.episodes[static_cast<size_t>(i)]->info.name);
+  }
   if (valid_idx.empty()) log().warn("critic: no validation episodes; early stopping watches the training loss");
 
-  CriticFrames frames(episodes, impl->layout, impl->cost_model, impl->head_of_task, config, sources.front().file);
+  CriticFrames frames(data.episodes, impl->layout, impl->cost_model, impl->head_of_task, config, sources.front().file);
   torch::manual_seed(static_cast<uint64_t>(config.seed));
   impl->model = GlcCritic(config, impl->layout, impl->tasks);
   impl->model->encoder()->fit_normalization(frames.vector_obs(train_idx));
-  log().info("critic: {} variant, {} tasks, {} train / {} valid episodes, {} frames, {} parameters", variant_name(config.variant),
-             impl->tasks.size(), train_idx.size(), valid_idx.size(), frames.num_frames(), [&] {
+  log().info("critic: {} variant, {} tasks, {} train / {} valid episodes, {} frames, {} parameters",
+             variant_name(config.variant), impl->tasks.size(), train_idx.size(), valid_idx.size(), frames.num_frames(),
+             [&] {
                int64_t n = 0;
                for (const auto& p : impl->model->parameters()) n += p.numel();
                return n;
@@ -176,7 +222,8 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
 Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar) {
   std::vector<CriticSource> sources;
   ReadOptions options;
-  if (!config.obs_keys.empty()) options.only_obs_keys = std::set<std::string>(config.obs_keys.begin(), config.obs_keys.end());
+  if (!config.encoder.obs_keys.empty())
+    options.only_obs_keys = std::set<std::string>(config.encoder.obs_keys.begin(), config.encoder.obs_keys.end());
   for (const auto& path : paths) sources.push_back({path, load_dataset(path, options)});
   // Every file must offer the same observation layout as the first one.
   if (sources.size() > 1) {
@@ -184,8 +231,10 @@ Critic Critic::train_files(const std::vector<std::string>& paths, const CriticCo
       for (const auto& e : sources[i].dataset.episodes) {
         for (const auto& [key, arr] : sources[0].dataset.episodes.at(0).float_obs) {
           auto it = e.float_obs.find(key);
-          if (it == e.float_obs.end()) throw Error("episode lacks an observation key of the first file", {paths[i], e.info.name, "obs/" + key});
-          if (it->second.row_size() != arr.row_size()) throw Error("observation dimension differs from the first file", {paths[i], e.info.name, "obs/" + key});
+          if (it == e.float_obs.end())
+            throw Error("episode lacks an observation key of the first file", {paths[i], e.info.name, "obs/" + key});
+          if (it->second.row_size() != arr.row_size())
+            throw Error("observation dimension differs from the first file", {paths[i], e.info.name, "obs/" + key});
         }
       }
     }
@@ -203,18 +252,23 @@ Critic Critic::load(const std::string& path) {
   auto impl = std::make_shared<Impl>();
   try {
     auto j = nlohmann::json::parse(text);
-    if (j.value("kind", "") != kCheckpointKind) throw Error("not a GLC-Critic checkpoint (kind '" + j.value("kind", "") + "')", {path, "", "kind"});
-    if (j.at("version").get<int>() != kCheckpointVersion) throw Error("unsupported critic checkpoint version", {path, "", "version"});
+    if (j.value("kind", "") != kCheckpointKind)
+      throw Error("not a GLC-Critic checkpoint (kind '" + j.value("kind", "") + "')", {path, "", "kind"});
+    if (j.at("version").get<int>() != kCheckpointVersion)
+      throw Error("unsupported critic checkpoint version", {path, "", "version"});
     impl->config = CriticConfig::from_json(j.at("critic").dump());
     impl->cost_model = RemainingCostModel::from_json(j.at("cost_model").dump());
     impl->layout = nn::ObservationLayout::from_json(j.at("obs_layout").dump());
     for (const auto& t : j.at("tasks")) {
-      impl->tasks.push_back({t.at("task_id").get<int64_t>(), t.at("num_phases").get<int64_t>(), t.at("name").get<std::string>()});
+      impl->tasks.push_back(
+          {t.at("task_id").get<int64_t>(), t.at("num_phases").get<int64_t>(), t.at("name").get<std::string>()});
     }
     for (const auto& e : j.at("training_log")) {
-      auto num = [](const nlohmann::json& v) { return v.is_null() ? std::numeric_limits<double>::quiet_NaN() : v.get<double>(); };
-      impl->log.push_back({e.at("stage").get<int>(), e.at("epoch").get<int>(), num(e.at("train_loss")), num(e.at("valid_loss")),
-                           num(e.at("valid_mae")), e.at("improved").get<bool>()});
+      auto num = [](const nlohmann::json& v) {
+        return v.is_null() ? std::numeric_limits<double>::quiet_NaN() : v.get<double>();
+      };
+      impl->log.push_back({e.at("stage").get<int>(), e.at("epoch").get<int>(), num(e.at("train_loss")),
+                           num(e.at("valid_loss")), num(e.at("valid_mae")), e.at("improved").get<bool>()});
     }
     impl->validation = j.at("validation_episodes").get<std::vector<std::string>>();
   } catch (const Error& e) {
@@ -242,7 +296,8 @@ const std::vector<std::string>& Critic::validation_episodes() const { return imp
 
 ReadOptions Critic::read_options() const {
   ReadOptions options;
-  options.images = std::any_of(impl_->layout.keys.begin(), impl_->layout.keys.end(), [](const ObsKeyInfo& k) { return k.is_image; });
+  options.images =
+      std::any_of(impl_->layout.keys.begin(), impl_->layout.keys.end(), [](const ObsKeyInfo& k) { return k.is_image; });
   for (const auto& k : impl_->layout.keys) options.only_obs_keys.insert(k.key);
   if (options.only_obs_keys.empty()) options.images = false;
   return options;
@@ -259,8 +314,9 @@ std::string task_list(const std::vector<CriticTask>& tasks) {
 void Critic::check_compatible(const EpisodeReader& reader) const {
   for (const auto& info : reader.episodes()) {
     if (!impl_->head_of_task.count(info.task_id)) {
-      throw Error("task_id " + std::to_string(info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
-                  {reader.path(), info.name, "task_id"});
+      throw Error(
+          "task_id " + std::to_string(info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
+          {reader.path(), info.name, "task_id"});
     }
     nn::check_observation_layout(impl_->layout, reader.obs_keys(info.name), {reader.path(), info.name, ""});
   }
@@ -268,18 +324,24 @@ void Critic::check_compatible(const EpisodeReader& reader) const {
 
 void Critic::check_compatible(const Episode& episode, const std::string& file) const {
   if (!impl_->head_of_task.count(episode.info.task_id)) {
-    throw Error("task_id " + std::to_string(episode.info.task_id) + " is not in the critic's task set " + task_list(impl_->tasks),
+    throw Error("task_id " + std::to_string(episode.info.task_id) + " is not in the critic's task set " +
+                    task_list(impl_->tasks),
                 {file, episode.info.name, "task_id"});
   }
   std::vector<ObsKeyInfo> available;
-  for (const auto& [key, arr] : episode.float_obs) available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
-  for (const auto& [key, arr] : episode.image_obs) available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
+  for (const auto& [key, arr] : episode.float_obs)
+    available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), false});
+  for (const auto& [key, arr] : episode.image_obs)
+    available.push_back({key, std::vector<int64_t>(arr.shape.begin() + 1, arr.shape.end()), true});
   nn::check_observation_layout(impl_->layout, available, {file, episode.info.name, ""});
 }
 
-CriticPrediction Critic::predict(const Episode& episode) const { return predict(std::vector<const Episode*>{&episode}).at(0); }
+CriticPrediction Critic::predict(const Episode& episode) const {
+  return predict(std::vector<const Episode*>{&episode}).at(0);
+}
 
-std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>& episodes, const std::string& file) const {
+std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>& episodes,
+                                              const std::string& file) const {
   if (episodes.empty()) return {};
   for (const Episode* e : episodes) check_compatible(*e, file);
   torch::NoGradGuard no_grad;
@@ -299,15 +361,17 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   torch::Tensor phase = torch::full({frames.num_frames()}, -1, torch::kInt64);
   torch::Tensor progress = torch::full({frames.num_frames()}, std::numeric_limits<float>::quiet_NaN());
   for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
-    std::vector<FrameChunk> part(chunks.begin() + static_cast<std::ptrdiff_t>(i),
-                                 chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
+    std::vector<FrameChunk> part(
+        chunks.begin() + static_cast<std::ptrdiff_t>(i),
+        chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames.batch(part, L, cfg.context_radius());
     CriticOutput out = model->forward(b.input);
     torch::Tensor valid = b.valid.nonzero().squeeze(1);
     torch::Tensor where = b.frame.index_select(0, valid);
     cost_raw.index_copy_(0, where, out.cost_raw.index_select(0, valid));
     cost_hat.index_copy_(0, where, out.cost_hat.index_select(0, valid));
-    if (out.phase_log_probs.defined()) phase.index_copy_(0, where, out.phase_log_probs.index_select(0, valid).argmax(1));
+    if (out.phase_log_probs.defined())
+      phase.index_copy_(0, where, out.phase_log_probs.index_select(0, valid).argmax(1));
     if (out.progress.defined()) progress.index_copy_(0, where, out.progress.index_select(0, valid));
   }
   auto raw_a = cost_raw.accessor<float, 1>();
@@ -334,7 +398,8 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   return result;
 }
 
-std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic, const std::vector<const Episode*>& episodes,
+std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic,
+                                                        const std::vector<const Episode*>& episodes,
                                                         const std::string& file) {
   std::vector<CriticPrediction> predictions = critic.predict(episodes, file);
   std::vector<CriticEpisodeResult> results;
@@ -345,7 +410,9 @@ std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic, co
     r.target = critic.cost_model().targets(e.info);
     r.cost_hat = predictions[i].cost_hat;
     r.cost_raw = predictions[i].cost_raw;
-    r.phase = e.phase.size() == static_cast<size_t>(e.length()) ? e.phase : std::vector<int16_t>(static_cast<size_t>(e.length()), -1);
+    r.phase = e.phase.size() == static_cast<size_t>(e.length())
+                  ? e.phase
+                  : std::vector<int16_t>(static_cast<size_t>(e.length()), -1);
     results.push_back(std::move(r));
   }
   return results;

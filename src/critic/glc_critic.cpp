@@ -20,8 +20,8 @@ TaskHeadsImpl::TaskHeadsImpl(const CriticConfig& config, int64_t num_phases) : n
   if (config.uses_progress()) {
     int64_t progress_in = h;
     if (config.uses_phase()) {
-      phase_embed = register_module("phase_embed",
-                                    torch::nn::Linear(torch::nn::LinearOptions(num_phases, config.phase_embed_dim).bias(false)));
+      phase_embed = register_module(
+          "phase_embed", torch::nn::Linear(torch::nn::LinearOptions(num_phases, config.phase_embed_dim).bias(false)));
       progress_in += config.phase_embed_dim;  // [h; E^T z]
     }
     progress = register_module("progress", torch::nn::Linear(progress_in, 1));
@@ -37,16 +37,8 @@ GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLa
     : config_(config), tasks_(tasks) {
   config_.validate();
   if (tasks_.empty()) throw Error("a critic needs at least one task");
-  nn::ObservationEncoderOptions enc;
-  enc.layout = layout;
-  enc.out_dim = config_.frame_dim;
-  enc.vector_hidden = config_.vector_hidden;
-  enc.key_embed = config_.key_embed;
-  enc.image_channels = config_.image_channels;
-  enc.instruction_vocab = config_.instruction_vocab;
-  enc.instruction_dim = config_.instruction_dim;
-  enc.max_words = config_.max_words;
-  encoder_ = register_module("encoder", nn::ObservationEncoder(enc));
+  encoder_ = register_module("encoder",
+                             nn::ObservationEncoder(nn::encoder_options(config_.encoder, layout, config_.frame_dim)));
   const int64_t F = config_.frame_dim;
   base_ = register_module("base", nn::Mlp(F, std::vector<int64_t>{config_.base_hidden}, config_.num_bins));
   // Bin centres b_j = j / (B-1), as CostBins.
@@ -70,8 +62,8 @@ GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLa
                                                         .dim_feedforward(config_.temporal_ff)
                                                         .dropout(config_.dropout)
                                                         .activation(torch::kGELU));
-    temporal_ = register_module("temporal",
-                                torch::nn::TransformerEncoder(torch::nn::TransformerEncoderOptions(layer, config_.temporal_layers)));
+    temporal_ = register_module("temporal", torch::nn::TransformerEncoder(
+                                                torch::nn::TransformerEncoderOptions(layer, config_.temporal_layers)));
   }
   fused_in += F;  // h_temp, or f_t itself without temporal aggregation
   if (config_.uses_motion()) {
@@ -173,14 +165,16 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
       z = log_z.exp();
       const int64_t K = heads->num_phases();
       torch::Tensor padded =
-          K < max_phases ? torch::cat({log_z, torch::full({idx.size(0), max_phases - K}, kMissingPhaseLogProb, hk.options())}, 1)
-                         : log_z;
+          K < max_phases
+              ? torch::cat({log_z, torch::full({idx.size(0), max_phases - K}, kMissingPhaseLogProb, hk.options())}, 1)
+              : log_z;
       out.phase_log_probs = out.phase_log_probs.index_copy(0, idx, padded);
       g_in.push_back(z);
     }
     if (config_.uses_progress()) {
       torch::Tensor p_in = config_.uses_phase() ? torch::cat({hk, heads->phase_embed->forward(z)}, 1) : hk;
-      torch::Tensor pk = torch::sigmoid(heads->progress->forward(p_in)).squeeze(1);  // eq (5), p = sigmoid(W_p [h; E^T z])
+      torch::Tensor pk =
+          torch::sigmoid(heads->progress->forward(p_in)).squeeze(1);  // eq (5), p = sigmoid(W_p [h; E^T z])
       out.progress = out.progress.index_copy(0, idx, pk);
       g_in.push_back(pk.unsqueeze(1));
     }

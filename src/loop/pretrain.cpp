@@ -14,7 +14,6 @@
 #include "core/progress.h"
 #include "data/episode_store.h"
 #include "policy/policy.h"
-#include "sim/action_source.h"
 #include "sim/collect.h"
 #include "sim/tasks/tasks.h"
 
@@ -27,12 +26,6 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 }  // namespace
-
-std::string pretrain_dir(const std::string& run_dir) { return (fs::path(run_dir) / "shared" / "pretrain").string(); }
-
-std::string pretrain_policy_path(const std::string& run_dir) {
-  return (fs::path(pretrain_dir(run_dir)) / "policy.pt").string();
-}
 
 std::string PretrainResult::to_json() const {
   nlohmann::json j = {{"episodes", episodes},         {"successes", successes},
@@ -60,22 +53,15 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
     o.first_init_state = p.first_state;
     o.seed = p.seed;
     o.env.state = true;  // the policy's observations in the CPU-sized protocol (README: deviations)
-    o.num_envs = static_cast<size_t>(std::min<int64_t>(p.episodes_per_task, 8));
+    o.num_envs = sim::policy_batch_envs(p.episodes_per_task);
     o.num_threads = static_cast<size_t>(config.run.collect_threads);
     sim::ExpertSettings expert;
     expert.noise = p.noise;
     log().info("pretraining corpus: {} noisy-expert episodes per task (noise {}), {} tasks, init states from {}",
                p.episodes_per_task, p.noise, o.task_ids.size(), p.first_state);
-    EpisodeWriter writer = EpisodeWriter::create(paths.corpus, sim::sim_env_args(o.env));
     ProgressBar bar("pretrain corpus", static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress);
-    sim::collect_episodes(
-        o,
-        [expert](const std::vector<const sim::Env*>& envs) {
-          return std::make_unique<sim::ExpertActionSource>(envs, expert);
-        },
-        [&](const Episode& e) { writer.add(e); }, &bar);
+    sim::collect_to_store(paths.corpus, o, sim::expert_factory(expert), 0, &bar);
     bar.finish();
-    writer.commit();
   }
   {
     EpisodeReader reader(paths.corpus);

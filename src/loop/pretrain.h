@@ -11,16 +11,14 @@
 // pretrain.seed, not a training seed: the training seeds vary the fine-tuning and what
 // follows it. Torch-free header.
 //
-// Run folder: RUN/shared/pretrain/{corpus.h5, policy.pt, pretrain.json}. Each is complete
-// when it exists under its real name (atomic writes), so --resume never retrains it.
+// Run folder: RUN/shared/pretrain/{corpus.h5, policy.pt, pretrain.json} (loop/run_folder.h).
+// Each is complete when it exists under its real name (atomic writes), so --resume never
+// retrains it.
 #include <string>
 
 #include "loop/loop_config.h"
 
 namespace pace::loop {
-
-std::string pretrain_dir(const std::string& run_dir);
-std::string pretrain_policy_path(const std::string& run_dir);
 
 struct PretrainPaths {
   std::string corpus;   // episode store of the corpus (.h5)

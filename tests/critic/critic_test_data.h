@@ -11,7 +11,8 @@
 
 namespace pace::critic_test {
 
-inline Episode blank_episode(int64_t T, int64_t task_id, bool success, int64_t step_limit, int64_t num_phases, int64_t state_dim) {
+inline Episode blank_episode(int64_t T, int64_t task_id, bool success, int64_t step_limit, int64_t num_phases,
+                             int64_t state_dim) {
   Episode e;
   e.info.num_samples = T;
   e.info.task_id = task_id;
@@ -72,8 +73,8 @@ inline CriticConfig small_config(CriticVariant variant) {
   CriticConfig c;
   c.variant = variant;
   c.frame_dim = 32;
-  c.vector_hidden = 32;
-  c.key_embed = 32;
+  c.encoder.vector_hidden = 32;
+  c.encoder.key_embed = 32;
   c.window_radius = 5;
   c.temporal_layers = 1;
   c.temporal_heads = 2;

@@ -2,7 +2,8 @@
 // The run report (issue 6, "Report"), rebuilt from the artefacts of a `pace loop` run folder
 // alone (eval.json, critic_metrics.json, router.json, curves.json): the main table, task-wise
 // SR and Boundary MAE, the critic and curriculum ablations when run, the router's decisions
-// per round, and the exact statistics (src/eval/statistics.h). Torch-free.
+// per round, and the exact statistics (src/eval/statistics.h). It sits above src/loop, whose
+// run folder it reads. Torch-free.
 //
 //   RunResults r = load_run_results("runs/demo");
 //   std::cout << main_table_text(r);
@@ -47,6 +48,7 @@ struct CurriculumRow {  // paper Table 3: both objectives from the same incoming
 
 struct MethodResults {
   std::string method;
+  std::string display_name;  // loop::MethodSpec::display_name
   std::vector<SeedResult> seeds;
   std::vector<RouterRow> router;
   std::vector<CurriculumRow> curriculum;
@@ -55,11 +57,12 @@ struct MethodResults {
 struct RunResults {
   std::string run_dir;
   std::map<int64_t, std::string> task_names;
-  std::vector<MethodResults> methods;  // report order: sft, filtered-bc, recap, pace, ablations
+  std::vector<MethodResults> methods;  // in the registry's report order (loop/methods.h)
   const MethodResults* find(const std::string& method) const;
 };
 
-// Reads every method found in the run folder; a method folder with no evaluated round is
+// Reads every registered method found in the run folder, through the loop's run-folder paths
+// (loop/run_folder.h) and eval::EvalResult; a method folder with no evaluated round is
 // skipped. A run folder without the shared round 0 is a pace::Error naming it.
 RunResults load_run_results(const std::string& run_dir);
 
@@ -78,8 +81,9 @@ struct Comparison {
   int64_t a_succ = 0, a_fail = 0, b_succ = 0, b_fail = 0;
   double wilcoxon_holm = 1.0, signflip_holm = 1.0, fisher_holm = 1.0;
 };
-// PACE vs ReCAP and PACE vs SFT (those present): Wilcoxon over task-wise SRs (mean over
-// seeds), sign-flip over (seed, task) evaluation blocks, Fisher on pooled trials.
+// Each method against its MethodSpec::compared_with (PACE vs ReCAP and vs SFT), those present:
+// Wilcoxon over task-wise SRs (mean over seeds), sign-flip over (seed, task) evaluation
+// blocks, Fisher on pooled trials.
 std::vector<Comparison> compare_methods(const RunResults& results);
 
 // Writes RUN/report.md and its pictures (gnuplot, when installed) atomically; returns the
