@@ -19,6 +19,7 @@
 #include "data/episode_store.h"
 #include "data/labels_store.h"
 #include "eval/policy_action_source.h"
+#include "eval/credit_eval.h"
 #include "eval/rollout_evaluation.h"
 #include "loop/methods.h"
 #include "loop/pretrain.h"
@@ -45,7 +46,8 @@ uint64_t step_seed(int64_t seed, int round, uint64_t salt) {
 
 // The artefacts of round R >= 1 of a method (loop.h), and the incoming policy.
 struct RoundPaths {
-  std::string dir, incoming_policy, rollouts, critic, critic_metrics, curves, train, labels, router, policy, eval;
+  std::string dir, incoming_policy, rollouts, critic, critic_metrics, curves, train, labels, router, policy, eval,
+      credit_eval;
   RoundPaths(const std::string& run, const std::string& method, int64_t seed, int round)
       : dir(method_round_dir(run, method, seed, round)),
         incoming_policy(round_file(method_round_dir(run, method, seed, round - 1), kPolicyFile)),
@@ -57,7 +59,8 @@ struct RoundPaths {
         labels(join(dir, "labels.h5")),
         router(round_file(dir, kRouterFile)),
         policy(round_file(dir, kPolicyFile)),
-        eval(round_file(dir, kEvalFile)) {}
+        eval(round_file(dir, kEvalFile)),
+        credit_eval(round_file(dir, kCreditEvalFile)) {}
 };
 
 // Success rate per task of the episodes in a store.
@@ -90,6 +93,7 @@ class Runner {
   void build_training_set(const MethodSpec& method, const std::vector<std::string>& buffer, const RoundPaths& p);
   void train_critic(const MethodSpec& method, int64_t seed, int round, const std::vector<std::string>& buffer,
                     const RoundPaths& p);
+  void evaluate_credit(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p);
   PolicyObjective choose_objective(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p);
   void curriculum_ablation(const MethodSpec& method, int64_t seed, int round, PolicyObjective chosen,
                            const RoundPaths& p);
@@ -298,6 +302,24 @@ void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, con
   if (!exists(p.labels)) label(p.critic, p.train, p.labels);
 }
 
+// 4b. `pace credit eval` on this round: the critic's credit on Delta_R against Monte-Carlo
+// values of the policy that collected it (the incoming one). Labels are recomputed on
+// Delta_R alone (task-wise quantiles over the rollouts), as `pace credit eval` does without
+// --labels: the loop's labels.h5 covers demos + Delta_R.
+void Runner::evaluate_credit(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
+  if (!c_.credit_eval.enabled || !method.critic || exists(p.credit_eval)) return;
+  eval::CreditEvalOptions o;
+  o.frames_per_episode = c_.credit_eval.frames_per_episode;
+  o.rollouts = c_.credit_eval.rollouts;
+  o.seed = step_seed(seed, round, 17);
+  o.num_threads = static_cast<size_t>(c_.run.collect_threads);
+  o.credit = c_.credit;
+  log().info("{} seed {} round {}: credit eval (K {}, N {})", method.name, seed, round, o.frames_per_episode,
+             o.rollouts);
+  eval::CreditEvalResult r = eval::evaluate_credit_files({p.critic, p.incoming_policy, p.rollouts, ""}, o, progress_);
+  write_text_file_atomically(p.credit_eval, r.to_json() + "\n");
+}
+
 // 5. The objective: the method's own, or the router's choice from the incoming success rate.
 PolicyObjective Runner::choose_objective(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
   if (!method.uses_router()) return method.objective;
@@ -337,6 +359,7 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
     buffer.push_back(p.rollouts);
     build_training_set(method, buffer, p);
     if (method.critic) train_critic(method, seed, round, buffer, p);
+    evaluate_credit(method, seed, round, p);
     const PolicyObjective objective = choose_objective(method, seed, round, p);
     // 6. Distillation from the incoming checkpoint; 7. evaluation on the fixed states.
     if (!exists(p.policy)) {

@@ -95,6 +95,13 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.finish();
   }
   {
+    ConfigSection s = doc.section("credit_eval");
+    s.read("enabled", c.credit_eval.enabled);
+    s.read_at_least("frames_per_episode", c.credit_eval.frames_per_episode, 0);
+    s.read_at_least("rollouts", c.credit_eval.rollouts, 1);
+    s.finish();
+  }
+  {
     ConfigSection s = doc.section("pretrain");
     s.read("enabled", c.pretrain.enabled);
     std::string tasks = "all";
@@ -104,12 +111,12 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     } catch (const Error& e) {
       fail(doc, "pretrain.tasks", e.message());
     }
-    read_count(s, doc, "episodes_per_task", c.pretrain.episodes_per_task, 1);
+    s.read_at_least("episodes_per_task", c.pretrain.episodes_per_task, 1);
     s.read_in_range("noise", c.pretrain.noise, 0.0, 10.0);
-    read_count(s, doc, "first_state", c.pretrain.first_state, 0);
-    read_count(s, doc, "steps", c.pretrain.steps, 1);
+    s.read_at_least("first_state", c.pretrain.first_state, 0);
+    s.read_at_least("steps", c.pretrain.steps, 1);
     int64_t seed = static_cast<int64_t>(c.pretrain.seed);
-    read_count(s, doc, "seed", seed, 0);
+    s.read_at_least("seed", seed, 0);
     c.pretrain.seed = static_cast<uint64_t>(seed);
     s.finish();
   }

@@ -1,6 +1,7 @@
 #pragma once
 // Settings of the iterative loop (paper, "Iterative loop" and "Experimental Setup"): one TOML
-// file with sections [run], [sim], [pretrain], [critic], [credit], [policy], [router], [eval]. [critic]
+// file with sections [run], [sim], [pretrain], [critic], [credit], [credit_eval], [policy], [router],
+// [eval]. [critic]
 // and [policy] overlay CriticConfig and PolicyConfig; the others are read here. Unknown keys
 // and impossible values are pace::Errors naming the file and the key. Torch-free.
 //
@@ -49,6 +50,15 @@ struct PretrainSettings {
   uint64_t seed = 7;                   // corpus and training seed (not a training seed of the methods)
 };
 
+// [credit_eval]: `pace credit eval` on each round's critic and Delta_R (eval/credit_eval.h):
+// Monte-Carlo values of the incoming policy at sampled frames. Costly (N rollouts per frame),
+// so off unless a config asks for it.
+struct CreditEvalSettings {
+  bool enabled = false;
+  int64_t frames_per_episode = 2;  // K anchor frames per episode (0: two per phase)
+  int64_t rollouts = 4;            // N continuations per value frame
+};
+
 struct EvalSettings {
   int64_t states_per_task = 20;        // fixed ordered evaluation initial states (paper: 20)
   int64_t first_state = 1000;          // evaluation states are first_state .. first_state + n - 1
@@ -65,6 +75,7 @@ struct LoopConfig {
   RouterConfig router;
   EvalSettings eval;
   PretrainSettings pretrain;
+  CreditEvalSettings credit_eval;
 
   // Training initial states are below this index: demos 0.., then each round's rollouts.
   // Validation episodes start at 900, the evaluation states at eval.first_state.

@@ -13,6 +13,7 @@ inline constexpr const char* kCriticMetricsFile = "critic_metrics.json";
 inline constexpr const char* kCurvesFile = "curves.json";         // Figure 1 episodes
 inline constexpr const char* kRouterFile = "router.json";         // RouterDecision
 inline constexpr const char* kPolicyFile = "policy.pt";
+inline constexpr const char* kCreditEvalFile = "credit_eval.json";  // eval::CreditEvalResult
 
 std::string seed_dir_name(int64_t seed);
 // RUN/shared/pretrain: the pretrained base policy shared by every seed and method

@@ -145,6 +145,13 @@ bool load_method_seed(const std::string& run_dir, const std::string& method, int
       m.router.push_back({seed, round, d.value("choice", std::string("?")), d.value("success_rate", 0.0),
                           d.value("reason", std::string())});
     }
+    const std::string credit = loop::round_file(dir, loop::kCreditEvalFile);
+    if (fs::exists(credit)) {
+      const json o = load_json(credit).at("overall");
+      m.credit_eval.push_back({seed, round, o.value("frames", int64_t{0}), num(o.at("mae_hat_mc")),
+                               num(o.at("mae_raw_mc")), num(o.at("mae_realised_mc")), num(o.at("credit_spearman")),
+                               num(o.at("positive_precision")), num(o.at("negative_precision"))});
+    }
     const std::string prcfg = loop::round_file(loop::curriculum_dir(dir, "prcfg"), loop::kEvalFile);
     const std::string facd = loop::round_file(loop::curriculum_dir(dir, "facd"), loop::kEvalFile);
     if (fs::exists(prcfg) && fs::exists(facd)) {
@@ -396,6 +403,57 @@ void curriculum_md(const RunResults& r, std::ostream& md) {
   }
 }
 
+// `pace credit eval` per round: the critic against Monte-Carlo values of the incoming policy.
+void credit_eval_md(const RunResults& r, std::ostream& md) {
+  bool any = false;
+  for (const auto& m : r.methods) any |= !m.credit_eval.empty();
+  if (!any) return;
+  md << "\n## Credit against Monte-Carlo ground truth (`pace credit eval`)\n\n"
+        "Each round's critic on its Delta_R: at sampled frames the incoming policy is rolled out again from the "
+        "restored state, V is the mean remaining cost (eq (2)). MAEs in return units; |y - V| is the outcome "
+        "noise of the single realised return; rho is the Spearman correlation of the critic's eq (10) credit "
+        "with the credit from V; P(pos) / P(neg): precision of the critic's labels against V-based labels.\n\n"
+        "| Method | seed | round | frames | MAE C_hat-V | MAE C_raw-V | MAE y-V | rho | P(pos) | P(neg) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& m : r.methods) {
+    for (const auto& c : m.credit_eval) {
+      md << "| " << m.method << " | " << c.seed << " | " << c.round << " | " << c.frames << " | "
+         << fmt(c.mae_hat_mc, 2) << " | " << fmt(c.mae_raw_mc, 2) << " | " << fmt(c.mae_realised_mc, 2) << " | "
+         << fmt(c.credit_spearman, 3) << " | " << fmt(100.0 * c.positive_precision, 1) << "% | "
+         << fmt(100.0 * c.negative_precision, 1) << "% |\n";
+    }
+  }
+}
+
+// One figure per method: the credit-eval figures across rounds (mean over seeds).
+void credit_eval_figures(const RunResults& r, const fs::path& figures, std::vector<std::string>& pictures) {
+  for (const auto& m : r.methods) {
+    if (m.credit_eval.empty()) continue;
+    std::map<int64_t, std::vector<const CreditEvalRow*>> per_round;
+    for (const auto& c : m.credit_eval) per_round[c.round].push_back(&c);
+    auto series = [&](const std::string& title, double CreditEvalRow::*field) {
+      plots::Series s{title, {}, {}, "linespoints"};
+      for (const auto& [round, rows] : per_round) {
+        std::vector<double> v;
+        for (const auto* c : rows) {
+          if (!std::isnan(c->*field)) v.push_back(c->*field);
+        }
+        if (v.empty()) continue;
+        s.x.push_back(static_cast<double>(round));
+        s.y.push_back(mean_std(v).mean);
+      }
+      return s;
+    };
+    const std::string png = "credit_eval_" + m.method + ".png";
+    plots::line_plot((figures / png).string(), m.method + ": critic against Monte-Carlo values", "round",
+                     "MAE (steps)",
+                     {series("MAE C_hat - V", &CreditEvalRow::mae_hat_mc),
+                      series("MAE C_raw - V", &CreditEvalRow::mae_raw_mc),
+                      series("MAE y - V (outcome noise)", &CreditEvalRow::mae_realised_mc)});
+    pictures.push_back(png);
+  }
+}
+
 void statistics_md(const RunResults& r, std::ostream& md) {
   auto comps = compare_methods(r);
   if (comps.empty()) return;
@@ -519,11 +577,13 @@ std::string write_report(const std::string& run_dir) {
   sr_per_round_md(r, tables.max_round, md);
   router_md(r, md);
   curriculum_md(r, md);
+  credit_eval_md(r, md);
   statistics_md(r, md);
   std::vector<std::string> pictures;
   if (plots::gnuplot_available()) {
     critic_figures(r, figures, pictures);
     summary_figures(r, tables, figures, pictures);
+    credit_eval_figures(r, figures, pictures);
   }
   md << "\n## Figures\n\n";
   if (pictures.empty()) md << "gnuplot is not installed: no pictures.\n";

@@ -46,12 +46,22 @@ struct CurriculumRow {  // paper Table 3: both objectives from the same incoming
   double facd_sr = 0.0;
 };
 
+struct CreditEvalRow {  // `pace credit eval` of one round's critic on its Delta_R (overall figures)
+  int64_t seed = 0;
+  int64_t round = 0;
+  int64_t frames = 0;
+  double mae_hat_mc = 0.0, mae_raw_mc = 0.0, mae_realised_mc = 0.0;
+  double credit_spearman = 0.0;  // NaN when undefined
+  double positive_precision = 0.0, negative_precision = 0.0;
+};
+
 struct MethodResults {
   std::string method;
   std::string display_name;  // loop::MethodSpec::display_name
   std::vector<SeedResult> seeds;
   std::vector<RouterRow> router;
   std::vector<CurriculumRow> curriculum;
+  std::vector<CreditEvalRow> credit_eval;
 };
 
 struct RunResults {

@@ -322,7 +322,7 @@ const CliFiles& cli_files() {
     }
     PolicyConfig config = testing_support::tiny_policy_config(PolicyObjective::kSft);
     config.steps = 3;
-    Policy::train(synthetic, "synthetic.h5", nullptr, "", config).save(out.wrong_policy);
+    Policy::train(synthetic, policy_train_request(config, "synthetic.h5")).save(out.wrong_policy);
     CriticConfig critic_config = critic_test::small_config(CriticVariant::kFull);
     critic_config.stage1_epochs = 2;
     critic_config.stage2_epochs = 1;

@@ -1,6 +1,7 @@
-// The pretraining stage (loop/pretrain.h): disjoint initial states, one checkpoint reused by
-// every seed, method and --resume, and the refusals of `pace policy pretrain` and of SFT from
-// a pretrained checkpoint that does not fit.
+// The loop's stages around the method: pretraining (loop/pretrain.h) — disjoint initial
+// states, one checkpoint reused by every seed, method and --resume, the refusals of `pace
+// policy pretrain` and of SFT from a pretrained checkpoint that does not fit — and `pace
+// credit eval` on every round's critic ([credit_eval]), with its table in report.md.
 #include <gtest/gtest.h>
 
 #include <unistd.h>
@@ -11,6 +12,8 @@
 #include <set>
 #include <sstream>
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 #include "data/episode_store.h"
@@ -56,6 +59,10 @@ tasks = "0,3"
 episodes_per_task = 2
 first_state = 3000
 steps = 30
+[credit_eval]
+enabled = true
+frames_per_episode = 1
+rollouts = 1
 [critic]
 stage1_epochs = 1
 stage2_epochs = 1
@@ -154,6 +161,27 @@ TEST_F(PretrainLoop, SftFromAPretrainedCheckpointOfAnotherLayoutIsRefused) {
   EXPECT_EQ(r.exit_code, 1) << r.output;
   EXPECT_NE(r.output.find("obs/"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(out));
+}
+
+TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReported) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    const fs::path file = run / "pace" / seed / "round_1" / "credit_eval.json";
+    ASSERT_TRUE(fs::exists(file)) << file;
+    const nlohmann::json j = nlohmann::json::parse(read(file));
+    // One anchor frame per Delta_R episode (2 tasks x 2 rollouts), one continuation each.
+    EXPECT_EQ(j.at("options").at("rollouts").get<int>(), 1);
+    EXPECT_EQ(j.at("overall").at("frames").get<int>(), 4);
+    EXPECT_EQ(j.at("labels_source").get<std::string>(), "recomputed");
+    EXPECT_GE(j.at("continuations").get<int>(), 4);
+  }
+  auto report = run_command(kPace + " report " + run.string());
+  ASSERT_EQ(report.exit_code, 0) << report.output;
+  const std::string md = read(run / "report.md");
+  EXPECT_NE(md.find("Credit against Monte-Carlo ground truth"), std::string::npos);
+  EXPECT_NE(md.find("| pace | 0 | 1 | 4 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("credit_eval_pace.png"), std::string::npos) << md;
 }
 
 TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
