@@ -94,25 +94,27 @@ void add_eval(CLI::App& critic) {
                                     "transition), boundary Spearman; overall and per task, for C_hat and C_raw.\n"
                                     "Example: pace critic eval --critic critic.pt --data valid.h5 --json");
   auto critic_path = std::make_shared<std::string>();
-  auto data = std::make_shared<std::string>();
+  auto data = std::make_shared<std::vector<std::string>>();
   auto json = std::make_shared<bool>(false);
   auto split = std::make_shared<std::string>("auto");
   auto threads = std::make_shared<int>(1);
   cmd->add_option("--critic", *critic_path, "critic checkpoint (.pt)")->required();
-  cmd->add_option("--data", *data, "episode store (.h5)")->required();
+  cmd->add_option("--data", *data, "episode stores (.h5), comma-separated: metrics pool their frames")->required()->delimiter(',');
   cmd->add_option("--split", *split, "auto (mask/valid when the store has one, else all), all, valid")->capture_default_str();
   cmd->add_option("--threads", *threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->add_flag("--json", *json, "print JSON instead of text");
   cmd->callback([critic_path, data, json, split, threads] {
     set_torch_threads(*threads);
     Critic critic = Critic::load(*critic_path);
-    EpisodeReader reader(*data);
-    critic.check_compatible(reader);
     std::vector<CriticEpisodeResult> results;
-    for (const auto& name : eval_episode_names(reader, *split)) {
-      Episode e = reader.read(name, critic.read_options());
-      auto r = critic_episode_results(critic, {&e}, *data);
-      results.push_back(std::move(r.at(0)));
+    for (const auto& path : *data) {
+      EpisodeReader reader(path);
+      critic.check_compatible(reader);
+      for (const auto& name : eval_episode_names(reader, *split)) {
+        Episode e = reader.read(name, critic.read_options());
+        auto r = critic_episode_results(critic, {&e}, path);
+        results.push_back(std::move(r.at(0)));
+      }
     }
     CriticMetrics metrics = compute_critic_metrics(results, 10);
     std::cout << (*json ? metrics.to_json() + "\n" : metrics.to_text());

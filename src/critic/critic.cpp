@@ -16,6 +16,7 @@
 #include "critic/glc_critic.h"
 #include "nn/checkpoint.h"
 #include "nn/torch_runtime.h"
+#include "targets/phase_progress.h"
 
 namespace pace {
 
@@ -346,6 +347,12 @@ std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic, co
     r.cost_hat = predictions[i].cost_hat;
     r.cost_raw = predictions[i].cost_raw;
     r.phase = e.phase.size() == static_cast<size_t>(e.length()) ? e.phase : std::vector<int16_t>(static_cast<size_t>(e.length()), -1);
+    r.phase_pred = predictions[i].phase_pred;
+    r.progress_pred = predictions[i].progress_pred;
+    // The labels stage 1 trains on (as CriticFrames builds them).
+    bool any_progress = e.progress.size() == r.phase.size() &&
+                        std::any_of(e.progress.begin(), e.progress.end(), [](float v) { return std::isfinite(v); });
+    r.progress_target = any_progress ? e.progress : progress_labels(r.phase, e.info.success, e.progress_external);
     results.push_back(std::move(r));
   }
   return results;

@@ -36,6 +36,8 @@ struct Pool {
   int64_t episodes = 0;
   std::vector<double> target, hat, raw;      // all frames
   std::vector<double> b_target, b_hat, b_raw;  // boundary frames
+  int64_t phase_frames = 0, phase_hits = 0, progress_frames = 0;
+  double progress_abs = 0.0;
 };
 
 double mean_abs_error(const std::vector<double>& a, const std::vector<double>& b) {
@@ -52,6 +54,10 @@ CriticMetricGroup summarise(const Pool& p) {
   g.boundary_frames = static_cast<int64_t>(p.b_target.size());
   g.hat = {mean_abs_error(p.hat, p.target), mean_abs_error(p.b_hat, p.b_target), spearman_correlation(p.b_hat, p.b_target)};
   g.raw = {mean_abs_error(p.raw, p.target), mean_abs_error(p.b_raw, p.b_target), spearman_correlation(p.b_raw, p.b_target)};
+  g.phase_frames = p.phase_frames;
+  g.phase_accuracy = p.phase_frames > 0 ? static_cast<double>(p.phase_hits) / static_cast<double>(p.phase_frames) : kNaN;
+  g.progress_frames = p.progress_frames;
+  g.progress_mae = p.progress_frames > 0 ? p.progress_abs / static_cast<double>(p.progress_frames) : kNaN;
   return g;
 }
 
@@ -64,18 +70,25 @@ nlohmann::json group_json(const CriticMetricGroup& g) {
                           {"boundary_spearman", number(f.boundary_spearman)}};
   };
   return {{"episodes", g.episodes}, {"frames", g.frames}, {"boundary_frames", g.boundary_frames},
-          {"cost_hat", figures(g.hat)}, {"cost_raw", figures(g.raw)}};
+          {"cost_hat", figures(g.hat)}, {"cost_raw", figures(g.raw)},
+          {"phase_frames", g.phase_frames}, {"phase_accuracy", number(g.phase_accuracy)},
+          {"progress_frames", g.progress_frames}, {"progress_mae", number(g.progress_mae)}};
 }
 
 std::string group_line(const std::string& label, const CriticMetricGroup& g) {
-  char buf[320];
+  char buf[400];
   std::snprintf(buf, sizeof buf,
                 "%-10s %5lld ep %7lld fr %6lld bd | C_hat MAE %8.3f  bMAE %8.3f  bRho %6.3f | C_raw MAE %8.3f  bMAE %8.3f  "
-                "bRho %6.3f\n",
+                "bRho %6.3f",
                 label.c_str(), static_cast<long long>(g.episodes), static_cast<long long>(g.frames),
                 static_cast<long long>(g.boundary_frames), g.hat.heldout_mae, g.hat.boundary_mae, g.hat.boundary_spearman,
                 g.raw.heldout_mae, g.raw.boundary_mae, g.raw.boundary_spearman);
-  return buf;
+  std::string line = buf;
+  if (g.phase_frames > 0 || g.progress_frames > 0) {
+    std::snprintf(buf, sizeof buf, " | phase acc %5.3f  progress MAE %5.3f", g.phase_accuracy, g.progress_mae);
+    line += buf;
+  }
+  return line + "\n";
 }
 
 }  // namespace
@@ -112,6 +125,20 @@ CriticMetrics compute_critic_metrics(const std::vector<CriticEpisodeResult>& epi
       p->target.insert(p->target.end(), e.target.begin(), e.target.end());
       p->hat.insert(p->hat.end(), e.cost_hat.begin(), e.cost_hat.end());
       p->raw.insert(p->raw.end(), e.cost_raw.begin(), e.cost_raw.end());
+      if (e.phase_pred.size() == T) {
+        for (size_t t = 0; t < T; ++t) {
+          if (e.phase[t] < 0 || e.phase_pred[t] < 0) continue;
+          p->phase_frames += 1;
+          p->phase_hits += e.phase_pred[t] == e.phase[t] ? 1 : 0;
+        }
+      }
+      if (e.progress_pred.size() == T && e.progress_target.size() == T) {
+        for (size_t t = 0; t < T; ++t) {
+          if (!std::isfinite(e.progress_target[t]) || !std::isfinite(e.progress_pred[t])) continue;
+          p->progress_frames += 1;
+          p->progress_abs += std::abs(static_cast<double>(e.progress_pred[t]) - e.progress_target[t]);
+        }
+      }
       for (size_t t = 0; t < T; ++t) {
         if (!boundary[t]) continue;
         p->b_target.push_back(e.target[t]);

@@ -17,6 +17,10 @@ struct CriticEpisodeResult {
   std::vector<double> cost_hat;  // corrected prediction, return units
   std::vector<double> cost_raw;  // base-critic expectation, return units
   std::vector<int16_t> phase;    // privileged phase labels, -1 unknown
+  // Optional (empty: not scored): the heads' predictions and the progress labels.
+  std::vector<int16_t> phase_pred;     // argmax z, -1 without a phase head
+  std::vector<float> progress_pred;    // p, NaN without a progress head
+  std::vector<float> progress_target;  // eq (8) progress labels, NaN unknown
 };
 
 struct CostErrorFigures {
@@ -31,6 +35,11 @@ struct CriticMetricGroup {
   int64_t boundary_frames = 0;
   CostErrorFigures hat;  // C_hat
   CostErrorFigures raw;  // C_raw
+  // Heads of eq (5) on frames with a label (NaN when none is scored).
+  int64_t phase_frames = 0;
+  double phase_accuracy = 0.0;  // argmax z == phase label
+  int64_t progress_frames = 0;
+  double progress_mae = 0.0;    // |p - progress label|
 };
 
 struct CriticMetrics {

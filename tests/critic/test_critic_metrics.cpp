@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
@@ -65,6 +66,34 @@ TEST(CriticMetrics, HandComputedEpisode) {
   EXPECT_TRUE(j["per_task"]["5"]["cost_hat"]["boundary_mae"].is_null());
   EXPECT_DOUBLE_EQ(j["overall"]["cost_hat"]["heldout_mae"].get<double>(), 1.5);
   EXPECT_NE(two.to_text().find("task 5"), std::string::npos);
+}
+
+TEST(CriticMetrics, PhaseAccuracyAndProgressMaeOnLabelledFrames) {
+  CriticEpisodeResult e;
+  e.task_id = 0;
+  e.target = {4, 3, 2, 1};
+  e.cost_hat = e.target;
+  e.cost_raw = e.target;
+  e.phase = {0, 0, 1, -1};           // the last frame has no label
+  e.phase_pred = {0, 1, 1, 1};       // 2 of 3 labelled frames right
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  e.progress_target = {0.5f, 1.0f, nan, nan};
+  e.progress_pred = {0.25f, 0.75f, 0.5f, 0.5f};
+  CriticMetrics m = compute_critic_metrics({e}, 1);
+  EXPECT_EQ(m.overall.phase_frames, 3);
+  EXPECT_DOUBLE_EQ(m.overall.phase_accuracy, 2.0 / 3.0);
+  EXPECT_EQ(m.overall.progress_frames, 2);
+  EXPECT_DOUBLE_EQ(m.overall.progress_mae, 0.25);
+  auto j = nlohmann::json::parse(m.to_json());
+  EXPECT_NEAR(j["per_task"]["0"]["phase_accuracy"].get<double>(), 2.0 / 3.0, 1e-12);
+  EXPECT_NE(m.to_text().find("phase acc"), std::string::npos);
+  // Without head predictions (the raw variant) nothing is scored.
+  e.phase_pred.clear();
+  e.progress_pred.clear();
+  CriticMetrics none = compute_critic_metrics({e}, 1);
+  EXPECT_EQ(none.overall.phase_frames, 0);
+  EXPECT_TRUE(std::isnan(none.overall.phase_accuracy));
+  EXPECT_TRUE(nlohmann::json::parse(none.to_json())["overall"]["phase_accuracy"].is_null());
 }
 
 }  // namespace
