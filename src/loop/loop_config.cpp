@@ -18,6 +18,17 @@ namespace {
   throw Error(why, {doc.file(), "", key});
 }
 
+// `section.key` = "all" or a task list (sim::parse_task_list); a bad entry names the key.
+std::vector<int64_t> read_task_list(ConfigSection& s, const ConfigDocument& doc, const std::string& key) {
+  std::string tasks = "all";
+  s.read(key, tasks);
+  try {
+    return sim::parse_task_list(tasks);
+  } catch (const Error& e) {
+    fail(doc, s.path() + "." + key, e.message());
+  }
+}
+
 }  // namespace
 
 void check_method(const std::string& method, const std::string& key) { method_spec(method, key); }
@@ -80,13 +91,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   }
   {
     ConfigSection s = doc.section("sim");
-    std::string tasks = "all";
-    s.read("tasks", tasks);
-    try {
-      c.sim.task_ids = sim::parse_task_list(tasks);
-    } catch (const Error& e) {
-      fail(doc, "sim.tasks", e.message());
-    }
+    c.sim.task_ids = read_task_list(s, doc, "tasks");
     s.read_at_least("demos_per_task", c.sim.demos_per_task, 1);
     s.read_in_range("demo_noise", c.sim.demo_noise, 0.0, 10.0);
     s.read_at_least("rollouts_per_task", c.sim.rollouts_per_task, 1);
@@ -104,13 +109,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   {
     ConfigSection s = doc.section("pretrain");
     s.read("enabled", c.pretrain.enabled);
-    std::string tasks = "all";
-    s.read("tasks", tasks);
-    try {
-      c.pretrain.task_ids = sim::parse_task_list(tasks);
-    } catch (const Error& e) {
-      fail(doc, "pretrain.tasks", e.message());
-    }
+    c.pretrain.task_ids = read_task_list(s, doc, "tasks");
     s.read_at_least("episodes_per_task", c.pretrain.episodes_per_task, 1);
     s.read_in_range("noise", c.pretrain.noise, 0.0, 10.0);
     s.read_at_least("first_state", c.pretrain.first_state, 0);
