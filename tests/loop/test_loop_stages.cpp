@@ -201,6 +201,21 @@ TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
   EXPECT_NO_THROW(loop::LoopConfig::from_string("[pretrain]\nfirst_state = 1020\n", "p.toml"));
 }
 
+// The shipped configs parse, and their training, validation, evaluation and pretraining
+// initial states are disjoint (checked here from the parsed numbers, not the config text).
+TEST(PretrainConfig, ShippedConfigsNameDisjointInitialStates) {
+  for (const char* name : {"quick.toml", "default.toml", "paper.toml"}) {
+    const loop::LoopConfig c = loop::LoopConfig::from_file(std::string(PACE_SOURCE_DIR) + "/configs/" + name);
+    const int64_t training_end = c.rollout_first_state(c.run.rounds + 1);  // demos and every round's rollouts
+    const int64_t valid_begin = loop::LoopConfig::kValidFirstState, valid_end = valid_begin + c.sim.valid_demos_per_task;
+    const int64_t eval_begin = c.eval.first_state, eval_end = eval_begin + c.eval.states_per_task;
+    EXPECT_LE(training_end, valid_begin) << name;
+    EXPECT_LE(valid_end, eval_begin) << name;
+    ASSERT_TRUE(c.pretrain.enabled) << name;
+    EXPECT_GE(c.pretrain.first_state, eval_end) << name;  // the corpus lies above everything else
+  }
+}
+
 TEST(PretrainConfig, SizesThatCannotRunAreRefused) {
   for (std::string body : {"episodes_per_task = 0", "steps = 0", "noise = -1", "tasks = \"0,99\"", "colour = 1"}) {
     EXPECT_THROW(loop::LoopConfig::from_string("[pretrain]\n" + body + "\n", "p.toml"), Error) << body;
