@@ -126,7 +126,9 @@ TEST(MethodRegistry, NamesAreUniqueAndInReportOrder) {
   for (size_t i = 0; i < specs.size(); ++i) {
     EXPECT_TRUE(names.insert(specs[i].name).second) << specs[i].name;
     EXPECT_FALSE(specs[i].display_name.empty()) << specs[i].name;
-    if (i > 0) EXPECT_LT(specs[i - 1].report_order, specs[i].report_order) << specs[i].name;
+    if (i > 0) {
+      EXPECT_LT(specs[i - 1].report_order, specs[i].report_order) << specs[i].name;
+    }
     // An objective that needs labels needs a critic to make them.
     if (objective_needs_labels(specs[i].objective) || specs[i].uses_router()) {
       EXPECT_TRUE(specs[i].critic.has_value()) << specs[i].name;
