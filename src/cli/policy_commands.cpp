@@ -6,9 +6,8 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "cli/commands.h"
 #include "core/config.h"
@@ -32,10 +31,10 @@ struct TrainArgs {
 };
 
 void add_train(CLI::App& policy) {
-  auto* cmd = policy.add_subcommand(
-      "train", "Train a flow-matching action-chunk policy on a store (eq (11)-(16)).\n"
-               "Example: pace policy train --data round1.h5 --labels labels.h5 --objective prcfg "
-               "--init sft.pt --out policy.pt --config configs/quick.toml");
+  auto* cmd = policy.add_subcommand("train",
+                                    "Train a flow-matching action-chunk policy on a store (eq (11)-(16)).\n"
+                                    "Example: pace policy train --data round1.h5 --labels labels.h5 --objective prcfg "
+                                    "--init sft.pt --out policy.pt --config configs/quick.toml");
   auto a = std::make_shared<TrainArgs>();
   cmd->add_option("--data", a->data, "episode store (.h5)")->required();
   cmd->add_option("--labels", a->labels, "labels file with a `condition` column (pace credit label)");
@@ -81,12 +80,12 @@ void add_train(CLI::App& policy) {
       j["final_loss"] = last.loss;
       std::cout << j.dump() << "\n";
     } else {
-      std::printf("%s: %s policy, %lld episodes, %lld frames (%lld positive, %lld negative), %d steps, loss %.4f, "
-                  "branches {%s}\n",
-                  a->out.c_str(), objective_name(policy.config().objective).c_str(),
-                  static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
-                  static_cast<long long>(summary.positive_frames), static_cast<long long>(summary.negative_frames),
-                  last.step, last.loss, policy.trained().to_string().c_str());
+      std::printf(
+          "%s: %s policy, %lld episodes, %lld frames (%lld positive, %lld negative), %d steps, loss %.4f, "
+          "branches {%s}\n",
+          a->out.c_str(), objective_name(policy.config().objective).c_str(), static_cast<long long>(summary.episodes),
+          static_cast<long long>(summary.frames), static_cast<long long>(summary.positive_frames),
+          static_cast<long long>(summary.negative_frames), last.step, last.loss, policy.trained().to_string().c_str());
     }
   });
 }
@@ -101,9 +100,10 @@ struct PretrainArgs {
 // architecture from [policy] of the same config (so the checkpoint fits the loop's SFT).
 void add_pretrain(CLI::App& policy) {
   auto* cmd = policy.add_subcommand(
-      "pretrain", "Pretrain the multi-task base policy (the stand-in for a pretrained VLA) on a generated corpus.\n"
-                  "Example: pace policy pretrain --config configs/default.toml --out pretrained.pt --corpus corpus.h5\n"
-                  "then:    pace policy train --data demos.h5 --objective sft --init pretrained.pt --out sft.pt");
+      "pretrain",
+      "Pretrain the multi-task base policy (the stand-in for a pretrained VLA) on a generated corpus.\n"
+      "Example: pace policy pretrain --config configs/default.toml --out pretrained.pt --corpus corpus.h5\n"
+      "then:    pace policy train --data demos.h5 --objective sft --init pretrained.pt --out sft.pt");
   auto a = std::make_shared<PretrainArgs>();
   cmd->add_option("--config", a->config, "loop config: its [pretrain] and [policy] tables")->capture_default_str();
   cmd->add_option("--out", a->out, "output checkpoint (.pt), written atomically")->required();
@@ -114,11 +114,13 @@ void add_pretrain(CLI::App& policy) {
     loop::LoopConfig config = loop::LoopConfig::from_file(a->config);
     if (a->steps < 0) throw Error("--steps must be positive", {"", "", "--steps"});
     if (a->steps > 0) config.pretrain.steps = a->steps;
-    if (!config.pretrain.enabled) config.pretrain.enabled = true;  // asked for explicitly
+    config.pretrain.enabled = true;  // asked for explicitly; pretrain_policy re-validates the config
     if (std::filesystem::exists(a->out)) throw Error("the output exists; choose another --out", {a->out, "", "--out"});
-    // Without --corpus the corpus lives beside the output under a temporary name, removed after.
+    // Without --corpus the corpus lives beside the output under a temporary name, removed
+    // after; one left by a killed run may come from another config, so it is never reused.
     const bool keep = !a->corpus.empty();
     const std::string corpus = keep ? a->corpus : a->out + ".corpus.tmp.h5";
+    if (!keep) std::filesystem::remove(corpus);
     loop::PretrainResult r;
     try {
       r = loop::pretrain_policy(config, {corpus, a->out, ""}, true);
@@ -130,17 +132,19 @@ void add_pretrain(CLI::App& policy) {
     if (a->json) {
       std::cout << r.to_json() << "\n";
     } else {
-      std::printf("%s: pretrained on %lld episodes (%lld successful), %lld frames, %d steps, loss %.4f (%.0f s + %.0f s)\n",
-                  a->out.c_str(), static_cast<long long>(r.episodes), static_cast<long long>(r.successes),
-                  static_cast<long long>(r.frames), config.pretrain.steps, r.final_loss, r.collect_s, r.train_s);
+      std::printf(
+          "%s: pretrained on %lld episodes (%lld successful), %lld frames, %d steps, loss %.4f (%.0f s + %.0f s)\n",
+          a->out.c_str(), static_cast<long long>(r.episodes), static_cast<long long>(r.successes),
+          static_cast<long long>(r.frames), config.pretrain.steps, r.final_loss, r.collect_s, r.train_s);
     }
   });
 }
 
 void add_route(CLI::App& policy) {
-  auto* cmd = policy.add_subcommand(
-      "route", "Choose the next round's objective from the incoming policy's success rate (PPD router).\n"
-               "Example: pace policy route --success 0.42 --boundary 0.5 --json");
+  auto* cmd =
+      policy.add_subcommand("route",
+                            "Choose the next round's objective from the incoming policy's success rate (PPD router).\n"
+                            "Example: pace policy route --success 0.42 --boundary 0.5 --json");
   auto success = std::make_shared<double>(0.0);
   auto boundary = std::make_shared<double>(0.5);
   auto round = std::make_shared<int64_t>(0);

@@ -181,6 +181,9 @@ void LoopConfig::validate() const {
                 {"", "", "eval.first_state"});
   }
   if (pretrain.enabled) {
+    if (pretrain.episodes_per_task < 1)
+      throw Error("needs at least one episode per task", {"", "", "pretrain.episodes_per_task"});
+    if (pretrain.steps < 1) throw Error("needs at least one optimiser step", {"", "", "pretrain.steps"});
     // The corpus's initial states must miss every other set: training (demos and rollouts,
     // below the validation states), validation, and evaluation.
     const int64_t lo = pretrain.first_state, hi = pretrain.first_state + pretrain.episodes_per_task;
@@ -194,8 +197,9 @@ void LoopConfig::validate() const {
       clash = "the evaluation states " + std::to_string(eval.first_state) + ".." + std::to_string(eval_end - 1);
     }
     if (!clash.empty()) {
-      throw Error("pretraining initial states " + std::to_string(lo) + ".." + std::to_string(hi - 1) + " overlap " + clash,
-                  {"", "", "pretrain.first_state"});
+      throw Error(
+          "pretraining initial states " + std::to_string(lo) + ".." + std::to_string(hi - 1) + " overlap " + clash,
+          {"", "", "pretrain.first_state"});
     }
   }
   for (const auto& m : run.methods) check_method(m, "run.methods");

@@ -1,11 +1,9 @@
 // Pretraining: see pretrain.h.
 #include "loop/pretrain.h"
 
-#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <memory>
-
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
@@ -28,9 +26,8 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 }  // namespace
 
 std::string PretrainResult::to_json() const {
-  nlohmann::json j = {{"episodes", episodes},         {"successes", successes},
-                      {"frames", frames},             {"final_loss", final_loss},
-                      {"collect_s", collect_s},       {"train_s", train_s},
+  nlohmann::json j = {{"episodes", episodes},           {"successes", successes},        {"frames", frames},
+                      {"final_loss", final_loss},       {"collect_s", collect_s},        {"train_s", train_s},
                       {"reused_corpus", reused_corpus}, {"reused_policy", reused_policy}};
   return j.dump(2);
 }
@@ -38,9 +35,8 @@ std::string PretrainResult::to_json() const {
 PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& paths, bool progress) {
   const PretrainSettings& p = config.pretrain;
   if (!p.enabled) throw Error("pretraining is disabled in this config", {"", "", "pretrain.enabled"});
-  if (p.episodes_per_task < 1) throw Error("needs at least one episode per task", {"", "", "pretrain.episodes_per_task"});
-  if (p.steps < 1) throw Error("needs at least one optimiser step", {"", "", "pretrain.steps"});
   if (paths.corpus.empty() || paths.policy.empty()) throw Error("pretraining needs a corpus and a policy path");
+  config.validate();  // sizes and disjoint initial states, whoever built the config
 
   PretrainResult result;
   auto start = std::chrono::steady_clock::now();
@@ -60,10 +56,13 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
     log().info("pretraining corpus: {} noisy-expert episodes per task (noise {}), {} tasks, init states from {}",
                p.episodes_per_task, p.noise, o.task_ids.size(), p.first_state);
     ProgressBar bar("pretrain corpus", static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress);
-    sim::collect_to_store(paths.corpus, o, sim::expert_factory(expert), 0, &bar);
+    const sim::CollectSummary collected = sim::collect_to_store(paths.corpus, o, sim::expert_factory(expert), 0, &bar);
     bar.finish();
+    result.episodes = collected.episodes;
+    result.successes = collected.successes;
+    result.frames = collected.frames;
   }
-  {
+  if (result.reused_corpus) {
     EpisodeReader reader(paths.corpus);
     for (const auto& info : reader.episodes()) {
       ++result.episodes;

@@ -222,6 +222,30 @@ TEST(PretrainConfig, SizesThatCannotRunAreRefused) {
   }
 }
 
+TEST(PretrainCli, WritesAPolicyAndKeepsTheCorpusOnlyWhenAsked) {
+  const fs::path dir = fs::temp_directory_path() / ("pace_pretrain_ok_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string quick = std::string(PACE_SOURCE_DIR) + "/configs/quick.toml";
+  auto r = run_command(kPace + " policy pretrain --config " + quick + " --steps 5 --json --out " + (dir / "a.pt").string() +
+                       " --corpus " + (dir / "corpus.h5").string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json j = nlohmann::json::parse(r.output.substr(r.output.find('{')));
+  EXPECT_EQ(j.at("episodes").get<int>(), 6);  // quick.toml: tasks 0 and 3, 3 episodes each
+  EXPECT_EQ(init_states(dir / "corpus.h5").size(), 6u);
+  EXPECT_EQ(Policy::load((dir / "a.pt").string()).objective_history(), std::vector<std::string>{"sft"});
+  // A second policy from the kept corpus reuses it; without --corpus nothing but the policy stays.
+  r = run_command(kPace + " policy pretrain --config " + quick + " --steps 5 --json --out " + (dir / "b.pt").string() +
+                  " --corpus " + (dir / "corpus.h5").string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("\"reused_corpus\": true"), std::string::npos) << r.output;
+  r = run_command(kPace + " policy pretrain --config " + quick + " --steps 5 --out " + (dir / "c.pt").string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_TRUE(fs::exists(dir / "c.pt"));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 4);  // a, b, c, corpus
+  fs::remove_all(dir);
+}
+
 TEST(PretrainCli, RefusesAnExistingOutputAndABadConfigWritingNothing) {
   const fs::path dir = fs::temp_directory_path() / ("pace_pretrain_cli_" + std::to_string(::getpid()));
   fs::remove_all(dir);

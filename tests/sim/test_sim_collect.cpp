@@ -4,10 +4,13 @@
 
 #include <cmath>
 #include <filesystem>
+#include <regex>
+#include <string>
 
 #include <unistd.h>
 
 #include "core/error.h"
+#include "core/progress.h"
 #include "data/episode_store.h"
 #include "data/validation.h"
 #include "sim/collect.h"
@@ -107,6 +110,33 @@ TEST(SimCollect, IndependentOfThreadCount) {
     EXPECT_EQ(one[i].float_obs.at(kObsState).values, two[i].float_obs.at(kObsState).values) << i;
     EXPECT_EQ(one[i].phase, two[i].phase) << i;
   }
+}
+
+// Episodes finish out of order across the environments but are written in order; the bar's
+// "success k/n" counts written episodes, so k never exceeds n (it once read "success 11/10").
+TEST(SimCollect, ProgressCountsSuccessesOfWrittenEpisodesOnly) {
+  CollectOptions o;
+  o.task_ids = {0, 3};
+  o.episodes_per_task = 8;
+  o.num_envs = 8;  // all episodes of a task at once: lengths differ, so they finish out of order
+  o.num_threads = 2;
+  o.env.state = true;
+  ExpertSettings expert;
+  expert.noise = 0.3;
+  ::testing::internal::CaptureStderr();
+  {
+    ProgressBar bar("collect", 16, true);
+    collect_episodes(o, expert_factory(expert), [](const Episode&) {}, &bar);
+    bar.finish();
+  }
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  const std::regex pattern("success ([0-9]+)/([0-9]+)");
+  int lines = 0;
+  for (auto it = std::sregex_iterator(err.begin(), err.end(), pattern); it != std::sregex_iterator(); ++it) {
+    ++lines;
+    EXPECT_LE(std::stoi((*it)[1]), std::stoi((*it)[2])) << it->str();
+  }
+  EXPECT_GE(lines, 2) << err;  // the bar draws at most every few percent off a terminal
 }
 
 TEST(SimCollect, BadOptionsAreErrors) {
