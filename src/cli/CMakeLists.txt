@@ -2,6 +2,7 @@ target_sources(pace_cli PRIVATE
   credit_eval_command.cpp
   critic_commands.cpp
   data_commands.cpp
+  features_commands.cpp
   loop_commands.cpp
   main.cpp
   policy_commands.cpp

@@ -80,8 +80,17 @@ class Runner {
  public:
   Runner(LoopConfig config, std::string run_dir, bool progress)
       : c_(std::move(config)), run_(std::move(run_dir)), progress_(progress) {
-    env_.state = true;  // state observations only: the CPU-sized protocol (no images)
+    // obs/state is always recorded: the policy reads it (a documented deviation) and the
+    // privileged phase / progress targets come from the simulator with it. Cameras only
+    // where the critic's (or the policy's) keys need them ([observations]).
+    env_.state = true;
+    env_.agentview_rgb = c_.render_agentview();
+    env_.eye_in_hand_rgb = c_.render_eye_in_hand();
+    if (env_.agentview_rgb || env_.eye_in_hand_rgb) env_.image_size = static_cast<int>(c_.observations.image_size);
   }
+
+  // The frozen visual encoder of obs/features, once per run folder.
+  void train_feature_encoder();
 
   void pretrain();
   void round0(int64_t seed);
@@ -112,12 +121,31 @@ class Runner {
     return o;
   }
 
-  // Collects with `factory` into `path` (atomic), stamping the round.
+  // Collects with `factory` into `path` (atomic), stamping the round; with obs/features added
+  // when the critic reads them.
   void collect_to(const std::string& path, const sim::CollectOptions& o, const sim::ActionSourceFactory& factory,
                   int round, const std::string& label) {
     ProgressBar bar(label, static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress_);
-    sim::collect_to_store(path, o, factory, round, &bar);
+    if (!c_.critic_reads_features()) {
+      sim::collect_to_store(path, o, factory, round, &bar);
+      bar.finish();
+      return;
+    }
+    const std::string raw = frames_path(path);
+    sim::collect_to_store(raw, o, factory, round, &bar);
     bar.finish();
+    add_features(raw, path);
+  }
+
+  // Where a store's camera frames wait for their features: `path` appears only complete, with
+  // features; a kill in between leaves the frames file, which the next run collects again.
+  static std::string frames_path(const std::string& path) { return path + ".frames.h5"; }
+
+  // obs/features of the store `frames` written to `path` (atomic), then `frames` removed.
+  void add_features(const std::string& frames, const std::string& path) {
+    if (!encoder_) encoder_ = std::make_unique<nn::VisualFeatureEncoder>(nn::VisualFeatureEncoder::load(encoder_path(run_)));
+    nn::add_visual_features(*encoder_, frames, path, c_.observations.keep_images);
+    fs::remove(frames);
   }
 
   sim::ActionSourceFactory expert(double noise) const {
@@ -146,13 +174,17 @@ class Runner {
     o.first_init_state = c_.eval.first_state;
     o.seed = c_.eval.seed;
     o.env = env_;
+    // Unrecorded evaluations need no camera: the policy reads its own keys only.
+    if (record_path.empty() && !c_.observations.keep_images) o.env.agentview_rgb = o.env.eye_in_hand_rgb = false;
+    const bool with_features = !record_path.empty() && c_.critic_reads_features();
     o.num_threads = static_cast<size_t>(c_.run.collect_threads);
     o.round = round;
     ProgressBar bar("eval " + method + " r" + std::to_string(round),
                     static_cast<int64_t>(o.task_ids.size()) * o.trials_per_task, progress_);
     eval::EvalResult r = eval::evaluate_rollouts(o, eval::make_policy_action_source_factory(policy, rule, policy_path),
-                                                 &bar, record_path);
+                                                 &bar, with_features ? frames_path(record_path) : record_path);
     bar.finish();
+    if (with_features) add_features(frames_path(record_path), record_path);
     r.method = method;
     r.training_seed = seed;
     r.round = round;
@@ -216,7 +248,40 @@ class Runner {
   std::string run_;
   bool progress_;
   sim::EnvOptions env_;
+  std::unique_ptr<nn::VisualFeatureEncoder> encoder_;  // loaded on first use
 };
+
+// The encoder corpus: noisy-expert episodes of the pretraining tasks at the pretraining
+// states (disjoint from every training, validation and evaluation state: LoopConfig::validate),
+// with the cameras the critic's features are computed from.
+void Runner::train_feature_encoder() {
+  if (!c_.critic_reads_features()) return;
+  const std::string model = encoder_path(run_), summary_path = encoder_summary_path(run_);
+  if (exists(model) && exists(summary_path)) return;
+  fs::create_directories(pretrain_dir(run_));
+  const std::string corpus = encoder_corpus_path(run_);
+  sim::CollectOptions o = collect_options(c_.features.episodes_per_task, c_.pretrain.first_state, c_.pretrain.seed ^ 0xfea7);
+  o.task_ids = c_.pretrain.task_ids;
+  o.env.agentview_rgb = true;  // the encoder's camera
+  if (!exists(corpus)) {
+    log().info("visual encoder: corpus of {} noisy-expert episodes per task", c_.features.episodes_per_task);
+    ProgressBar bar("encoder corpus", static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress_);
+    sim::ExpertSettings expert_settings;
+    expert_settings.noise = c_.pretrain.noise;
+    sim::collect_to_store(corpus, o, sim::expert_factory(expert_settings), 0, &bar);
+    bar.finish();
+  }
+  nn::VisualFeatureConfig config = c_.features.encoder;
+  config.threads = c_.run.threads;
+  nn::VisualFeatureTrainSummary s;
+  nn::VisualFeatureEncoder::train({corpus}, config, progress_, &s).save(model);
+  json j = {{"frames", s.frames},         {"image_size", s.image_size}, {"feature_dim", config.feature_dim},
+            {"first_loss", s.first_loss}, {"final_loss", s.final_loss}, {"held_out_loss", s.held_out_loss},
+            {"seconds", s.seconds}};
+  write_text_file_atomically(summary_path, j.dump(2) + "\n");
+  log().info("visual encoder: {} frames, reconstruction MSE {:.5f} -> {:.5f} (held-out {:.5f}), {:.0f} s", s.frames,
+             s.first_loss, s.final_loss, s.held_out_loss, s.seconds);
+}
 
 // The pretrained base policy, once per run folder (see pretrain.h): every seed's round 0
 // fine-tunes the same checkpoint, as every method of the paper starts from one pi0.5.
@@ -412,6 +477,7 @@ void run_loop(const LoopOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   Runner runner(config, options.out_dir, options.progress);
   runner.pretrain();
+  runner.train_feature_encoder();
   for (int64_t seed : config.run.seeds) {
     runner.round0(seed);
     for (const auto& m : methods) runner.run_method_seed(method_spec(m), seed);

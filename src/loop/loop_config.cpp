@@ -1,12 +1,14 @@
 // LoopConfig: the TOML overlay of the iterative loop (see loop_config.h).
 #include "loop/loop_config.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <set>
 #include <sstream>
 
 #include "core/error.h"
+#include "data/episode.h"
 #include "loop/methods.h"
 #include "sim/tasks/tasks.h"
 
@@ -32,6 +34,23 @@ std::vector<int64_t> read_task_list(ConfigSection& s, const ConfigDocument& doc,
 }  // namespace
 
 void check_method(const std::string& method, const std::string& key) { method_spec(method, key); }
+
+bool is_privileged_obs_key(const std::string& key) { return key == kObsState; }
+
+namespace {
+bool has_key(const std::vector<std::string>& keys, const std::string& key) {
+  return std::find(keys.begin(), keys.end(), key) != keys.end();
+}
+}  // namespace
+
+bool LoopConfig::critic_reads_features() const { return has_key(observations.critic, kObsFeatures); }
+bool LoopConfig::render_agentview() const {
+  return critic_reads_features() || has_key(observations.critic, kObsAgentviewRgb) ||
+         has_key(observations.policy, kObsAgentviewRgb);
+}
+bool LoopConfig::render_eye_in_hand() const {
+  return has_key(observations.critic, kObsEyeInHandRgb) || has_key(observations.policy, kObsEyeInHandRgb);
+}
 
 std::vector<std::string> parse_method_list(const std::string& text) {
   std::vector<std::string> out;
@@ -120,6 +139,20 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.finish();
   }
   {
+    ConfigSection s = doc.section("observations");
+    s.read("critic", c.observations.critic);
+    s.read("policy", c.observations.policy);
+    s.read_at_least("image_size", c.observations.image_size, 8);
+    s.read("keep_images", c.observations.keep_images);
+    s.finish();
+  }
+  {
+    ConfigSection s = doc.section("features");
+    s.read_at_least("episodes_per_task", c.features.episodes_per_task, 1);
+    c.features.encoder.overlay(s);
+    s.finish();
+  }
+  {
     ConfigSection s = doc.section("critic");
     c.critic.overlay(s);
   }
@@ -131,6 +164,11 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     ConfigSection s = doc.section("policy");
     c.policy.overlay(s);
   }
+  // The encoders' keys come from [observations] only: one place that says what each model sees.
+  if (!c.critic.encoder.obs_keys.empty()) fail(doc, "critic.obs_keys", "set the critic's keys in [observations] critic");
+  if (!c.policy.encoder.obs_keys.empty()) fail(doc, "policy.obs_keys", "set the policy's keys in [observations] policy");
+  c.critic.encoder.obs_keys = c.observations.critic;
+  c.policy.encoder.obs_keys = c.observations.policy;
   {
     ConfigSection s = doc.section("router");
     s.read_in_range("boundary", c.router.boundary, 0.0, 1.0);
@@ -180,13 +218,16 @@ void LoopConfig::validate() const {
                     std::to_string(kValidFirstState + sim.valid_demos_per_task) + " (validation states)",
                 {"", "", "eval.first_state"});
   }
-  if (pretrain.enabled) {
+  if (pretrain.enabled || critic_reads_features()) {
     if (pretrain.episodes_per_task < 1)
       throw Error("needs at least one episode per task", {"", "", "pretrain.episodes_per_task"});
     if (pretrain.steps < 1) throw Error("needs at least one optimiser step", {"", "", "pretrain.steps"});
-    // The corpus's initial states must miss every other set: training (demos and rollouts,
-    // below the validation states), validation, and evaluation.
-    const int64_t lo = pretrain.first_state, hi = pretrain.first_state + pretrain.episodes_per_task;
+    // The corpora's initial states (the policy's and the visual encoder's, both from
+    // pretrain.first_state) must miss every other set: training (demos and rollouts, below
+    // the validation states), validation, and evaluation.
+    const int64_t policy_corpus = pretrain.enabled ? pretrain.episodes_per_task : 0;
+    const int64_t encoder_corpus = critic_reads_features() ? features.episodes_per_task : 0;
+    const int64_t lo = pretrain.first_state, hi = pretrain.first_state + std::max(policy_corpus, encoder_corpus);
     const auto overlaps = [&](int64_t a, int64_t b) { return lo < b && a < hi; };
     const int64_t valid_end = kValidFirstState + sim.valid_demos_per_task;
     const int64_t eval_end = eval.first_state + eval.states_per_task;
@@ -202,6 +243,27 @@ void LoopConfig::validate() const {
           {"", "", "pretrain.first_state"});
     }
   }
+  const std::set<std::string> known = {kObsState, kObsProprio, kObsFeatures, kObsAgentviewRgb, kObsEyeInHandRgb};
+  for (const auto* keys : {&observations.critic, &observations.policy}) {
+    const std::string name = keys == &observations.critic ? "observations.critic" : "observations.policy";
+    if (keys->empty()) throw Error("needs at least one observation key", {"", "", name});
+    for (const auto& k : *keys) {
+      if (!known.count(k))
+        throw Error("unknown observation key '" + k + "' (valid: state, proprio, features, agentview_rgb, eye_in_hand_rgb)",
+                    {"", "", name});
+    }
+  }
+  if (has_key(observations.policy, kObsFeatures))
+    throw Error("the policy cannot read features (they are made for the critic)", {"", "", "observations.policy"});
+  for (const auto& k : observations.critic) {
+    if (is_privileged_obs_key(k)) {
+      throw Error("the critic never reads the privileged simulator state '" + k +
+                      "' (paper: it only supervises the offline phase / progress heads); use features",
+                  {"", "", "observations.critic"});
+    }
+  }
+  if (observations.image_size > 128 || (critic_reads_features() && observations.image_size % 8 != 0))
+    throw Error("must be at most 128 and, for features, a multiple of 8", {"", "", "observations.image_size"});
   for (const auto& m : run.methods) check_method(m, "run.methods");
   critic.validate();
   policy.validate();

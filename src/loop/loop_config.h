@@ -1,7 +1,7 @@
 #pragma once
 // Settings of the iterative loop (paper, "Iterative loop" and "Experimental Setup"): one TOML
-// file with sections [run], [sim], [pretrain], [critic], [credit], [credit_eval], [policy], [router],
-// [eval]. [critic]
+// file with sections [run], [sim], [pretrain], [observations], [features], [critic], [credit],
+// [credit_eval], [policy], [router], [eval]. [critic]
 // and [policy] overlay CriticConfig and PolicyConfig; the others are read here. Unknown keys
 // and impossible values are pace::Errors naming the file and the key. Torch-free.
 //
@@ -14,6 +14,7 @@
 #include "core/config.h"
 #include "credit/credit_labels.h"
 #include "critic/critic_config.h"
+#include "nn/visual_features.h"
 #include "policy/policy_config.h"
 #include "policy/router.h"
 
@@ -53,6 +54,30 @@ struct PretrainSettings {
 // [credit_eval]: `pace credit eval` on each round's critic and Delta_R (eval/credit_eval.h):
 // Monte-Carlo values of the incoming policy at sampled frames. Costly (N rollouts per frame),
 // so off unless a config asks for it.
+// [observations]: which observation keys the critic's and the policy's encoders read. The
+// paper: "privileged states supervise offline heads but never enter critic or policy
+// observations". The critic reads camera features (obs/features of the frozen visual encoder,
+// [features]), proprioception and the instruction; obs/state (object poses, drawer and knob
+// joints) only makes the offline phase / progress targets. Deviation (README): the policy
+// reads obs/state + proprio, because an image policy does not fit the demo's CPU budget.
+struct ObservationSettings {
+  std::vector<std::string> critic = {"features", "proprio"};
+  std::vector<std::string> policy = {"state", "proprio"};
+  int64_t image_size = 64;   // square camera frames rendered for the critic's keys
+  bool keep_images = false;  // keep the rendered frames in the run folder's stores (else features only)
+};
+
+// [features]: the frozen visual encoder (nn/visual_features.h), trained once per run folder
+// on a noisy-expert corpus with camera frames at the pretraining states, shared by every seed
+// and method (like the pretrained policy).
+struct FeatureSettings {
+  nn::VisualFeatureConfig encoder;  // the fields of VisualFeatureConfig, except `threads` ([run])
+  int64_t episodes_per_task = 6;    // encoder corpus: episodes per task, states pretrain.first_state..
+};
+
+// Privileged simulator keys: never read by the loop's critic (LoopConfig::validate).
+bool is_privileged_obs_key(const std::string& key);
+
 struct CreditEvalSettings {
   bool enabled = false;
   int64_t frames_per_episode = 2;  // K anchor frames per episode (0: two per phase)
@@ -76,6 +101,8 @@ struct LoopConfig {
   EvalSettings eval;
   PretrainSettings pretrain;
   CreditEvalSettings credit_eval;
+  ObservationSettings observations;
+  FeatureSettings features;
 
   // Training initial states are below this index: demos 0.., then each round's rollouts.
   // Validation episodes start at 900, the evaluation states at eval.first_state.
@@ -86,6 +113,12 @@ struct LoopConfig {
   static LoopConfig from_file(const std::string& path);
   static LoopConfig from_string(const std::string& text, const std::string& name = "<string>");
   void validate() const;  // cross-section checks (state ranges disjoint, known methods)
+
+  // The critic reads obs/features (so the loop trains the visual encoder and adds features).
+  bool critic_reads_features() const;
+  // Cameras rendered in the loop's collections: those the critic's or the policy's keys need.
+  bool render_agentview() const;
+  bool render_eye_in_hand() const;
 
   // Initial state of round R's first rollout of a task (R >= 1).
   int64_t rollout_first_state(int round) const;

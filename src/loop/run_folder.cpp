@@ -41,6 +41,15 @@ std::string pretrain_policy_path(const std::string& run_dir) {
 std::string pretrain_summary_path(const std::string& run_dir) {
   return (fs::path(pretrain_dir(run_dir)) / "pretrain.json").string();
 }
+std::string encoder_corpus_path(const std::string& run_dir) {
+  return (fs::path(pretrain_dir(run_dir)) / "encoder_corpus.h5").string();
+}
+std::string encoder_path(const std::string& run_dir) {
+  return (fs::path(pretrain_dir(run_dir)) / "visual_encoder.pt").string();
+}
+std::string encoder_summary_path(const std::string& run_dir) {
+  return (fs::path(pretrain_dir(run_dir)) / "visual_encoder.json").string();
+}
 
 std::string shared_round0_dir(const std::string& run_dir, int64_t seed) {
   return (fs::path(run_dir) / "shared" / seed_dir_name(seed) / "round_0").string();

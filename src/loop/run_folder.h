@@ -22,6 +22,10 @@ std::string pretrain_dir(const std::string& run_dir);
 std::string pretrain_corpus_path(const std::string& run_dir);   // corpus.h5
 std::string pretrain_policy_path(const std::string& run_dir);   // policy.pt
 std::string pretrain_summary_path(const std::string& run_dir);  // pretrain.json
+// The frozen visual encoder of the critic's obs/features ([features]), in the same folder.
+std::string encoder_corpus_path(const std::string& run_dir);   // encoder_corpus.h5
+std::string encoder_path(const std::string& run_dir);          // visual_encoder.pt
+std::string encoder_summary_path(const std::string& run_dir);  // visual_encoder.json
 // RUN/shared/seed_<s>/round_0: demos, validation set, SFT policy and its evaluation.
 std::string shared_round0_dir(const std::string& run_dir, int64_t seed);
 // RUN/<method>/seed_<s>/round_<R>; round 0 is the shared one.

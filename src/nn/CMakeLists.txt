@@ -4,4 +4,5 @@ target_sources(pace_learning PRIVATE
   checkpoint.cpp
   mlp.cpp
   observation_encoder.cpp
-  torch_runtime.cpp)
+  torch_runtime.cpp
+  visual_features.cpp)

@@ -18,6 +18,8 @@
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "loop/loop_config.h"
+#include "critic/critic.h"
+#include "nn/observation_layout.h"
 #include "policy/policy.h"
 #include "support/run_command.h"
 
@@ -63,6 +65,13 @@ steps = 30
 enabled = true
 frames_per_episode = 1
 rollouts = 1
+[observations]
+image_size = 16
+[features]
+episodes_per_task = 1
+feature_dim = 8
+channels = 4
+steps = 10
 [critic]
 stage1_epochs = 1
 stage2_epochs = 1
@@ -184,6 +193,60 @@ TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReporte
   EXPECT_NE(md.find("credit_eval_pace.png"), std::string::npos) << md;
 }
 
+// The paper: privileged state "never enter[s] critic or policy observations". Checked on the
+// critic checkpoints the loop wrote (their stored layout), not on the config text.
+TEST_F(PretrainLoop, TheLoopsCriticReadsCameraFeaturesAndProprioceptionNeverState) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  ASSERT_TRUE(fs::exists(run / "shared" / "pretrain" / "visual_encoder.pt"));
+  ASSERT_TRUE(fs::exists(run / "shared" / "pretrain" / "encoder_corpus.h5"));
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    const Critic critic = Critic::load((run / "pace" / seed / "round_1" / "critic.pt").string());
+    EXPECT_EQ(critic.layout().key_names(), (std::vector<std::string>{"features", "proprio"})) << seed;
+    for (const auto& k : critic.layout().keys) EXPECT_FALSE(loop::is_privileged_obs_key(k.key)) << k.key;
+    EXPECT_EQ(critic.layout().at("features").shape, (std::vector<int64_t>{8})) << seed;  // [features] feature_dim
+    // Every store the critic reads holds features and, with keep_images off, no camera frames.
+    for (const fs::path store : {run / "shared" / seed / "round_0" / "demos.h5", run / "shared" / seed / "round_0" / "valid.h5",
+                                 run / "shared" / seed / "round_0" / "eval_rollouts.h5",
+                                 run / "pace" / seed / "round_1" / "rollouts.h5"}) {
+      EpisodeReader reader(store.string());
+      std::set<std::string> keys;
+      for (const auto& k : reader.obs_keys(reader.episodes().front().name)) keys.insert(k.key);
+      EXPECT_EQ(keys, (std::set<std::string>{"features", "proprio", "state"})) << store;
+    }
+  }
+  // The policy keeps reading state + proprio (README: deviations).
+  const Policy sft = Policy::load((run / "shared" / "seed_0" / "round_0" / "policy.pt").string());
+  EXPECT_EQ(sft.layout().key_names(), (std::vector<std::string>{"proprio", "state"}));
+  // No store is left waiting for its features.
+  for (const auto& entry : fs::recursive_directory_iterator(run)) {
+    EXPECT_EQ(entry.path().string().find(".frames.h5"), std::string::npos) << entry.path();
+  }
+}
+
+// Every shipped loop config: the critic's keys, resolved against everything a loop collection
+// records (state, proprio, cameras, features) as the critic's layout is, hold no privileged key.
+TEST(PretrainConfig, ShippedConfigsKeepPrivilegedStateOutOfTheCritic) {
+  const std::vector<ObsKeyInfo> recorded = {
+      {"agentview_rgb", {64, 64, 3}, true}, {"features", {32}, false}, {"proprio", {8}, false}, {"state", {52}, false}};
+  for (const char* name : {"quick.toml", "default.toml", "paper.toml"}) {
+    const loop::LoopConfig c = loop::LoopConfig::from_file(std::string(PACE_SOURCE_DIR) + "/configs/" + name);
+    ASSERT_FALSE(c.critic.encoder.obs_keys.empty()) << name;  // empty would mean "every key", state included
+    const nn::ObservationLayout layout =
+        nn::choose_observation_layout(recorded, c.critic.encoder.obs_keys, c.critic.encoder.instruction, {name, "", ""});
+    for (const auto& k : layout.keys) EXPECT_FALSE(loop::is_privileged_obs_key(k.key)) << name << ": " << k.key;
+    EXPECT_TRUE(layout.has("features")) << name;
+  }
+  // And a config that asks for it is refused, naming the key.
+  try {
+    loop::LoopConfig::from_string("[observations]\ncritic = [\"state\", \"proprio\"]\n", "o.toml");
+    ADD_FAILURE() << "a critic reading state was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("observations.critic"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(loop::LoopConfig::from_string("[critic]\nobs_keys = [\"state\"]\n", "o.toml"), Error);
+}
+
 TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
   for (const char* first : {"0", "850", "901", "1005"}) {
     try {
@@ -196,8 +259,11 @@ TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
       EXPECT_NE(std::string(e.what()).find("overlap"), std::string::npos) << e.what();
     }
   }
-  // Disabled pretraining does not care where its states would have been.
-  EXPECT_NO_THROW(loop::LoopConfig::from_string("[pretrain]\nenabled = false\nfirst_state = 0\n", "p.toml"));
+  // Disabled pretraining does not care where its states would have been, unless the visual
+  // encoder's corpus (the same states) is needed for the critic's features.
+  EXPECT_NO_THROW(loop::LoopConfig::from_string(
+      "[pretrain]\nenabled = false\nfirst_state = 0\n[observations]\ncritic = [\"proprio\"]\n", "p.toml"));
+  EXPECT_THROW(loop::LoopConfig::from_string("[pretrain]\nenabled = false\nfirst_state = 0\n", "p.toml"), Error);
   EXPECT_NO_THROW(loop::LoopConfig::from_string("[pretrain]\nfirst_state = 1020\n", "p.toml"));
 }
 
