@@ -26,6 +26,8 @@ find_package(CLI11 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TOMLPLUSPLUS REQUIRED IMPORTED_TARGET tomlplusplus)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+# The annotation page's HTTP server (`pace data annotate --serve`), only in the program.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 # Warnings for our own code only.
 set(PACE_WARNINGS -Wall -Wextra)

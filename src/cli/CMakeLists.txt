@@ -1,4 +1,6 @@
 target_sources(pace_cli PRIVATE
+  annotate_command.cpp
+  annotate_server.cpp
   credit_eval_command.cpp
   critic_commands.cpp
   data_commands.cpp
@@ -8,3 +10,11 @@ target_sources(pace_cli PRIVATE
   policy_eval_command.cpp
   sim_commands.cpp
   stats_commands.cpp)
+
+# The annotation page is a plain HTML file, embedded at configure time as a string constant
+# (re-run automatically when the page changes), so the program serves it with no files beside it.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/annotate_page.html)
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/annotate_page.html PACE_ANNOTATE_PAGE)
+configure_file(${CMAKE_CURRENT_SOURCE_DIR}/annotate_page.h.in ${CMAKE_BINARY_DIR}/generated/cli/annotate_page.h @ONLY)
+target_include_directories(pace_cli PRIVATE ${CMAKE_BINARY_DIR}/generated)
+target_link_libraries(pace_cli PRIVATE PkgConfig::HTTPLIB)

@@ -6,6 +6,7 @@
 namespace pace::cli {
 
 void add_data_commands(CLI::App& app);
+void add_annotate_command(CLI::App& app);  // after add_data_commands: adds `data annotate`
 void add_sim_commands(CLI::App& app);
 void add_critic_commands(CLI::App& app);
 void add_policy_commands(CLI::App& app);

@@ -19,6 +19,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")->capture_default_str();
   app.parse_complete_callback([&log_level] { pace::set_log_level(log_level); });
   pace::cli::add_data_commands(app);
+  pace::cli::add_annotate_command(app);
   pace::cli::add_sim_commands(app);
   pace::cli::add_critic_commands(app);
   pace::cli::add_credit_eval_command(app);

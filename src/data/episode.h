@@ -38,6 +38,10 @@ struct EpisodeInfo {
   int64_t init_state = -1;  // index into the task's initial states, -1 unknown
   int64_t step_limit = 0;   // the task's step limit, 0 unknown (C_fail's default)
   int64_t num_phases = 0;   // phases of the task, 0 unknown
+  // Where an imported episode came from (input file name and its demo name there), so that
+  // labels written under our demo names map back to the user's own; empty when not imported.
+  std::string origin_file;
+  std::string origin_demo;
 };
 
 struct Episode {

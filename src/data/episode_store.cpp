@@ -74,6 +74,8 @@ EpisodeInfo read_info(const H5::Group& demo, const std::string& name, const std:
   }
   info.step_limit = hdf5::read_int_attr(demo, "step_limit").value_or(0);
   info.num_phases = hdf5::read_int_attr(demo, "num_phases").value_or(0);
+  info.origin_file = hdf5::read_string_attr(demo, "origin_file").value_or("");
+  info.origin_demo = hdf5::read_string_attr(demo, "origin_demo").value_or("");
   return info;
 }
 
@@ -248,6 +250,8 @@ std::string EpisodeWriter::add(const Episode& episode) {
     hdf5::write_int_attr(demo, "init_state", info.init_state);
     hdf5::write_int_attr(demo, "step_limit", info.step_limit);
     hdf5::write_int_attr(demo, "num_phases", info.num_phases);
+    if (!info.origin_file.empty()) hdf5::write_string_attr(demo, "origin_file", info.origin_file);
+    if (!info.origin_demo.empty()) hdf5::write_string_attr(demo, "origin_demo", info.origin_demo);
     hdf5::write_float_array(demo, "actions", episode.actions);
     H5::Group obs = demo.createGroup("obs");
     for (const auto& [key, array] : episode.float_obs) hdf5::write_float_array(obs, key, array);

@@ -158,6 +158,8 @@ ImportResult import_files(const std::vector<std::string>& inputs, const std::str
       episode.info.success = true;  // demonstrations from demonstrators
       episode.info.source = EpisodeSource::kDemo;
       episode.info.step_limit = options.step_limit;
+      episode.info.origin_file = std::filesystem::path(path).filename().string();
+      episode.info.origin_demo = name;
       episode.actions = std::move(raw.actions);
       if (options.format == ImportFormat::kLibero) {
         const auto& ee = require(raw, "ee_states", path, name);

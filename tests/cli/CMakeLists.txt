@@ -1,2 +1,6 @@
 pace_add_test(test_data_cli test_data_cli.cpp)
 target_include_directories(test_data_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_annotate_cli test_annotate_cli.cpp)
+target_include_directories(test_annotate_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_annotate_browser test_annotate_browser.cpp)
+target_include_directories(test_annotate_browser PRIVATE ${CMAKE_SOURCE_DIR}/tests)
