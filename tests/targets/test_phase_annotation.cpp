@@ -233,5 +233,22 @@ TEST(PhaseAnnotation, WritesInPlaceAndFromFiles) {
   EXPECT_TRUE(validate_store(store).ok());
 }
 
+TEST(PhaseAnnotation, ValidateRefusesATaskWhoseEpisodesDisagreeOnPhases) {
+  const std::string path = (dir / "disagree.h5").string();
+  {
+    EpisodeWriter w = EpisodeWriter::create(path);
+    Episode a = unlabelled(10, 1, true, 0);
+    Episode b = unlabelled(10, 2, true, 0);
+    a.info.num_phases = 3;
+    b.info.num_phases = 4;
+    w.add(a);
+    w.add(b);
+    w.commit();
+  }
+  ValidationReport report = validate_store(path);
+  ASSERT_EQ(report.problems.size(), 1u);
+  EXPECT_EQ(report.problems[0], path + ":demo_1:num_phases: num_phases = 4 but demo_0 of the same task has 3");
+}
+
 }  // namespace
 }  // namespace pace
