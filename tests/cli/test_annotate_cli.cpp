@@ -108,12 +108,14 @@ TEST_F(AnnotateCli, WalkthroughFromLiberoFilesToLabelsUnderTheUsersDemoNames) {
       path("tiny.toml"),
       "[critic]\nobs_keys = [\"state\"]\nframe_dim = 16\nvector_hidden = 16\nkey_embed = 16\nwindow_radius = 3\n"
       "temporal_layers = 1\ntemporal_heads = 2\ntemporal_ff = 32\nmotion_dim = 16\nhidden_dim = 16\n"
-      "base_hidden = 32\ncorrection_hidden = 16\nnum_bins = 51\nstage1_epochs = 2\nstage2_epochs = 1\n");
+      "base_hidden = 32\ncorrection_hidden = 16\nnum_bins = 51\nstage1_epochs = 2\nstage2_epochs = 1\n"
+      // Demonstrations only: without this every frame would be positive (protection).
+      "[credit]\ndemos_positive = false\n");
   auto train = run_command(bin() + " critic train --data " + path("annotated.h5") + " --variant full --config " +
                            path("tiny.toml") + " --out " + path("critic.pt"));
   ASSERT_EQ(train.exit_code, 0) << train.output;
   auto label = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("annotated.h5") +
-                           " --out " + path("labels.h5"));
+                           " --out " + path("labels.h5") + " --config " + path("tiny.toml"));
   ASSERT_EQ(label.exit_code, 0) << label.output;
 
   // Labels are keyed by the store's names; the store says where each came from.
@@ -128,6 +130,15 @@ TEST_F(AnnotateCli, WalkthroughFromLiberoFilesToLabelsUnderTheUsersDemoNames) {
     EXPECT_EQ(labels.episodes.at(info.name).length(), info.num_samples);
     EXPECT_EQ(labels.episodes.at(info.name).ints.count("condition"), 1u);
   }
+  int64_t positive = 0, negative = 0;
+  for (const auto& [name, columns] : labels.episodes) {
+    for (int16_t c : columns.ints.at("condition")) {
+      positive += c == 1;
+      negative += c == 2;
+    }
+  }
+  EXPECT_GT(positive, 0);
+  EXPECT_GT(negative, 0);
 
   // README's re-keying script, where Python has h5py.
   if (run_command("/usr/bin/python3 -c 'import h5py'").exit_code != 0) {
