@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   app.parse_complete_callback([&log_level] { pace::set_log_level(log_level); });
   pace::cli::add_data_commands(app);
   pace::cli::add_features_commands(app);
+  pace::cli::add_annotate_command(app);
   pace::cli::add_sim_commands(app);
   pace::cli::add_critic_commands(app);
   pace::cli::add_credit_eval_command(app);

@@ -96,6 +96,7 @@ ValidationReport validate_store(const std::string& path) {
   }
   std::set<std::string> names;
   std::map<int64_t, std::string> task_names;
+  std::map<int64_t, std::pair<int64_t, std::string>> task_phases;  // task_id -> (num_phases, first demo)
   int64_t frames = 0;
   for (const auto& info : reader->episodes()) {
     names.insert(info.name);
@@ -109,6 +110,13 @@ ValidationReport validate_store(const std::string& path) {
         throw Error("task_id " + std::to_string(info.task_id) + " is named '" + info.task_name +
                         "' here but '" + task_names[info.task_id] + "' elsewhere",
                     {path, info.name, "task_name"});
+      }
+      // A task has one phase count (the critic sizes its phase head per task from it).
+      auto phases = task_phases.emplace(info.task_id, std::make_pair(info.num_phases, info.name)).first->second;
+      if (phases.first != info.num_phases) {
+        throw Error("num_phases = " + std::to_string(info.num_phases) + " but " + phases.second +
+                        " of the same task has " + std::to_string(phases.first),
+                    {path, info.name, "num_phases"});
       }
     } catch (const Error& e) {
       report.problems.push_back(e.what());
