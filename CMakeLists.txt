@@ -26,6 +26,8 @@ find_package(CLI11 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TOMLPLUSPLUS REQUIRED IMPORTED_TARGET tomlplusplus)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+# Rollout videos (src/sim/video.h): H.264 in MP4 through Debian's ffmpeg libraries.
+pkg_check_modules(LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libswscale libavutil)
 
 # Warnings for our own code only.
 set(PACE_WARNINGS -Wall -Wextra)
@@ -41,7 +43,7 @@ foreach(part pace_base pace_learning)
 endforeach()
 target_include_directories(pace_base SYSTEM PUBLIC ${HDF5_INCLUDE_DIRS} ${MUJOCO_INCLUDE_DIR})
 target_link_libraries(pace_base PUBLIC
-  ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA
+  ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA PkgConfig::LIBAV
   spdlog::spdlog nlohmann_json::nlohmann_json PkgConfig::TOMLPLUSPLUS Threads::Threads)
 target_link_libraries(pace_learning PUBLIC pace_base ${TORCH_LIBRARIES})
 target_include_directories(pace_learning SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})

@@ -3,7 +3,7 @@ BUILD_DIR ?= build
 JOBS ?= 2
 CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
 
-.PHONY: all deps configure build test demo bench format clean
+.PHONY: all deps configure build build-cli test demo bench format clean
 
 all: build
 
@@ -16,10 +16,15 @@ configure: deps
 build: configure
 	cmake --build $(BUILD_DIR) -j$(JOBS)
 
+# Only the `pace` program (target pace_cli): what the demo runs, without the test suite and
+# the benchmarks, which are most of a fresh build.
+build-cli: configure
+	cmake --build $(BUILD_DIR) -j$(JOBS) --target pace_cli
+
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j$(JOBS)
 
-demo: build
+demo: build-cli
 	$(BUILD_DIR)/pace demo
 
 bench: build

@@ -185,7 +185,7 @@ void add_label(CLI::App& credit) {
 }  // namespace
 
 void add_critic_commands(CLI::App& app) {
-  auto* critic = app.add_subcommand("critic", "GLC-Critic: train, eval");
+  auto* critic = app.add_subcommand("critic", "GLC-Critic: train, eval, plot");
   critic->require_subcommand(1);
   add_train(*critic);
   add_eval(*critic);

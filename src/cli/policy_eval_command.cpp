@@ -3,15 +3,16 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 
-#include <nlohmann/json.hpp>
-
 #include "cli/commands.h"
+#include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/progress.h"
 #include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
+#include "eval/rollout_videos.h"
 #include "policy/policy.h"
 #include "sim/tasks/tasks.h"
 
@@ -20,11 +21,14 @@ namespace pace::cli {
 void add_policy_eval_command(CLI::App& app) {
   CLI::App* policy = app.get_subcommand("policy");
   auto* cmd = policy->add_subcommand(
-      "eval", "Evaluate a policy by rollouts in the benchmark: SR per task and overall, AvgT over successes.\n"
-              "Trial i of a task starts from init state first + i (default 1000, disjoint from training's "
-              "0..999), so two policies evaluated alike are paired trial by trial.\n"
-              "Example: pace policy eval --policy policy.pt --tasks all --trials 20 --seed 1 --guidance prcfg "
-              "--eta 1.5 --json");
+      "eval",
+      "Evaluate a policy by rollouts in the benchmark: SR per task and overall, AvgT over successes.\n"
+      "Trial i of a task starts from init state first + i (default 1000, disjoint from training's "
+      "0..999), so two policies evaluated alike are paired trial by trial.\n"
+      "Example: pace policy eval --policy policy.pt --tasks all --trials 20 --seed 1 --guidance prcfg "
+      "--eta 1.5 --json\n"
+      "Example: pace policy eval --policy policy.pt --tasks 0,3 --trials 10 --video videos --video-which "
+      "outcomes --critic critic.pt");
   struct Args {
     std::string policy, tasks = "all", guidance, obs = "auto", record;
     int64_t trials = 50, first_init_state = 1000;
@@ -35,6 +39,7 @@ void add_policy_eval_command(CLI::App& app) {
     bool json = false;
   };
   auto a = std::make_shared<Args>();
+  auto video = std::make_shared<VideoFlags>();
   cmd->add_option("--policy", a->policy, "policy checkpoint (.pt) from `pace policy train`")->required();
   cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
   cmd->add_option("--trials", a->trials, "trials (evaluation initial states) per task")->capture_default_str();
@@ -53,11 +58,18 @@ void add_policy_eval_command(CLI::App& app) {
   cmd->add_option("--envs", a->envs, "environments per task, 0 = min(trials, 8)")->capture_default_str();
   cmd->add_option("--record", a->record, "also write the rollouts to this store (.h5), atomically");
   cmd->add_flag("--json", a->json, "print the result as JSON (per-trial success and lengths included)");
-  cmd->callback([a, eta, eta_plus, eta_minus] {
+  add_video_flags(cmd, *video);
+  cmd->callback([a, video, eta, eta_plus, eta_minus] {
     if (a->trials <= 0) throw Error("--trials must be positive", {"", "", "--trials"});
     if (a->first_init_state < 0) throw Error("--first-init-state must be >= 0", {"", "", "--first-init-state"});
     eval::RolloutEvalOptions options;
     options.task_ids = sim::parse_task_list(a->tasks);  // before loading: a bad list fails fast
+    // Video flags are checked (and the critic loaded) before anything runs; without --video
+    // there is no filmer and no video work at all.
+    std::unique_ptr<sim::RolloutFilmer> filmer;
+    if (sim::VideoSettings vs = video_settings(*video); !vs.dir.empty()) {
+      filmer = std::make_unique<sim::RolloutFilmer>(std::move(vs));
+    }
     auto policy = std::make_shared<const Policy>(Policy::load(a->policy));
     GuidanceOverrides overrides;
     overrides.kind = a->guidance;
@@ -77,8 +89,9 @@ void add_policy_eval_command(CLI::App& app) {
     eval::check_policy_runs_on(*policy, options.env, a->policy);
     sim::ActionSourceFactory factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
     ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials);
-    eval::EvalResult result = eval::evaluate_rollouts(options, factory, &bar, a->record);
+    eval::EvalResult result = eval::evaluate_rollouts(options, factory, &bar, a->record, filmer.get());
     bar.finish();
+    const std::vector<sim::RolloutVideo> videos = filmer ? filmer->write() : std::vector<sim::RolloutVideo>{};
     result.objective = objective_name(policy->config().objective);
     result.guidance = guidance_name(rule.kind);
     if (a->json) {
@@ -88,6 +101,7 @@ void add_policy_eval_command(CLI::App& app) {
       j["eta_plus"] = rule.eta_plus;
       j["eta_minus"] = rule.eta_minus;
       if (!a->record.empty()) j["record"] = a->record;
+      if (filmer) j["videos"] = nlohmann::json::parse(videos_json(videos));
       std::cout << j.dump() << "\n";
     } else {
       std::printf("%s (%s policy, guidance %s): %lld trials per task from init state %lld, seed %llu\n",
@@ -96,6 +110,7 @@ void add_policy_eval_command(CLI::App& app) {
                   static_cast<long long>(a->first_init_state), static_cast<unsigned long long>(a->seed));
       std::cout << result.to_text();
       if (!a->record.empty()) std::printf("rollouts written to %s\n", a->record.c_str());
+      std::cout << eval::videos_text(videos);
     }
   });
 }

@@ -1,17 +1,18 @@
 // `pace sim ...`: list, collect, render (the embedded MuJoCo benchmark).
-#include <nlohmann/json.hpp>
-
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
+#include <nlohmann/json.hpp>
 
 #include "cli/commands.h"
+#include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/log.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
 #include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
+#include "eval/rollout_videos.h"
 #include "policy/policy.h"
 #include "sim/collect.h"
 #include "sim/env.h"
@@ -50,12 +51,15 @@ void add_list(CLI::App& sim) {
 
 void add_collect(CLI::App& sim) {
   auto* cmd = sim.add_subcommand(
-      "collect", "Run a policy on the tasks and record the episodes to a store: the scripted expert (source = "
-                 "demo) or a trained policy checkpoint (source = rollout, outcome from the success predicate).\n"
-                 "Example: pace sim collect --tasks all --episodes 50 --policy expert --noise 0.3 --seed 1 "
-                 "--obs state --out demos.h5\n"
-                 "Example: pace sim collect --tasks 0,3 --episodes 20 --policy policy.pt --guidance prcfg "
-                 "--round 1 --out round1.h5");
+      "collect",
+      "Run a policy on the tasks and record the episodes to a store: the scripted expert (source = "
+      "demo) or a trained policy checkpoint (source = rollout, outcome from the success predicate).\n"
+      "Example: pace sim collect --tasks all --episodes 50 --policy expert --noise 0.3 --seed 1 "
+      "--obs state --out demos.h5\n"
+      "Example: pace sim collect --tasks 0,3 --episodes 20 --policy policy.pt --guidance prcfg "
+      "--round 1 --out round1.h5\n"
+      "Example: pace sim collect --tasks 0 --episodes 4 --policy expert --noise 0.3 --out d.h5 --video "
+      "videos");
   struct Args {
     std::string tasks = "all", policy = "expert", obs = "auto", out, guidance;
     int64_t episodes = 10, first_init_state = 0, round = 0;
@@ -65,6 +69,7 @@ void add_collect(CLI::App& sim) {
     size_t threads = 0, envs = 0;
   };
   auto a = std::make_shared<Args>();
+  auto video = std::make_shared<VideoFlags>();
   cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
   cmd->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
   cmd->add_option("--policy", a->policy, "expert, or a policy checkpoint (.pt) from `pace policy train`")
@@ -88,7 +93,8 @@ void add_collect(CLI::App& sim) {
                                      "(policy, so results do not depend on --threads)")
       ->capture_default_str();
   cmd->add_option("--out", a->out, "output store (.h5), written atomically")->required();
-  cmd->callback([a, eta, eta_plus, eta_minus] {
+  add_video_flags(cmd, *video);
+  cmd->callback([a, video, eta, eta_plus, eta_minus] {
     const bool expert = a->policy == "expert";
     if (a->noise < 0 || !(a->noise <= 10)) throw Error("--noise must be in [0, 10]");
     if (!expert && a->noise != 0) throw Error("--noise applies to the expert only", {a->policy, "", "--noise"});
@@ -97,6 +103,10 @@ void add_collect(CLI::App& sim) {
     }
     sim::CollectOptions options;
     options.task_ids = sim::parse_task_list(a->tasks);
+    std::unique_ptr<sim::RolloutFilmer> filmer;  // none without --video: no video work at all
+    if (sim::VideoSettings vs = video_settings(*video); !vs.dir.empty()) {
+      filmer = std::make_unique<sim::RolloutFilmer>(std::move(vs));
+    }
     options.episodes_per_task = a->episodes;
     options.first_init_state = a->first_init_state;
     options.seed = a->seed;
@@ -128,17 +138,19 @@ void add_collect(CLI::App& sim) {
                   objective_name(policy->config().objective).c_str(), guidance_text(rule).c_str());
     }
     ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
-    auto summary = sim::collect_to_store(a->out, options, factory, a->round, &bar);
+    auto summary = sim::collect_to_store(a->out, options, factory, a->round, &bar, filmer.get());
     bar.finish();
     std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),
                 static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
                 static_cast<long long>(summary.successes));
+    if (filmer) std::cout << eval::videos_text(filmer->write());
   });
 }
 
 void add_render(CLI::App& sim) {
-  auto* cmd = sim.add_subcommand("render", "Render a task's initial scene to a PNG.\n"
-                                           "Example: pace sim render --task 0 --init-state 3 --out scene.png");
+  auto* cmd = sim.add_subcommand("render",
+                                 "Render a task's initial scene to a PNG.\n"
+                                 "Example: pace sim render --task 0 --init-state 3 --size 512 --out scene.png");
   struct Args {
     int64_t task = 0, init_state = 0;
     std::string out, camera = "agentview";
@@ -148,10 +160,13 @@ void add_render(CLI::App& sim) {
   cmd->add_option("--task", a->task, "task id")->required();
   cmd->add_option("--init-state", a->init_state, "initial state index")->capture_default_str();
   cmd->add_option("--camera", a->camera, "agentview or eye_in_hand")->capture_default_str();
-  cmd->add_option("--size", a->size, "square image size, 8..128")->capture_default_str();
+  cmd->add_option("--size", a->size, "square image size, 8..512 (observations stay at most 128)")
+      ->capture_default_str();
   cmd->add_option("--out", a->out, "PNG file, written atomically")->required();
   cmd->callback([a] {
-    if (a->size < 8 || a->size > 128) throw Error("--size must be in 8..128");
+    if (a->size < 8 || a->size > sim::kMaxRenderSize) {
+      throw Error("--size must be in 8.." + std::to_string(sim::kMaxRenderSize), {"", "", "--size"});
+    }
     sim::Env env(sim::make_task(a->task), a->task);
     env.reset(a->init_state);
     std::vector<uint8_t> rgb;

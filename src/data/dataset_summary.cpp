@@ -81,6 +81,8 @@ std::string DatasetSummary::to_text() const {
                   static_cast<long long>(t.task_id), t.task_name.empty() ? "(unnamed)" : t.task_name.c_str(),
                   static_cast<long long>(t.episodes), static_cast<long long>(t.frames), 100.0 * t.success_rate());
     out << line;
+    // The instruction is what a language-conditioned policy reads: shown in full, quoted.
+    if (!t.instruction.empty()) out << "        \"" << t.instruction << "\"\n";
   }
   out << "  observations:\n";
   for (const auto& k : obs_keys) {

@@ -5,6 +5,7 @@ target_sources(pace_base PRIVATE
 target_sources(pace_base PRIVATE
   credit_eval.cpp
   policy_action_source.cpp
+  rollout_videos.cpp
   rollout_evaluation.cpp)
 # Torch-free: gnuplot pictures (the run report, src/report/, draws with them).
 target_sources(pace_base PRIVATE

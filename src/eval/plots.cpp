@@ -84,6 +84,33 @@ bool line_plot(const std::string& png_path, const std::string& title, const std:
   return render(png_path, body.str(), data.str());
 }
 
+bool remaining_cost_plot(const std::string& png_path, const std::string& title, const std::vector<double>& target,
+                         const std::vector<double>& cost_raw, const std::vector<double>& cost_hat,
+                         const std::vector<int16_t>& phase) {
+  const size_t n = target.size();
+  if (n == 0 || cost_raw.size() != n || cost_hat.size() != n || phase.size() != n) {
+    throw Error("remaining-cost plot: target, C_raw, C_hat and phase need one value per frame", {png_path, "", ""});
+  }
+  std::ostringstream data, body;
+  for (size_t t = 0; t < n; ++t) {
+    data << t << ' ' << fmt(target[t]) << ' ' << fmt(cost_raw[t]) << ' ' << fmt(cost_hat[t]) << '\n';
+  }
+  body << "set title " << quote(title) << "\nset xlabel \"frame t\"\nset ylabel \"remaining cost (steps)\"\n"
+       << "set key outside right\nset grid\nset xrange [0:" << (n > 1 ? n - 1 : 1) << "]\n";
+  // Phase boundaries: the transition lies between frame t-1 and frame t.
+  for (size_t t = 1; t < n; ++t) {
+    if (phase[t] >= 0 && phase[t - 1] >= 0 && phase[t] != phase[t - 1]) {
+      body << "set arrow from " << (static_cast<double>(t) - 0.5) << ", graph 0 to " << (static_cast<double>(t) - 0.5)
+           << ", graph 1 nohead dashtype 2 linecolor rgb \"#808080\"\n";
+    }
+  }
+  body << "plot datafile using 1:2 with lines lw 2 title \"target y_t\", "
+       << "datafile using 1:3 with lines lw 2 title \"raw C_raw\", "
+       << "datafile using 1:4 with lines lw 2 title \"corrected C_hat\", "
+       << "NaN with lines dashtype 2 linecolor rgb \"#808080\" title \"phase boundary\"\n";
+  return render(png_path, body.str(), data.str());
+}
+
 bool bar_plot(const std::string& png_path, const std::string& title, const std::string& ylabel,
               const std::vector<std::string>& categories, const std::vector<std::string>& series_names,
               const std::vector<std::vector<double>>& values) {

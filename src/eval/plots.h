@@ -2,6 +2,7 @@
 // PNG pictures through gnuplot (Debian's gnuplot-nox, pngcairo or png terminal): the data and
 // the script go to files, gnuplot writes to a temporary name that is renamed when complete.
 // Torch-free.
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -20,6 +21,14 @@ bool gnuplot_available();
 // gnuplot failure is a pace::Error naming the picture.
 bool line_plot(const std::string& png_path, const std::string& title, const std::string& xlabel,
                const std::string& ylabel, const std::vector<Series>& series);
+
+// The paper's Fig. 1 for one episode: the eq (2) target y_t, the base critic's C_raw and the
+// corrected C_hat along the frames (return units), with a dashed vertical line where the
+// privileged phase changes (phase[t] != phase[t-1], both known). Vectors of one length, or a
+// pace::Error naming the picture; false without gnuplot.
+bool remaining_cost_plot(const std::string& png_path, const std::string& title, const std::vector<double>& target,
+                         const std::vector<double>& cost_raw, const std::vector<double>& cost_hat,
+                         const std::vector<int16_t>& phase);
 
 // Grouped bars: one group per category, one bar per series (values[s][category]).
 bool bar_plot(const std::string& png_path, const std::string& title, const std::string& ylabel,

@@ -6,14 +6,14 @@
 #include <limits>
 #include <map>
 #include <memory>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
+#include "sim/rollout_video.h"
 #include "sim/tasks/tasks.h"
 
 namespace pace::eval {
@@ -88,7 +88,7 @@ EvalResult score_episodes(const std::vector<int64_t>& task_ids, const std::vecto
 }
 
 EvalResult evaluate_rollouts(const RolloutEvalOptions& options, const sim::ActionSourceFactory& factory,
-                             ProgressBar* progress, const std::string& record_path) {
+                             ProgressBar* progress, const std::string& record_path, sim::RolloutFilmer* filmer) {
   if (options.task_ids.empty()) throw Error("no task to evaluate", {"", "", "tasks"});
   if (options.trials_per_task <= 0) throw Error("trials per task must be positive", {"", "", "trials"});
   if (options.first_init_state < 0) throw Error("first init state must be >= 0", {"", "", "first_init_state"});
@@ -114,6 +114,12 @@ EvalResult evaluate_rollouts(const RolloutEvalOptions& options, const sim::Actio
       Episode copy = episode;
       copy.info.round = options.round;
       info.name = writer->add(copy);
+    }
+    if (filmer) {
+      Episode copy = episode;
+      copy.info.round = options.round;
+      copy.info.name = info.name;
+      filmer->offer(copy);
     }
     infos.push_back(std::move(info));
   };

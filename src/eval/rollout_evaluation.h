@@ -79,9 +79,12 @@ struct EvalResult {
 
 // Runs trials_per_task episodes of every task with the factory's action source and scores
 // them. With a non-empty record_path the episodes are also written to a new store there
-// (atomically, after the last episode). Bad options are one pace::Error.
+// (atomically, after the last episode). With a filmer every episode is offered to it in
+// trial order (sim/rollout_video.h; the caller writes the videos). Bad options are one
+// pace::Error.
 EvalResult evaluate_rollouts(const RolloutEvalOptions& options, const sim::ActionSourceFactory& factory,
-                             ProgressBar* progress = nullptr, const std::string& record_path = "");
+                             ProgressBar* progress = nullptr, const std::string& record_path = "",
+                             sim::RolloutFilmer* filmer = nullptr);
 
 // Scores finished episodes by their attributes (those of one evaluation, any order, e.g. a
 // store's index): per task in `task_ids` order, trials sorted by init state. An episode of a

@@ -18,15 +18,17 @@
 #include "critic/critic_metrics.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
-#include "eval/policy_action_source.h"
 #include "eval/credit_eval.h"
+#include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
+#include "eval/rollout_videos.h"
 #include "loop/methods.h"
 #include "loop/pretrain.h"
 #include "nn/torch_runtime.h"
 #include "policy/policy.h"
 #include "policy/router.h"
 #include "sim/collect.h"
+#include "sim/rollout_video.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -47,7 +49,7 @@ uint64_t step_seed(int64_t seed, int round, uint64_t salt) {
 // The artefacts of round R >= 1 of a method (loop.h), and the incoming policy.
 struct RoundPaths {
   std::string dir, incoming_policy, rollouts, critic, critic_metrics, curves, train, labels, router, policy, eval,
-      credit_eval;
+      credit_eval, eval_rollouts;
   RoundPaths(const std::string& run, const std::string& method, int64_t seed, int round)
       : dir(method_round_dir(run, method, seed, round)),
         incoming_policy(round_file(method_round_dir(run, method, seed, round - 1), kPolicyFile)),
@@ -60,7 +62,8 @@ struct RoundPaths {
         router(round_file(dir, kRouterFile)),
         policy(round_file(dir, kPolicyFile)),
         eval(round_file(dir, kEvalFile)),
-        credit_eval(round_file(dir, kCreditEvalFile)) {}
+        credit_eval(round_file(dir, kCreditEvalFile)),
+        eval_rollouts(round_file(dir, kEvalRolloutsFile)) {}
 };
 
 // Success rate per task of the episodes in a store.
@@ -97,6 +100,12 @@ class Runner {
   PolicyObjective choose_objective(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p);
   void curriculum_ablation(const MethodSpec& method, int64_t seed, int round, PolicyObjective chosen,
                            const RoundPaths& p);
+  // [eval] videos: only the first training seed's round 0 and last round are filmed.
+  bool films(int64_t seed, int round) const {
+    return c_.eval.videos && seed == c_.run.seeds.front() && (round == 0 || round == c_.run.rounds);
+  }
+  void film_evaluation(const std::string& label, const std::string& round_dir, const std::string& episodes,
+                       const std::string& critic_path);
 
   sim::CollectOptions collect_options(int64_t per_task, int64_t first_state, uint64_t seed) const {
     sim::CollectOptions o;
@@ -236,7 +245,7 @@ void Runner::round0(int64_t seed) {
   fs::create_directories(dir);
   const std::string demos = join(dir, "demos.h5"), valid = join(dir, "valid.h5");
   const std::string policy = round_file(dir, kPolicyFile);
-  const std::string eval_path = round_file(dir, kEvalFile), eval_rollouts = join(dir, "eval_rollouts.h5");
+  const std::string eval_path = round_file(dir, kEvalFile), eval_rollouts = round_file(dir, kEvalRolloutsFile);
   if (!exists(demos)) {
     log().info("seed {} round 0: {} noisy-expert demos per task", seed, c_.sim.demos_per_task);
     collect_to(demos, collect_options(c_.sim.demos_per_task, 0, step_seed(seed, 0, 1)), expert(c_.sim.demo_noise), 0,
@@ -254,6 +263,41 @@ void Runner::round0(int64_t seed) {
   }
   // The round-0 evaluation episodes are kept: they join the critics' validation set.
   if (!exists(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts);
+  if (films(seed, 0)) film_evaluation("sft", dir, eval_rollouts, "");
+}
+
+// Videos of one success and one failure per task of an evaluation (its kept episodes),
+// replayed and filmed; the index is written last, so a killed run films again on resume.
+void Runner::film_evaluation(const std::string& label, const std::string& round_dir, const std::string& episodes,
+                             const std::string& critic_path) {
+  const std::string index = videos_index_path(round_dir);
+  if (exists(index)) return;
+  sim::VideoSettings settings;
+  settings.dir = videos_dir(round_dir);
+  settings.which = sim::VideoSelection::kOutcomes;
+  settings.render.frame_size = c_.eval.video_size;
+  if (!critic_path.empty()) {
+    settings.curve = eval::critic_cost_curve(std::make_shared<const Critic>(Critic::load(critic_path)), critic_path);
+  }
+  sim::RolloutFilmer filmer(settings);
+  EpisodeReader reader(episodes);
+  for (const auto& info : reader.episodes()) filmer.offer(reader.read(info.name));
+  const auto start = std::chrono::steady_clock::now();
+  json list = json::array();
+  for (const sim::RolloutVideo& v : filmer.write()) {
+    // Names relative to the round folder: the run folder can move.
+    list.push_back({{"video", fs::relative(v.video, round_dir).string()},
+                    {"contact_sheet", v.contact_sheet.empty() ? "" : fs::relative(v.contact_sheet, round_dir).string()},
+                    {"episode", v.episode},
+                    {"task_id", v.task_id},
+                    {"task_name", v.task_name},
+                    {"success", v.success},
+                    {"frames", v.frames},
+                    {"critic", !critic_path.empty()}});
+  }
+  write_text_file_atomically(index, json{{"videos", list}}.dump(2) + "\n");
+  log().info("{}: {} videos in {:.1f} s ({})", label, list.size(),
+             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), index);
 }
 
 // 1. Delta_R: the incoming policy on this round's training initial states.
@@ -367,7 +411,10 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
       distill(p.train, objective_needs_labels(objective) ? p.labels : "", p.incoming_policy,
               policy_config(objective, seed, round), p.policy);
     }
-    if (!exists(p.eval)) evaluate_policy(p.policy, p.eval, method.name, seed, round, "");
+    // The filmed round keeps its evaluation episodes: the videos replay them.
+    const bool film = films(seed, round);
+    if (!exists(p.eval)) evaluate_policy(p.policy, p.eval, method.name, seed, round, film ? p.eval_rollouts : "");
+    if (film) film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : "");
     if (c_.run.curriculum_ablation && method.uses_router()) curriculum_ablation(method, seed, round, objective, p);
   }
 }

@@ -144,6 +144,13 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.read_at_least("seed", seed, 0);
     c.eval.seed = static_cast<uint64_t>(seed);
     s.read_at_least("boundary_radius", c.eval.boundary_radius, 0);
+    s.read("videos", c.eval.videos);
+    s.read_at_least("video_size", c.eval.video_size, 16);
+    // H.264's 4:2:0 chroma needs even sizes; the renderer stops at 512.
+    if (c.eval.video_size % 2 || c.eval.video_size > 512) {
+      throw Error("must be even and at most 512, got " + std::to_string(c.eval.video_size),
+                  {doc.file(), "", "eval.video_size"});
+    }
     s.finish();
   }
   doc.finish();

@@ -60,10 +60,15 @@ struct CreditEvalSettings {
 };
 
 struct EvalSettings {
-  int64_t states_per_task = 20;        // fixed ordered evaluation initial states (paper: 20)
-  int64_t first_state = 1000;          // evaluation states are first_state .. first_state + n - 1
-  uint64_t seed = 12345;               // fixed evaluation seed, the same for every method
-  int64_t boundary_radius = 10;        // Boundary MAE: frames within +-radius of a transition
+  int64_t states_per_task = 20;  // fixed ordered evaluation initial states (paper: 20)
+  int64_t first_state = 1000;    // evaluation states are first_state .. first_state + n - 1
+  uint64_t seed = 12345;         // fixed evaluation seed, the same for every method
+  int64_t boundary_radius = 10;  // Boundary MAE: frames within +-radius of a transition
+  // Rollout videos of the first training seed's last evaluation (and of round 0, the SFT
+  // rows): per method and task one success and one failure, replayed and filmed after the
+  // evaluation (sim/rollout_video.h); the report links them. Off: no video work at all.
+  bool videos = false;
+  int video_size = 96;  // each camera's square picture, even, 16..512
 };
 
 struct LoopConfig {

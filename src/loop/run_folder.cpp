@@ -59,6 +59,12 @@ std::string round_file(const std::string& round_dir, const std::string& file) {
   return (fs::path(round_dir) / file).string();
 }
 
+std::string videos_dir(const std::string& round_dir) { return (fs::path(round_dir) / "videos").string(); }
+
+std::string videos_index_path(const std::string& round_dir) {
+  return (fs::path(videos_dir(round_dir)) / "videos.json").string();
+}
+
 std::vector<int64_t> shared_seeds(const std::string& run_dir) {
   return numbered_dirs(fs::path(run_dir) / "shared", "seed_", [](const fs::path&) { return true; });
 }

@@ -13,7 +13,8 @@ inline constexpr const char* kCriticMetricsFile = "critic_metrics.json";
 inline constexpr const char* kCurvesFile = "curves.json";         // Figure 1 episodes
 inline constexpr const char* kRouterFile = "router.json";         // RouterDecision
 inline constexpr const char* kPolicyFile = "policy.pt";
-inline constexpr const char* kCreditEvalFile = "credit_eval.json";  // eval::CreditEvalResult
+inline constexpr const char* kCreditEvalFile = "credit_eval.json";    // eval::CreditEvalResult
+inline constexpr const char* kEvalRolloutsFile = "eval_rollouts.h5";  // the evaluation's episodes, when kept
 
 std::string seed_dir_name(int64_t seed);
 // RUN/shared/pretrain: the pretrained base policy shared by every seed and method
@@ -30,6 +31,10 @@ std::string method_round_dir(const std::string& run_dir, const std::string& meth
 std::string curriculum_dir(const std::string& round_dir, const std::string& objective);
 // ROUND/<file>.
 std::string round_file(const std::string& round_dir, const std::string& file);
+// ROUND/videos: rollout videos of the round's evaluation ([eval] videos), and its index
+// ROUND/videos/videos.json (written last: the videos are complete when it exists).
+std::string videos_dir(const std::string& round_dir);
+std::string videos_index_path(const std::string& round_dir);
 
 // Readers of a finished run: seeds with a shared round-0 folder, ascending.
 std::vector<int64_t> shared_seeds(const std::string& run_dir);

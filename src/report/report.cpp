@@ -216,7 +216,7 @@ std::string main_table_text(const RunResults& results) {
                 "Held-out MAE", "Boundary MAE");
   o << line << std::string(90, '-') << "\n";
   for (const auto& m : results.methods) {
-    std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", m.method.c_str(),
+    std::snprintf(line, sizeof line, "%-18s %-18s %-18s %-18s %-18s\n", m.display_name.c_str(),
                   fmt_ms(mean_std(collect(m, &SeedResult::avg_sr)), 100.0, 1).c_str(),
                   fmt_ms(mean_std(collect(m, &SeedResult::avg_t)), 1.0, 1).c_str(),
                   fmt_ms(mean_std(collect(m, &SeedResult::heldout_mae)), 1.0, 2).c_str(),
@@ -298,7 +298,13 @@ std::vector<Comparison> compare_methods(const RunResults& results) {
 
 namespace {
 
-// The report's parts, each a Markdown section of report.md.
+// The report's parts, each a Markdown section of report.md. Methods appear under their
+// display names (the paper's spelling); file and folder names keep the short ids.
+
+std::string display_name(const RunResults& r, const std::string& method) {
+  const MethodResults* m = r.find(method);
+  return m ? m->display_name : method;
+}
 
 // Task-wise means over seeds, computed once for the tables and the pictures.
 struct TaskTables {
@@ -345,7 +351,7 @@ void main_table_md(const RunResults& r, std::ostream& md) {
 void task_table_md(const RunResults& r, const std::vector<const MethodResults*>& methods,
                    const std::vector<std::map<int64_t, double>>& values, double scale, int digits, std::ostream& md) {
   md << "| Task |";
-  for (const MethodResults* m : methods) md << ' ' << m->method << " |";
+  for (const MethodResults* m : methods) md << ' ' << m->display_name << " |";
   md << "\n|---|";
   for (size_t i = 0; i < methods.size(); ++i) md << "---|";
   md << "\n";
@@ -364,7 +370,7 @@ void sr_per_round_md(const RunResults& r, int64_t max_round, std::ostream& md) {
   md << "\n";
   for (const auto& m : r.methods) {
     for (const auto& s : m.seeds) {
-      md << "| " << m.method << " | " << s.seed << " |";
+      md << "| " << m.display_name << " | " << s.seed << " |";
       for (int64_t k = 0; k <= max_round; ++k) {
         auto it = s.sr_per_round.find(k);
         md << ' ' << (it == s.sr_per_round.end() ? "-" : fmt(100.0 * it->second, 1)) << " |";
@@ -382,7 +388,7 @@ void router_md(const RunResults& r, std::ostream& md) {
         "|---|---|---|---|---|---|\n";
   for (const auto& m : r.methods) {
     for (const auto& d : m.router) {
-      md << "| " << m.method << " | " << d.seed << " | " << d.round << " | " << fmt(100.0 * d.success_rate, 1)
+      md << "| " << m.display_name << " | " << d.seed << " | " << d.round << " | " << fmt(100.0 * d.success_rate, 1)
          << "% | " << d.choice << " | " << d.reason << " |\n";
     }
   }
@@ -397,7 +403,7 @@ void curriculum_md(const RunResults& r, std::ostream& md) {
         "| Method | seed | round | router | PR-CFG SR (%) | FACD SR (%) |\n|---|---|---|---|---|---|\n";
   for (const auto& m : r.methods) {
     for (const auto& c : m.curriculum) {
-      md << "| " << m.method << " | " << c.seed << " | " << c.round << " | " << c.router_choice << " | "
+      md << "| " << m.display_name << " | " << c.seed << " | " << c.round << " | " << c.router_choice << " | "
          << fmt(100.0 * c.prcfg_sr, 1) << " | " << fmt(100.0 * c.facd_sr, 1) << " |\n";
     }
   }
@@ -417,7 +423,7 @@ void credit_eval_md(const RunResults& r, std::ostream& md) {
         "|---|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& m : r.methods) {
     for (const auto& c : m.credit_eval) {
-      md << "| " << m.method << " | " << c.seed << " | " << c.round << " | " << c.frames << " | "
+      md << "| " << m.display_name << " | " << c.seed << " | " << c.round << " | " << c.frames << " | "
          << fmt(c.mae_hat_mc, 2) << " | " << fmt(c.mae_raw_mc, 2) << " | " << fmt(c.mae_realised_mc, 2) << " | "
          << fmt(c.credit_spearman, 3) << " | " << fmt(100.0 * c.positive_precision, 1) << "% | "
          << fmt(100.0 * c.negative_precision, 1) << "% |\n";
@@ -445,11 +451,10 @@ void credit_eval_figures(const RunResults& r, const fs::path& figures, std::vect
       return s;
     };
     const std::string png = "credit_eval_" + m.method + ".png";
-    plots::line_plot((figures / png).string(), m.method + ": critic against Monte-Carlo values", "round",
-                     "MAE (steps)",
-                     {series("MAE C_hat - V", &CreditEvalRow::mae_hat_mc),
-                      series("MAE C_raw - V", &CreditEvalRow::mae_raw_mc),
-                      series("MAE y - V (outcome noise)", &CreditEvalRow::mae_realised_mc)});
+    plots::line_plot(
+        (figures / png).string(), m.display_name + ": critic against Monte-Carlo values", "round", "MAE (steps)",
+        {series("MAE C_hat - V", &CreditEvalRow::mae_hat_mc), series("MAE C_raw - V", &CreditEvalRow::mae_raw_mc),
+         series("MAE y - V (outcome noise)", &CreditEvalRow::mae_realised_mc)});
     pictures.push_back(png);
   }
 }
@@ -462,14 +467,67 @@ void statistics_md(const RunResults& r, std::ostream& md) {
         "|\n"
         "|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& c : comps) {
-    md << "| " << c.a << " vs " << c.b << " | " << fmt(c.wilcoxon_w, 1) << " (" << c.wilcoxon_n << ") | "
-       << fmt_p(c.wilcoxon_p) << " | " << fmt_p(c.wilcoxon_holm) << " | " << c.signflip_n << " | "
-       << fmt_p(c.signflip_p) << " | " << fmt_p(c.signflip_holm) << " | " << c.a_succ << "/" << c.a_fail << " vs "
-       << c.b_succ << "/" << c.b_fail << " | " << fmt(c.odds_ratio, 2) << " | " << fmt_p(c.fisher_p) << " | "
+    md << "| " << display_name(r, c.a) << " vs " << display_name(r, c.b) << " | " << fmt(c.wilcoxon_w, 1) << " ("
+       << c.wilcoxon_n << ") | " << fmt_p(c.wilcoxon_p) << " | " << fmt_p(c.wilcoxon_holm) << " | " << c.signflip_n
+       << " | " << fmt_p(c.signflip_p) << " | " << fmt_p(c.signflip_holm) << " | " << c.a_succ << "/" << c.a_fail
+       << " vs " << c.b_succ << "/" << c.b_fail << " | " << fmt(c.odds_ratio, 2) << " | " << fmt_p(c.fisher_p) << " | "
        << fmt_p(c.fisher_holm) << " |\n";
   }
   md << "\nWilcoxon: signed-rank over task-wise SRs (mean over seeds; zero differences dropped). Sign-flip: "
         "over (seed, task) evaluation blocks. Fisher: pooled trials.\n";
+}
+
+// [eval] videos: per method the filmed evaluation (the first seed with videos, its last
+// round; round 0 for SFT), one success and one failure per task, with contact sheets.
+void videos_md(const RunResults& r, std::ostream& md) {
+  struct Row {
+    const MethodResults* method;
+    int64_t seed, round;
+    json videos;
+    std::string dir;  // the round folder, relative to the run folder
+  };
+  std::vector<Row> rows;
+  for (const auto& m : r.methods) {
+    for (const auto& s : m.seeds) {
+      const std::string dir = loop::method_round_dir(r.run_dir, m.method, s.seed, static_cast<int>(s.round));
+      const std::string index = loop::videos_index_path(dir);
+      if (!fs::exists(index)) continue;
+      rows.push_back({&m, s.seed, s.round, load_json(index).at("videos"), fs::relative(dir, r.run_dir).string()});
+      break;
+    }
+  }
+  if (rows.empty()) return;
+  md << "\n## Rollout videos\n\nEvaluation episodes replayed and filmed (`[eval] videos`): agentview and "
+        "eye-in-hand side by side; under them the phase of each frame so far (privileged, one colour per phase), "
+        "the outcome (grey running, green success, red step limit) and, for methods with a critic, its C_hat along "
+        "the episode with a white cursor at the current frame. Contact sheets: six frames evenly spaced.\n\n"
+        "| Method | seed | round | Task | success | failure |\n|---|---|---|---|---|---|\n";
+  auto cell = [](const Row& row, int64_t task, bool success) {
+    for (const auto& v : row.videos) {
+      if (v.at("task_id").get<int64_t>() != task || v.at("success").get<bool>() != success) continue;
+      std::string out = "[MP4](" + row.dir + "/" + v.at("video").get<std::string>() + ")";
+      const std::string sheet = v.value("contact_sheet", std::string());
+      if (!sheet.empty()) out += " [frames](" + row.dir + "/" + sheet + ")";
+      return out + " " + std::to_string(v.at("frames").get<int64_t>()) + " frames";
+    }
+    return std::string("-");
+  };
+  for (const Row& row : rows) {
+    for (const auto& [task, name] : r.task_names) {
+      md << "| " << row.method->display_name << " | " << row.seed << " | " << row.round << " | " << task << " " << name
+         << " | " << cell(row, task, true) << " | " << cell(row, task, false) << " |\n";
+    }
+  }
+  md << "\n";
+  for (const Row& row : rows) {
+    for (const auto& v : row.videos) {
+      const std::string sheet = v.value("contact_sheet", std::string());
+      if (sheet.empty()) continue;
+      md << row.method->display_name << ", task " << v.at("task_name").get<std::string>() << ", "
+         << (v.at("success").get<bool>() ? "success" : "failure") << ":\n\n![" << sheet << "](" << row.dir << "/"
+         << sheet << ")\n\n";
+    }
+  }
 }
 
 // Figure 1: raw vs corrected remaining cost against the target (first seed's critic).
@@ -485,16 +543,15 @@ void critic_figures(const RunResults& r, const fs::path& figures, std::vector<st
     for (const std::string kind : {"success", "failure"}) {
       if (!j.contains(kind)) continue;
       const json& e = j[kind];
-      auto target = e.at("target").get<std::vector<double>>();
-      std::vector<double> x(target.size());
-      for (size_t t = 0; t < x.size(); ++t) x[t] = static_cast<double>(t);
-      std::vector<plots::Series> s = {{"target y_t", x, target, "lines"},
-                                      {"raw C_raw", x, e.at("cost_raw").get<std::vector<double>>(), "lines"},
-                                      {"corrected C_hat", x, e.at("cost_hat").get<std::vector<double>>(), "lines"}};
+      const auto target = e.at("target").get<std::vector<double>>();
+      // curves.json from before the phases were stored: no boundaries drawn.
+      const auto phase =
+          e.contains("phase") ? e.at("phase").get<std::vector<int16_t>>() : std::vector<int16_t>(target.size(), -1);
       const std::string png = "fig1_" + spec.name + "_" + kind + ".png";
-      plots::line_plot((figures / png).string(),
-                       spec.name + " critic, " + kind + " episode (" + e.at("task_name").get<std::string>() + ")",
-                       "frame t", "remaining cost (steps)", s);
+      plots::remaining_cost_plot(
+          (figures / png).string(),
+          spec.display_name + " critic, " + kind + " episode (" + e.at("task_name").get<std::string>() + ")", target,
+          e.at("cost_raw").get<std::vector<double>>(), e.at("cost_hat").get<std::vector<double>>(), phase);
       pictures.push_back(png);
     }
   }
@@ -507,7 +564,7 @@ void summary_figures(const RunResults& r, const TaskTables& t, const fs::path& f
   std::vector<std::vector<double>> vals;
   for (const auto& [task, name] : r.task_names) cats.push_back(name);
   for (size_t i = 0; i < r.methods.size(); ++i) {
-    series.push_back(r.methods[i].method);
+    series.push_back(r.methods[i].display_name);
     std::vector<double> v;
     for (const auto& [task, name] : r.task_names) v.push_back(t.sr[i].count(task) ? 100.0 * t.sr[i].at(task) : 0.0);
     vals.push_back(v);
@@ -518,7 +575,7 @@ void summary_figures(const RunResults& r, const TaskTables& t, const fs::path& f
     std::vector<std::string> cs;
     std::vector<std::vector<double>> bv;
     for (size_t i = 0; i < t.critics.size(); ++i) {
-      cs.push_back(t.critics[i]->method);
+      cs.push_back(t.critics[i]->display_name);
       std::vector<double> v;
       for (const auto& [task, name] : r.task_names) {
         v.push_back(t.boundary_mae[i].count(task) ? t.boundary_mae[i].at(task) : 0.0);
@@ -535,7 +592,7 @@ void summary_figures(const RunResults& r, const TaskTables& t, const fs::path& f
     for (const auto& s : m.seeds) {
       for (const auto& [k, v] : s.sr_per_round) per[k].push_back(100.0 * v);
     }
-    plots::Series s{m.method, {}, {}, "linespoints"};
+    plots::Series s{m.display_name, {}, {}, "linespoints"};
     for (const auto& [k, v] : per) {
       s.x.push_back(static_cast<double>(k));
       s.y.push_back(mean_std(v).mean);
@@ -579,6 +636,7 @@ std::string write_report(const std::string& run_dir) {
   curriculum_md(r, md);
   credit_eval_md(r, md);
   statistics_md(r, md);
+  videos_md(r, md);
   std::vector<std::string> pictures;
   if (plots::gnuplot_available()) {
     critic_figures(r, figures, pictures);

@@ -8,9 +8,11 @@ target_sources(pace_base PRIVATE
   expert.cpp
   png.cpp
   renderer.cpp
+  rollout_video.cpp
   scene.cpp
   task.cpp
   vec_env.cpp
+  video.cpp
   world.cpp
   tasks/tasks.cpp
   tasks/basket_and_plate/basket_and_plate.cpp

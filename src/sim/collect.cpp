@@ -1,9 +1,8 @@
 #include "sim/collect.h"
 
-#include <nlohmann/json.hpp>
-
 #include <algorithm>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <thread>
 
 #include "core/error.h"
@@ -11,6 +10,7 @@
 #include "core/rng.h"
 #include "data/episode_store.h"
 #include "sim/geometry.h"
+#include "sim/rollout_video.h"
 #include "sim/tasks/tasks.h"
 #include "sim/vec_env.h"
 #include "targets/phase_progress.h"
@@ -175,14 +175,16 @@ CollectSummary collect_episodes(const CollectOptions& options, const ActionSourc
 }
 
 CollectSummary collect_to_store(const std::string& path, const CollectOptions& options,
-                                const ActionSourceFactory& make_source, int64_t round, ProgressBar* progress) {
+                                const ActionSourceFactory& make_source, int64_t round, ProgressBar* progress,
+                                RolloutFilmer* filmer) {
   EpisodeWriter writer = EpisodeWriter::create(path, sim_env_args(options.env));
   CollectSummary summary = collect_episodes(
       options, make_source,
       [&](const Episode& e) {
         Episode copy = e;
         copy.info.round = round;
-        writer.add(copy);
+        copy.info.name = writer.add(copy);
+        if (filmer) filmer->offer(copy);
       },
       progress);
   writer.commit();

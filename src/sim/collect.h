@@ -19,6 +19,8 @@ class ProgressBar;
 
 namespace pace::sim {
 
+class RolloutFilmer;
+
 // Accumulates one episode frame by frame.
 class EpisodeRecorder {
  public:
@@ -67,9 +69,11 @@ std::string sim_env_args(const EnvOptions& options);
 
 // collect_episodes into a new store at `path` (written atomically after the last episode),
 // every episode stamped with `round`. `pace sim collect` and the loop's collection steps.
+// With a filmer, every episode is also offered to it (sim/rollout_video.h); the caller
+// writes the videos.
 CollectSummary collect_to_store(const std::string& path, const CollectOptions& options,
-                                const ActionSourceFactory& make_source, int64_t round,
-                                ProgressBar* progress = nullptr);
+                                const ActionSourceFactory& make_source, int64_t round, ProgressBar* progress = nullptr,
+                                RolloutFilmer* filmer = nullptr);
 
 // The scripted expert (source demo) for collect_episodes.
 ActionSourceFactory expert_factory(const ExpertSettings& settings);

@@ -32,7 +32,7 @@ Env::Env(std::shared_ptr<const Task> task, int64_t task_id, EnvOptions options)
   }
   SceneBuilder scene;
   task_->build_scene(scene);
-  xml_ = scene.xml(128);
+  xml_ = scene.xml(kMaxRenderSize);
   model_ = compile_mjcf(xml_);
   data_ = mj_makeData(model_);
   world_ = std::make_unique<World>(model_, data_, scene.entities());
@@ -173,7 +173,14 @@ void Env::observe() {
 }
 
 void Env::render(const std::string& camera, int size, std::vector<uint8_t>& rgb) {
-  if (!renderer_) renderer_ = std::make_unique<Renderer>(model_, 128);
+  // Observation-sized buffers unless a bigger picture is asked for: a 512x512 software
+  // framebuffer per environment would cost memory for nothing during collection.
+  const int needed = size <= 128 ? 128 : kMaxRenderSize;
+  if (!renderer_ || renderer_size_ < needed) {
+    renderer_.reset();
+    renderer_ = std::make_unique<Renderer>(model_, needed);
+    renderer_size_ = needed;
+  }
   renderer_->render(model_, data_, camera, size, rgb);
 }
 

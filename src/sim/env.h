@@ -17,6 +17,8 @@ namespace pace::sim {
 inline constexpr int kActionSize = 7;
 inline constexpr int kProprioSize = 8;  // hand pos (3), hand quat wxyz (4), finger width (1)
 inline constexpr int kStateSize = kProprioSize + 7 * kMaxEntities + 2;  // + entity poses, drawer, knob
+// Largest square picture Env::render draws (figures, videos); observations stay at 8..128.
+inline constexpr int kMaxRenderSize = 512;
 
 struct EnvOptions {
   bool state = true;             // fill Observation::state / proprio
@@ -83,7 +85,8 @@ class Env {
   // Recomputes phase, success, progress and the observation from the current mjData, e.g.
   // after a test edits the state by hand (call mj_forward first).
   void refresh();
-  // Renders one camera ("agentview" or "eye_in_hand") at `size` into rgb [size*size*3].
+  // Renders one camera ("agentview" or "eye_in_hand") at `size` (1..kMaxRenderSize) into
+  // rgb [size*size*3].
   void render(const std::string& camera, int size, std::vector<uint8_t>& rgb);
 
  private:
@@ -97,6 +100,7 @@ class Env {
   mjData* data_ = nullptr;
   std::unique_ptr<World> world_;
   std::unique_ptr<Renderer> renderer_;
+  int renderer_size_ = 0;  // the largest picture renderer_'s buffer holds
   std::vector<int> finger_actuators_;
   int hand_mocap_ = -1;
   Observation observation_;

@@ -171,6 +171,37 @@ TEST_F(CriticCli, MismatchedDataIsOneClearError) {
   EXPECT_EQ(e.exit_code, 1) << e.output;  // a data file is not a checkpoint
 }
 
+TEST_F(CriticCli, PlotDrawsFigureOneForAnyEpisode) {
+  ASSERT_EQ(train_exit_, 0) << train_output_;
+  EpisodeReader reader(path("data.h5"));
+  const std::string demo = reader.episodes().at(5).name;
+  auto r = run_command(bin() + " critic plot --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --episode " + demo + " --out " + path("fig1.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find(demo), std::string::npos) << r.output;
+  ASSERT_TRUE(std::filesystem::exists(path("fig1.png")));
+  // A PNG, and nothing of gnuplot's temporaries left beside it.
+  std::ifstream png(path("fig1.png"), std::ios::binary);
+  char magic[8] = {};
+  png.read(magic, 8);
+  EXPECT_EQ(std::string(magic + 1, 3), "PNG");
+  for (const auto& e : std::filesystem::directory_iterator(dir_)) {
+    EXPECT_EQ(e.path().filename().string().find("fig1.png."), std::string::npos) << e.path();
+  }
+}
+
+TEST_F(CriticCli, PlotOfAMissingEpisodeIsOneClearLine) {
+  ASSERT_EQ(train_exit_, 0) << train_output_;
+  auto r = run_command(bin() + " critic plot --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --episode demo_999 --out " + path("missing.png"));
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  EXPECT_EQ(r.output.rfind("pace: error:", 0), 0u) << r.output;
+  EXPECT_NE(r.output.find("demo_999"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("data.h5"), std::string::npos) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(path("missing.png")));
+}
+
 TEST_F(CriticCli, BadOptionsAreErrors) {
   auto v =
       run_command(bin() + " critic train --data " + path("data.h5") + " --out " + path("bad.pt") + " --variant fancy");

@@ -1,9 +1,8 @@
-#include "data/dataset_summary.h"
-
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset_summary.h"
 #include "support/synthetic_episode.h"
 
 namespace pace {
@@ -34,6 +33,9 @@ TEST(DatasetSummary, CountsTasksSourcesAndCoverage) {
   EXPECT_EQ(j["episodes"], 3);
   EXPECT_EQ(j["tasks"][1]["task_id"], 1);
   EXPECT_NE(s.to_text().find("SR  50.0%"), std::string::npos) << s.to_text();
+  // Issue 16: the text names each task's instruction, not only its name.
+  EXPECT_NE(s.to_text().find("\"put the red block in the basket\""), std::string::npos) << s.to_text();
+  EXPECT_EQ(j["tasks"][0]["instruction"], "put the red block in the basket");
 }
 
 }  // namespace

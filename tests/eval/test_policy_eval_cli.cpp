@@ -8,6 +8,7 @@
 
 #include "data/episode_store.h"
 #include "rollout_test_policy.h"
+#include "sim/video.h"
 #include "support/run_command.h"
 
 namespace pace {
@@ -169,6 +170,51 @@ TEST(PolicyEvalCli, BadInputIsOneErrorLine) {
   expect_one_error_line(run_command(pace_bin + " sim collect --policy expert --guidance prcfg --tasks " + task +
                                     " --episodes 1 --out " + out),
                         "--guidance");
+}
+
+TEST(PolicyEvalCli, VideoPerEpisodeDecodesToItsFrames) {
+  const auto& c = checkpoints();
+  const fs::path videos = dir / "videos";
+  auto r = run_command(eval_command(c.sft, "--tasks " + task + " --trials 2 --seed 3 --threads 1 --json --video " +
+                                               videos.string() + " --video-size 16"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json j = last_line_json(r.output);
+  const nlohmann::json& lengths = j.at("tasks").at(0).at("lengths");
+  ASSERT_EQ(j.at("videos").size(), 2u) << j.dump();  // --video-which all: one per trial
+  for (size_t i = 0; i < 2; ++i) {
+    const nlohmann::json& v = j.at("videos").at(i);
+    const sim::VideoInfo info = sim::probe_video(v.at("video").get<std::string>());
+    // One frame per control step, plus the picture after the last action.
+    EXPECT_EQ(info.frames, lengths.at(i).get<int64_t>() + 1) << v.dump();
+    EXPECT_EQ(info.width, 32);  // two 16-pixel cameras side by side
+    EXPECT_EQ(v.at("success").get<bool>(), j.at("tasks").at(0).at("success").at(i).get<int>() == 1);
+    EXPECT_TRUE(fs::exists(v.at("contact_sheet").get<std::string>()));
+  }
+  // `sim collect --video` films the same way: one expert episode, one video.
+  const fs::path collected = dir / "collect_videos";
+  r = run_command(pace_bin + " sim collect --policy expert --tasks " + task + " --episodes 1 --out " +
+                  path_of("filmed.h5") + " --video " + collected.string() + " --video-size 16");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Dataset d = load_dataset(path_of("filmed.h5"));
+  size_t mp4 = 0;
+  for (const auto& e : fs::directory_iterator(collected)) {
+    if (e.path().extension() != ".mp4") continue;
+    ++mp4;
+    EXPECT_EQ(sim::probe_video(e.path().string()).frames, d.episodes.at(0).length() + 1);
+  }
+  EXPECT_EQ(mp4, 1u);
+}
+
+TEST(PolicyEvalCli, BadVideoFlagsAreOneErrorLineBeforeAnyRollout) {
+  const auto& c = checkpoints();
+  const std::string base = "--tasks " + task + " --trials 1";
+  expect_one_error_line(run_command(eval_command(c.sft, base + " --video " + path_of("v1") + " --video-size 15")),
+                        "--video-size");
+  expect_one_error_line(run_command(eval_command(c.sft, base + " --video " + path_of("v2") + " --video-which some")),
+                        "--video-which");
+  expect_one_error_line(run_command(eval_command(c.sft, base + " --critic " + path_of("c.pt"))), "--video");
+  EXPECT_FALSE(fs::exists(path_of("v1")));
+  EXPECT_FALSE(fs::exists(path_of("v2")));
 }
 
 TEST(PolicyEvalCli, HelpHasAnExample) {

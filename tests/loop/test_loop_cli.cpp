@@ -136,15 +136,15 @@ TEST_F(QuickLoop, EvalJsonIsTheEvaluationResult) {
 TEST_F(QuickLoop, PrintsTheMainTableAndWritesTheReport) {
   const std::string table = table_of(first_->output);
   EXPECT_NE(table.find("Avg SR"), std::string::npos) << first_->output;
-  for (const char* m : {"\nsft ", "\nrecap ", "\npace "}) EXPECT_NE(table.find(m), std::string::npos) << m << table;
+  for (const char* m : {"\nSFT ", "\nReCAP ", "\nPACE "}) EXPECT_NE(table.find(m), std::string::npos) << m << table;
   const std::string report = read(run_ / "report.md");
   EXPECT_NE(report.find("## Main table"), std::string::npos);
   EXPECT_NE(report.find("| PACE |"), std::string::npos);  // the registry's display names
   EXPECT_NE(report.find("| ReCAP |"), std::string::npos);
   EXPECT_NE(report.find("## Task-wise SR"), std::string::npos);
   EXPECT_NE(report.find("## Router decisions"), std::string::npos);
-  EXPECT_NE(report.find("pace vs recap"), std::string::npos);
-  EXPECT_NE(report.find("pace vs sft"), std::string::npos);
+  EXPECT_NE(report.find("PACE vs ReCAP"), std::string::npos);
+  EXPECT_NE(report.find("PACE vs SFT"), std::string::npos);
   EXPECT_TRUE(fs::exists(run_ / "figures" / "task_sr.png"));
   EXPECT_TRUE(fs::exists(run_ / "figures" / "sr_per_round.png"));
 }
@@ -286,7 +286,7 @@ TEST(LoopCli, CurriculumAblationAndFilteredBc) {
   EXPECT_FALSE(fs::exists(f1 / "critic.pt"));
   const std::string report = read(dir / "run" / "report.md");
   EXPECT_NE(report.find("## Curriculum ablation"), std::string::npos);
-  EXPECT_NE(report.find("| filtered-bc |"), std::string::npos);
+  EXPECT_NE(report.find("| Filtered BC |"), std::string::npos);
   fs::remove_all(dir);
 }
 

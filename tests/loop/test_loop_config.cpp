@@ -1,12 +1,12 @@
 // LoopConfig overlay and validation, the method registry, the config hash, the run folder.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <string>
-#include <unistd.h>
 
 #include "core/error.h"
 #include "loop/loop.h"
@@ -89,6 +89,11 @@ TEST(LoopConfig, BadInputIsOneErrorNamingTheKey) {
   EXPECT_NE(error_of("[run]\nrounds = 100\n[sim]\nrollouts_per_task = 20\n").find("rollouts_per_task"),
             std::string::npos);
   EXPECT_NE(error_of("[eval]\nfirst_state = 10\n").find("eval.first_state"), std::string::npos);
+  // Videos: H.264 wants even sizes, the renderer stops at 512.
+  EXPECT_NE(error_of("[eval]\nvideo_size = 15\n").find("eval.video_size"), std::string::npos);
+  EXPECT_NE(error_of("[eval]\nvideo_size = 1024\n").find("eval.video_size"), std::string::npos);
+  EXPECT_NE(error_of("[eval]\nvideos = 3\n").find("eval.videos"), std::string::npos);
+  EXPECT_FALSE(LoopConfig::from_string("", "empty.toml").eval.videos);  // no video work unless asked for
   // Every message names the file.
   EXPECT_NE(error_of("[run]\nrounds = -1\n").find("x.toml"), std::string::npos);
 }

@@ -3,17 +3,15 @@
 // policy pretrain` and of SFT from a pretrained checkpoint that does not fit — and `pace
 // credit eval` on every round's critic ([credit_eval]), with its table in report.md.
 #include <gtest/gtest.h>
-
 #include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 #include <string>
-
-#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 #include "data/episode_store.h"
@@ -78,6 +76,8 @@ hidden = [32]
 flow_steps = 2
 [eval]
 states_per_task = 2
+videos = true
+video_size = 16
 )";
 
 std::multimap<int64_t, int64_t> init_states(const fs::path& store) {
@@ -180,8 +180,38 @@ TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReporte
   ASSERT_EQ(report.exit_code, 0) << report.output;
   const std::string md = read(run / "report.md");
   EXPECT_NE(md.find("Credit against Monte-Carlo ground truth"), std::string::npos);
-  EXPECT_NE(md.find("| pace | 0 | 1 | 4 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| PACE | 0 | 1 | 4 |"), std::string::npos) << md;
   EXPECT_NE(md.find("credit_eval_pace.png"), std::string::npos) << md;
+}
+
+TEST_F(PretrainLoop, TheFirstSeedsEvaluationsAreFilmedAndTheReportLinksThem) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  const fs::path sft = run / "shared" / "seed_0" / "round_0", pace = run / "pace" / "seed_0" / "round_1";
+  for (const fs::path& round : {sft, pace}) {
+    const fs::path index = round / "videos" / "videos.json";
+    ASSERT_TRUE(fs::exists(index)) << index;
+    const nlohmann::json videos = nlohmann::json::parse(read(index)).at("videos");
+    ASSERT_FALSE(videos.empty());
+    std::set<std::pair<int64_t, bool>> seen;  // [eval] videos: one success and one failure per task at most
+    for (const auto& v : videos) {
+      EXPECT_TRUE(seen.emplace(v.at("task_id").get<int64_t>(), v.at("success").get<bool>()).second) << v.dump();
+      EXPECT_TRUE(fs::exists(round / v.at("video").get<std::string>())) << v.dump();
+      EXPECT_TRUE(fs::exists(round / v.at("contact_sheet").get<std::string>())) << v.dump();
+      EXPECT_EQ(v.at("critic").get<bool>(), round == pace) << v.dump();  // C_hat only where a critic exists
+    }
+    EXPECT_TRUE(fs::exists(round / "eval_rollouts.h5"));  // the episodes the videos replay
+  }
+  // Only the first seed is filmed; the other seeds' evaluations keep no episodes.
+  EXPECT_FALSE(fs::exists(run / "shared" / "seed_1" / "round_0" / "videos"));
+  EXPECT_FALSE(fs::exists(run / "pace" / "seed_1" / "round_1" / "videos"));
+  EXPECT_FALSE(fs::exists(run / "pace" / "seed_1" / "round_1" / "eval_rollouts.h5"));
+  auto report = run_command(kPace + " report " + run.string());
+  ASSERT_EQ(report.exit_code, 0) << report.output;
+  const std::string md = read(run / "report.md");
+  EXPECT_NE(md.find("## Rollout videos"), std::string::npos) << md;
+  EXPECT_NE(md.find("(pace/seed_0/round_1/videos/task"), std::string::npos) << md;
+  EXPECT_NE(md.find("(shared/seed_0/round_0/videos/task"), std::string::npos) << md;
 }
 
 TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {

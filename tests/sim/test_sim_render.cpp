@@ -33,7 +33,22 @@ TEST(SimRender, SameStateSamePixels) {
   env.render("agentview", 128, big);
   EXPECT_EQ(big.size(), 128u * 128u * 3u);
   EXPECT_THROW(env.render("no_camera", 64, a), Error);
-  EXPECT_THROW(env.render("agentview", 256, a), Error);
+  EXPECT_THROW(env.render("agentview", kMaxRenderSize + 1, a), Error);
+}
+
+TEST(SimRender, FigureSizedPicturesUpTo512) {
+  // `pace sim render --size 512`: a bigger buffer is made on demand, and a small picture
+  // after it is the same as before it.
+  Env env(make_task(0), 0);
+  std::vector<uint8_t> small, large, small_again;
+  env.render("agentview", 64, small);
+  env.render("agentview", kMaxRenderSize, large);
+  ASSERT_EQ(large.size(), static_cast<size_t>(kMaxRenderSize) * kMaxRenderSize * 3);
+  uint8_t lo = 255, hi = 0;
+  for (uint8_t v : large) lo = std::min(lo, v), hi = std::max(hi, v);
+  EXPECT_GT(hi - lo, 40);
+  env.render("agentview", 64, small_again);
+  EXPECT_EQ(small, small_again);
 }
 
 TEST(SimRender, ImageSizeOutOfRangeIsAnError) {
