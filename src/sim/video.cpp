@@ -60,6 +60,9 @@ struct Mp4Writer::Impl {
       rc = avcodec_receive_packet(codec, packet);
       if (rc == AVERROR(EAGAIN) || rc == AVERROR_EOF) return;
       if (rc < 0) fail("encoding failed", rc);
+      // Every frame lasts one tick: without a duration the MP4 muxer gives the last frame
+      // none, and readers then drop it and misreport the frame rate.
+      if (packet->duration <= 0) packet->duration = 1;
       av_packet_rescale_ts(packet, codec->time_base, stream->time_base);
       packet->stream_index = stream->index;
       rc = av_interleaved_write_frame(format, packet);
@@ -72,6 +75,9 @@ struct Mp4Writer::Impl {
 Mp4Writer::Mp4Writer(const std::string& path, int width, int height, int fps)
     : impl_(std::make_unique<Impl>(path, width, height)) {
   Impl& m = *impl_;
+  // libx264 reports its settings and statistics on stderr for every file; errors still
+  // reach the caller through the return codes.
+  av_log_set_level(AV_LOG_ERROR);
   if (width <= 0 || height <= 0 || width % 2 || height % 2) {
     m.fail("frame size " + std::to_string(width) + "x" + std::to_string(height) + " is not positive and even");
   }
@@ -91,6 +97,9 @@ Mp4Writer::Mp4Writer(const std::string& path, int width, int height, int fps)
   m.codec->time_base = AVRational{1, fps};
   m.codec->framerate = AVRational{fps, 1};
   m.codec->gop_size = 2 * fps;
+  // No B-frames: frames leave the encoder in display order, so the file needs no edit list
+  // and every reader shows all frames from the first.
+  m.codec->max_b_frames = 0;
   // One encoder thread: the loop records videos beside simulation threads, and one thread
   // makes the file the same bytes on every machine.
   m.codec->thread_count = 1;
@@ -155,6 +164,7 @@ void Mp4Writer::finish() {
 int64_t Mp4Writer::frames() const { return impl_->frames; }
 
 VideoInfo probe_video(const std::string& path) {
+  av_log_set_level(AV_LOG_ERROR);
   AVFormatContext* format = nullptr;
   auto fail = [&](const std::string& what, int code) {
     if (format) avformat_close_input(&format);
