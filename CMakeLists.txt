@@ -28,6 +28,8 @@ pkg_check_modules(TOMLPLUSPLUS REQUIRED IMPORTED_TARGET tomlplusplus)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
 # The annotation page's HTTP server (`pace data annotate --serve`), only in the program.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# Rollout videos (src/sim/video.h): H.264 in MP4 through Debian's ffmpeg libraries.
+pkg_check_modules(LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libswscale libavutil)
 
 # Warnings for our own code only.
 set(PACE_WARNINGS -Wall -Wextra)
@@ -43,7 +45,7 @@ foreach(part pace_base pace_learning)
 endforeach()
 target_include_directories(pace_base SYSTEM PUBLIC ${HDF5_INCLUDE_DIRS} ${MUJOCO_INCLUDE_DIR})
 target_link_libraries(pace_base PUBLIC
-  ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA
+  ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA PkgConfig::LIBAV
   spdlog::spdlog nlohmann_json::nlohmann_json PkgConfig::TOMLPLUSPLUS Threads::Threads)
 target_link_libraries(pace_learning PUBLIC pace_base ${TORCH_LIBRARIES})
 target_include_directories(pace_learning SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})

@@ -3,6 +3,7 @@ target_sources(pace_cli PRIVATE
   annotate_server.cpp
   credit_eval_command.cpp
   critic_commands.cpp
+  critic_plot_command.cpp
   data_commands.cpp
   features_commands.cpp
   loop_commands.cpp
@@ -10,7 +11,8 @@ target_sources(pace_cli PRIVATE
   policy_commands.cpp
   policy_eval_command.cpp
   sim_commands.cpp
-  stats_commands.cpp)
+  stats_commands.cpp
+  video_flags.cpp)
 
 # The annotation page is a plain HTML file, embedded at configure time as a string constant
 # (re-run automatically when the page changes), so the program serves it with no files beside it.
