@@ -36,6 +36,11 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "pace: error: %s\n", e.what());
     return 1;
+  } catch (...) {
+    // A library's own exception type (HDF5's is not a std::exception) that no layer turned
+    // into a pace::Error: still one line and exit 1, never std::terminate's abort.
+    std::fprintf(stderr, "pace: error: unexpected failure inside a library (please report it)\n");
+    return 1;
   }
   return 0;
 }

@@ -1,5 +1,6 @@
 target_sources(pace_base PRIVATE
   atomic_file.cpp
+  child_process.cpp
   config.cpp
   error.cpp
   log.cpp

@@ -1,9 +1,13 @@
 #include "core/atomic_file.h"
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <cerrno>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -14,14 +18,44 @@ namespace pace {
 
 namespace {
 std::atomic<unsigned> temp_counter{0};
+
+// A writer killed with SIGKILL leaves its "<final>.tmp.<pid>.<n>" behind (never the final
+// name). The next writer of the same path removes those whose process is gone.
+void remove_stale_temporaries(const std::filesystem::path& final_path) {
+  namespace fs = std::filesystem;
+  const std::string prefix = final_path.filename().string() + ".tmp.";
+  fs::path dir = final_path.parent_path();
+  if (dir.empty()) dir = ".";
+  std::error_code error;
+  for (fs::directory_iterator it(dir, error), end; !error && it != end; it.increment(error)) {
+    const std::string name = it->path().filename().string();
+    if (name.rfind(prefix, 0) != 0) continue;
+    const std::string rest = name.substr(prefix.size());
+    const size_t dot = rest.find('.');
+    if (dot == 0 || dot == std::string::npos) continue;
+    if (rest.find_first_not_of("0123456789") != dot) continue;
+    const long pid = std::strtol(rest.substr(0, dot).c_str(), nullptr, 10);
+    if (pid <= 0 || pid == ::getpid()) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) {
+      std::error_code ignored;
+      fs::remove(it->path(), ignored);
+    }
+  }
 }
+}  // namespace
 
 AtomicFile::AtomicFile(std::string final_path) : final_path_(std::move(final_path)) {
   namespace fs = std::filesystem;
   fs::path parent = fs::path(final_path_).parent_path();
-  if (!parent.empty() && !fs::exists(parent)) fs::create_directories(parent);
-  temp_path_ = final_path_ + ".tmp." + std::to_string(::getpid()) + "." +
-               std::to_string(temp_counter.fetch_add(1));
+  std::error_code error;
+  if (!parent.empty() && !fs::exists(parent)) fs::create_directories(parent, error);
+  if (error) throw Error("cannot create the output folder: " + error.message(), {final_path_, "", ""});
+  // Said plainly here, rather than later as an HDF5 or LibTorch failure to create a file.
+  if (::access(parent.empty() ? "." : parent.c_str(), W_OK) != 0) {
+    throw Error(std::string("cannot write into the output folder: ") + std::strerror(errno), {final_path_, "", ""});
+  }
+  remove_stale_temporaries(final_path_);
+  temp_path_ = final_path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(temp_counter.fetch_add(1));
 }
 
 AtomicFile::~AtomicFile() {
@@ -30,7 +64,7 @@ AtomicFile::~AtomicFile() {
 
 void AtomicFile::commit() {
   if (std::rename(temp_path_.c_str(), final_path_.c_str()) != 0) {
-    throw Error("cannot rename temporary file into place", {final_path_, "", ""});
+    throw Error(std::string("cannot rename temporary file into place: ") + std::strerror(errno), {final_path_, "", ""});
   }
   committed_ = true;
 }

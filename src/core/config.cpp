@@ -1,7 +1,9 @@
 #include "core/config.h"
 
-#include <cmath>
 #include <toml++/toml.h>
+
+#include <cmath>
+#include <limits>
 
 #include "core/error.h"
 
@@ -9,9 +11,7 @@ namespace pace {
 
 namespace {
 toml::table& as_table(const std::shared_ptr<void>& p) { return *static_cast<toml::table*>(p.get()); }
-std::string join(const std::string& path, const std::string& key) {
-  return path.empty() ? key : path + "." + key;
-}
+std::string join(const std::string& path, const std::string& key) { return path.empty() ? key : path + "." + key; }
 }  // namespace
 
 ConfigSection::ConfigSection(std::shared_ptr<void> table, std::string file, std::string path)
@@ -51,6 +51,8 @@ void ConfigSection::read(const std::string& key, int64_t& value) {
 void ConfigSection::read(const std::string& key, int& value) {
   int64_t v = value;
   read(key, v);
+  // A cast would wrap 4294967297 to 1 and pass every later range check.
+  if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) fail(key, "integer out of range");
   value = static_cast<int>(v);
 }
 
@@ -123,14 +125,13 @@ void ConfigSection::read_positive(const std::string& key, double& value) {
   if (!(value > 0) || !std::isfinite(value)) fail(key, "must be a positive number");
 }
 
-void ConfigSection::read_in_range(const std::string& key, double& value, double lo, double hi,
-                                  bool open_lo, bool open_hi) {
+void ConfigSection::read_in_range(const std::string& key, double& value, double lo, double hi, bool open_lo,
+                                  bool open_hi) {
   read(key, value);
-  bool ok = std::isfinite(value) && (open_lo ? value > lo : value >= lo) &&
-            (open_hi ? value < hi : value <= hi);
+  bool ok = std::isfinite(value) && (open_lo ? value > lo : value >= lo) && (open_hi ? value < hi : value <= hi);
   if (!ok) {
-    fail(key, "must be in " + std::string(open_lo ? "(" : "[") + std::to_string(lo) + ", " +
-                  std::to_string(hi) + (open_hi ? ")" : "]") + ", got " + std::to_string(value));
+    fail(key, "must be in " + std::string(open_lo ? "(" : "[") + std::to_string(lo) + ", " + std::to_string(hi) +
+                  (open_hi ? ")" : "]") + ", got " + std::to_string(value));
   }
 }
 

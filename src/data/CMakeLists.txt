@@ -2,6 +2,7 @@ target_sources(pace_base PRIVATE
   dataset_summary.cpp
   episode.cpp
   episode_store.cpp
+  hdf5_guard.cpp
   hdf5_io.cpp
   import.cpp
   labels_store.cpp

@@ -202,7 +202,11 @@ EpisodeWriter EpisodeWriter::create(const std::string& path, const std::string& 
   EpisodeWriter writer;
   writer.impl_->target = std::make_unique<AtomicFile>(path);
   writer.impl_->file = hdf5::create_truncate(writer.impl_->target->temp_path());
-  writer.impl_->data = writer.impl_->file.createGroup("data");
+  try {
+    writer.impl_->data = writer.impl_->file.createGroup("data");
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write store: " + e.getDetailMsg(), {path, "", "data"});
+  }
   hdf5::write_string_attr(writer.impl_->data, "env_args", env_args);
   hdf5::write_int_attr(writer.impl_->data, "pace_format", kFormatVersion);
   hdf5::write_int_attr(writer.impl_->data, "total", 0);
@@ -214,12 +218,18 @@ EpisodeWriter EpisodeWriter::append(const std::string& path) {
   { EpisodeReader existing(path); }
   EpisodeWriter writer;
   writer.impl_->target = std::make_unique<AtomicFile>(path);
-  std::filesystem::copy_file(path, writer.impl_->target->temp_path(),
-                             std::filesystem::copy_options::overwrite_existing);
+  std::error_code copy_error;
+  std::filesystem::copy_file(path, writer.impl_->target->temp_path(), std::filesystem::copy_options::overwrite_existing,
+                             copy_error);
+  if (copy_error) throw Error("cannot copy the store to append to it: " + copy_error.message(), {path, "", ""});
   writer.impl_->file = hdf5::open_read_write(writer.impl_->target->temp_path());
-  writer.impl_->data = writer.impl_->file.openGroup("data");
-  for (const auto& name : hdf5::child_names(writer.impl_->data)) {
-    writer.impl_->next_index = std::max(writer.impl_->next_index, demo_index(name) + 1);
+  try {
+    writer.impl_->data = writer.impl_->file.openGroup("data");
+    for (const auto& name : hdf5::child_names(writer.impl_->data)) {
+      writer.impl_->next_index = std::max(writer.impl_->next_index, demo_index(name) + 1);
+    }
+  } catch (const H5::Exception& e) {
+    throw Error("cannot append to store: " + e.getDetailMsg(), {path, "", "data"});
   }
   return writer;
 }
@@ -275,8 +285,12 @@ std::string EpisodeWriter::add(const Episode& episode) {
 
 void EpisodeWriter::set_mask(const std::string& mask_name, const std::vector<std::string>& demo_names) {
   if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
-  H5::Group mask = hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask")
-                                                         : impl_->file.createGroup("mask");
+  H5::Group mask;
+  try {
+    mask = hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask") : impl_->file.createGroup("mask");
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write mask: " + e.getDetailMsg(), {impl_->target->final_path(), "", "mask/" + mask_name});
+  }
   hdf5::write_string_list(mask, mask_name, demo_names);
 }
 
@@ -287,13 +301,19 @@ void EpisodeWriter::set_env_args(const std::string& env_args_json) {
 void EpisodeWriter::commit() {
   if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
   int64_t total = 0;
-  for (const auto& name : hdf5::child_names(impl_->data)) {
-    H5::Group demo = impl_->data.openGroup(name);
-    total += hdf5::read_int_attr(demo, "num_samples").value_or(0);
+  try {
+    for (const auto& name : hdf5::child_names(impl_->data)) {
+      H5::Group demo = impl_->data.openGroup(name);
+      total += hdf5::read_int_attr(demo, "num_samples").value_or(0);
+    }
+    hdf5::write_int_attr(impl_->data, "total", total);
+    // Closing flushes the metadata: a full disk shows here, before the rename.
+    impl_->data.close();
+    impl_->file.close();
+  } catch (const H5::Exception& e) {
+    throw Error("cannot finish writing the store (disk full?): " + e.getDetailMsg(),
+                {impl_->target->final_path(), "", ""});
   }
-  hdf5::write_int_attr(impl_->data, "total", total);
-  impl_->data.close();
-  impl_->file.close();
   impl_->target->commit();
   impl_->committed = true;
 }

@@ -4,6 +4,7 @@
 #include <mutex>
 
 #include "core/error.h"
+#include "data/hdf5_guard.h"
 
 namespace pace::hdf5 {
 
@@ -47,6 +48,7 @@ H5::H5File open_read(const std::string& path) {
   quiet();
   if (!std::filesystem::exists(path)) throw Error("no such file", {path, "", ""});
   if (!std::filesystem::is_regular_file(path)) throw Error("not a regular file", {path, "", ""});
+  check_file_contained(path);
   try {
     if (!H5::H5File::isHdf5(path)) throw Error("not an HDF5 file", {path, "", ""});
     return H5::H5File(path, H5F_ACC_RDONLY);
@@ -58,7 +60,11 @@ H5::H5File open_read(const std::string& path) {
 H5::H5File create_truncate(const std::string& path) {
   quiet();
   try {
-    return H5::H5File(path, H5F_ACC_TRUNC);
+    // Our datasets are chunked for their checksums, most in one chunk: B-tree nodes of the
+    // default rank (32) would cost ~2 KB of index per dataset; rank 2 costs ~200 bytes.
+    H5::FileCreatPropList create;
+    if (H5Pset_istore_k(create.getId(), 2) < 0) throw Error("cannot set the chunk index rank", {path, "", ""});
+    return H5::H5File(path, H5F_ACC_TRUNC, create);
   } catch (const H5::Exception& e) {
     throw Error("cannot create HDF5 file: " + e.getDetailMsg(), {path, "", ""});
   }
@@ -149,6 +155,8 @@ std::optional<std::string> read_string_attr(const H5::H5Object& object, const st
   try {
     H5::Attribute attr = object.openAttribute(name);
     if (attr.getTypeClass() != H5T_STRING) fail(object, name, "expected a string attribute");
+    // One value: reading a longer one into a single string would overrun it.
+    if (attr.getSpace().getSimpleExtentNpoints() != 1) fail(object, name, "expected a scalar attribute");
     std::string value;
     attr.read(attr.getStrType(), value);
     // Fixed-length strings come back padded with NULs.
@@ -160,23 +168,35 @@ std::optional<std::string> read_string_attr(const H5::H5Object& object, const st
 }
 
 void write_int_attr(H5::H5Object& object, const std::string& name, int64_t value) {
-  if (object.attrExists(name)) object.removeAttr(name);
-  H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace(H5S_SCALAR));
-  attr.write(H5::PredType::NATIVE_INT64, &value);
+  try {
+    if (object.attrExists(name)) object.removeAttr(name);
+    H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace(H5S_SCALAR));
+    attr.write(H5::PredType::NATIVE_INT64, &value);
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot write attribute: " + e.getDetailMsg());
+  }
 }
 
 void write_double_attr(H5::H5Object& object, const std::string& name, double value) {
-  if (object.attrExists(name)) object.removeAttr(name);
-  H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_DOUBLE, H5::DataSpace(H5S_SCALAR));
-  attr.write(H5::PredType::NATIVE_DOUBLE, &value);
+  try {
+    if (object.attrExists(name)) object.removeAttr(name);
+    H5::Attribute attr = object.createAttribute(name, H5::PredType::NATIVE_DOUBLE, H5::DataSpace(H5S_SCALAR));
+    attr.write(H5::PredType::NATIVE_DOUBLE, &value);
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot write attribute: " + e.getDetailMsg());
+  }
 }
 
 void write_string_attr(H5::H5Object& object, const std::string& name, const std::string& value) {
-  if (object.attrExists(name)) object.removeAttr(name);
-  H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
-  type.setCset(H5T_CSET_UTF8);
-  H5::Attribute attr = object.createAttribute(name, type, H5::DataSpace(H5S_SCALAR));
-  attr.write(type, value);
+  try {
+    if (object.attrExists(name)) object.removeAttr(name);
+    H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
+    type.setCset(H5T_CSET_UTF8);
+    H5::Attribute attr = object.createAttribute(name, type, H5::DataSpace(H5S_SCALAR));
+    attr.write(type, value);
+  } catch (const H5::Exception& e) {
+    fail(object, name, "cannot write attribute: " + e.getDetailMsg());
+  }
 }
 
 std::vector<int64_t> dataset_shape(const H5::DataSet& dataset) {
@@ -191,6 +211,34 @@ H5T_class_t dataset_class(const H5::DataSet& dataset) { return dataset.getTypeCl
 
 namespace {
 
+// Deflate on the image streams we write reaches ~10x; a stream 1000x smaller than its
+// header claims is corrupt (or a decompression bomb).
+constexpr uint64_t kMaxCompression = 1000;
+// Datasets we write are chunked (Fletcher32 needs chunks) in chunks of at most this size.
+constexpr uint64_t kChecksumChunkBytes = uint64_t{1} << 20;
+
+uint64_t checked_bytes(const H5::Group& group, const std::string& name, const std::vector<int64_t>& shape,
+                       size_t element_size) {
+  uint64_t count = element_size;
+  for (int64_t d : shape) {
+    if (d < 0 || (d > 0 && count > (uint64_t{1} << 62) / static_cast<uint64_t>(d))) {
+      fail(group, name, "header claims an impossible shape " + shape_to_string(shape));
+    }
+    count *= static_cast<uint64_t>(d);
+  }
+  return count;
+}
+
+// A failed read: a checksum mismatch is named as such, anything else as what HDF5 said.
+[[noreturn]] void fail_read(const H5::Group& group, const std::string& name, const H5::Exception& e) {
+  if (last_error_was_checksum()) {
+    fail(group, name, "checksum mismatch: the data changed after it was written (corrupt file)");
+  }
+  std::string detail = innermost_error_message();
+  fail(group, name,
+       "cannot read dataset (truncated or corrupt file?): " + (detail.empty() ? e.getDetailMsg() : detail));
+}
+
 H5::DataSet open_dataset(const H5::Group& group, const std::string& name) {
   if (!has_child(group, name)) fail(group, name, "missing dataset");
   try {
@@ -201,8 +249,8 @@ H5::DataSet open_dataset(const H5::Group& group, const std::string& name) {
 }
 
 template <class T>
-NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5::PredType& type,
-                      H5T_class_t expected, const char* expected_name) {
+NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5::PredType& type, H5T_class_t expected,
+                      const char* expected_name) {
   H5::DataSet dataset = open_dataset(group, name);
   H5T_class_t cls = dataset.getTypeClass();
   // Integers convert to float and back; strings or compounds do not.
@@ -212,26 +260,45 @@ NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5:
   NdArray<T> array;
   array.shape = dataset_shape(dataset);
   if (array.shape.empty()) fail(group, name, "expected an array, got a scalar");
-  array.values.resize(static_cast<size_t>(NdArray<T>::element_count(array.shape)));
+  // The header's extent is not trusted with an allocation: it must fit in memory and, as no
+  // filter we write shrinks data by more than kMaxCompression, agree with the bytes stored.
+  const uint64_t bytes = checked_bytes(group, name, array.shape, sizeof(T));
+  const uint64_t stored = dataset.getStorageSize();
+  if (bytes > stored * kMaxCompression + (uint64_t{1} << 20)) {
+    fail(group, name,
+         "header claims " + shape_to_string(array.shape) + " but the file stores only " + std::to_string(stored) +
+             " bytes (corrupt file?)");
+  }
+  try {
+    array.values.resize(static_cast<size_t>(bytes / sizeof(T)));
+  } catch (const std::bad_alloc&) {
+    fail(group, name, "not enough memory for " + shape_to_string(array.shape));
+  }
   try {
     if (!array.values.empty()) dataset.read(array.values.data(), type);
   } catch (const H5::Exception& e) {
-    fail(group, name, "cannot read dataset (truncated file?): " + e.getDetailMsg());
+    fail_read(group, name, e);
   }
   return array;
 }
 
 template <class T>
-void write_array(H5::Group& group, const std::string& name, const std::vector<int64_t>& shape,
-                 const T* data, const H5::PredType& type, int64_t chunk_rows, int level) {
+void write_array(H5::Group& group, const std::string& name, const std::vector<int64_t>& shape, const T* data,
+                 const H5::PredType& type, int64_t chunk_rows, int level) {
   std::vector<hsize_t> dims(shape.begin(), shape.end());
   H5::DataSpace space(static_cast<int>(dims.size()), dims.data());
   H5::DSetCreatPropList plist;
-  if (chunk_rows > 0 && !dims.empty() && dims[0] > 0) {
+  const int64_t count = NdArray<T>::element_count(shape);
+  if (!dims.empty() && count > 0) {
+    // Every dataset we write carries a Fletcher32 checksum per chunk, checked on every read.
+    const uint64_t row_bytes = static_cast<uint64_t>(count) / dims[0] * sizeof(T);
+    const hsize_t rows = chunk_rows > 0 ? static_cast<hsize_t>(chunk_rows)
+                                        : static_cast<hsize_t>(std::max<uint64_t>(1, kChecksumChunkBytes / row_bytes));
     std::vector<hsize_t> chunk = dims;
-    chunk[0] = std::min<hsize_t>(dims[0], static_cast<hsize_t>(chunk_rows));
+    chunk[0] = std::min<hsize_t>(dims[0], rows);
     plist.setChunk(static_cast<int>(chunk.size()), chunk.data());
     if (level > 0) plist.setDeflate(level);
+    plist.setFletcher32();
   }
   try {
     H5::DataSet dataset = group.createDataSet(name, type, space, plist);
@@ -267,13 +334,13 @@ std::vector<float> read_float_vector(const H5::Group& group, const std::string& 
   return std::move(array.values);
 }
 
-void write_float_array(H5::Group& group, const std::string& name, const NdArray<float>& array,
-                       int64_t chunk_rows, int level) {
+void write_float_array(H5::Group& group, const std::string& name, const NdArray<float>& array, int64_t chunk_rows,
+                       int level) {
   write_array(group, name, array.shape, array.values.data(), H5::PredType::NATIVE_FLOAT, chunk_rows, level);
 }
 
-void write_u8_array(H5::Group& group, const std::string& name, const NdArray<uint8_t>& array,
-                    int64_t chunk_rows, int level) {
+void write_u8_array(H5::Group& group, const std::string& name, const NdArray<uint8_t>& array, int64_t chunk_rows,
+                    int level) {
   write_array(group, name, array.shape, array.values.data(), H5::PredType::NATIVE_UINT8, chunk_rows, level);
 }
 
@@ -298,9 +365,14 @@ void write_string_list(H5::Group& group, const std::string& name, const std::vec
   type.setStrpad(H5T_STR_NULLPAD);
   hsize_t dims[1] = {v.size()};
   H5::DataSpace space(1, dims);
+  H5::DSetCreatPropList plist;
+  if (!v.empty()) {
+    plist.setChunk(1, dims);
+    plist.setFletcher32();
+  }
   try {
     if (has_child(group, name)) group.unlink(name);
-    H5::DataSet dataset = group.createDataSet(name, type, space);
+    H5::DataSet dataset = group.createDataSet(name, type, space, plist);
     if (!v.empty()) dataset.write(buffer.data(), type);
   } catch (const H5::Exception& e) {
     fail(group, name, "cannot write string list: " + e.getDetailMsg());
@@ -313,9 +385,16 @@ std::vector<std::string> read_string_list(const H5::Group& group, const std::str
   auto shape = dataset_shape(dataset);
   if (shape.size() != 1) fail(group, name, "expected a 1-D list of strings");
   size_t n = static_cast<size_t>(shape[0]);
+  H5::StrType file_type = dataset.getStrType();
+  const uint64_t bytes =
+      checked_bytes(group, name, shape, file_type.isVariableStr() ? sizeof(char*) : file_type.getSize());
+  if (bytes > dataset.getStorageSize() * kMaxCompression + (uint64_t{1} << 20)) {
+    fail(group, name,
+         "header claims " + std::to_string(n) + " names but the file stores only " +
+             std::to_string(dataset.getStorageSize()) + " bytes (corrupt file?)");
+  }
   std::vector<std::string> out;
   out.reserve(n);
-  H5::StrType file_type = dataset.getStrType();
   try {
     if (file_type.isVariableStr()) {
       H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
@@ -339,6 +418,8 @@ std::vector<std::string> read_string_list(const H5::Group& group, const std::str
       }
     }
   } catch (const H5::Exception& e) {
+    if (last_error_was_checksum())
+      fail(group, name, "checksum mismatch: the data changed after it was written (corrupt file)");
     fail(group, name, "cannot read string list: " + e.getDetailMsg());
   }
   return out;

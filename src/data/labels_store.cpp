@@ -15,7 +15,7 @@ int64_t EpisodeLabels::length() const {
 
 void write_labels(const std::string& path, const LabelsFile& labels) {
   AtomicFile target(path);
-  {
+  try {
     H5::H5File file = hdf5::create_truncate(target.temp_path());
     H5::Group data = file.createGroup("data");
     for (const auto& [key, value] : labels.number_attrs) hdf5::write_double_attr(data, key, value);
@@ -33,6 +33,11 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
       for (const auto& [key, column] : episode.floats) hdf5::write_float_vector(demo, key, column);
       for (const auto& [key, column] : episode.ints) hdf5::write_i16_vector(demo, key, column);
     }
+    // Closing flushes the metadata: a full disk shows here, before the rename.
+    data.close();
+    file.close();
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write labels (disk full?): " + e.getDetailMsg(), {path, "", ""});
   }
   target.commit();
 }
