@@ -3,7 +3,7 @@ BUILD_DIR ?= build
 JOBS ?= 2
 CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
 
-.PHONY: all deps configure build test demo bench format clean
+.PHONY: all deps configure build test demo bench fuzz fuzz-ci format clean
 
 all: build
 
@@ -24,6 +24,15 @@ demo: build
 
 bench: build
 	@for b in $(BUILD_DIR)/bench/*/bench_*; do echo "== $$b"; $$b --benchmark_min_time=0.5; done
+
+# libFuzzer harnesses (clang; build-fuzz/): `make fuzz-ci` is CI's bounded campaign (300 inputs
+# per harness, under 2 minutes), `make fuzz FUZZ_SECONDS=3600` a long one.
+FUZZ_SECONDS ?= 600
+fuzz-ci: deps
+	bash fuzz/run_campaign.sh 300 25
+
+fuzz: deps
+	bash fuzz/run_campaign.sh -1 $(FUZZ_SECONDS)
 
 # clang-format (Google base, 120 columns: .clang-format) over the C++ sources, in place.
 CLANG_FORMAT ?= clang-format

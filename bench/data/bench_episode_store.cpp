@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "data/episode_store.h"
+#include "data/hdf5_guard.h"
 #include "support/synthetic_episode.h"
 
 namespace {
@@ -49,6 +50,17 @@ void BM_OpenAndListMetadata(benchmark::State& state) {
   }
 }
 
+// The first open of a file in a process: the contained metadata walk in a forked child
+// (hdf5_guard.h) before the index is read. Later opens of the same file skip it (above).
+void BM_OpenAndListMetadataFirstTime(benchmark::State& state) {
+  const std::string path = make_store("img128.h5", 128);
+  for (auto _ : state) {
+    pace::hdf5::forget_checked_files();
+    pace::EpisodeReader reader(path);
+    benchmark::DoNotOptimize(reader.episodes().size());
+  }
+}
+
 void BM_WriteImages128(benchmark::State& state) {
   auto dir = pace::testing_support::scratch_dir("bench_store_write");
   pace::Episode e = pace::testing_support::make_episode(kFrames, 1, true, 128);
@@ -68,5 +80,6 @@ BENCHMARK(BM_ReadStateOnly)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ReadImages128)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ReadImages128SkippingImages)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_OpenAndListMetadata)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_OpenAndListMetadataFirstTime)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_WriteImages128)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();

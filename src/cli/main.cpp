@@ -1,13 +1,56 @@
 // `pace`: the command-line front end. Parsing lives here and in the *_commands.cpp files;
 // the work is done by the library.
+#include <signal.h>
+#include <unistd.h>
+
 #include <cstdio>
+#include <cstring>
 #include <exception>
+#include <string>
 
 #include "cli/commands.h"
 #include "core/error.h"
 #include "core/log.h"
+#include "data/hdf5_guard.h"
+
+namespace {
+
+// A fault inside libhdf5 on a file that got through its contained check (an out-of-bounds
+// read that faults only with this process's heap layout, see data/hdf5_guard.h) ends in one
+// line naming the file and exit 1. Any other fault keeps its default action (a core dump):
+// it is a bug of ours to be found, not hidden.
+void on_fatal_signal(int sig) {
+  const char* file = pace::hdf5::file_being_read();
+  if (file[0] != '\0') {
+    const char* head = "pace: error: ";
+    const char* tail = ": corrupt HDF5 file: the HDF5 library crashed reading it\n";
+    (void)!::write(STDERR_FILENO, head, std::strlen(head));
+    (void)!::write(STDERR_FILENO, file, std::strlen(file));
+    (void)!::write(STDERR_FILENO, tail, std::strlen(tail));
+    ::_exit(1);
+  }
+  ::signal(sig, SIG_DFL);
+  ::raise(sig);
+}
+
+void install_fatal_signal_handler() {
+  // Its own stack, so that a fault from exhausted stack (deep recursion) is handled too.
+  static char stack[64 * 1024];
+  stack_t alt{};
+  alt.ss_sp = stack;
+  alt.ss_size = sizeof stack;
+  ::sigaltstack(&alt, nullptr);
+  struct sigaction action {};
+  action.sa_handler = on_fatal_signal;
+  action.sa_flags = SA_ONSTACK | SA_RESETHAND;
+  sigemptyset(&action.sa_mask);
+  for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL}) ::sigaction(sig, &action, nullptr);
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
+  install_fatal_signal_handler();
   CLI::App app{
       "PACE: phase-progress-aware credit assignment for post-training robot policies.\n"
       "Example:\n"
@@ -34,7 +77,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "pace: error: %s\n", e.what());
     return 1;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "pace: error: %s\n", e.what());
+    // A library's message may carry a backtrace on later lines (LibTorch's do): one line.
+    const std::string what = e.what();
+    std::fprintf(stderr, "pace: error: %s\n", what.substr(0, what.find('\n')).c_str());
     return 1;
   } catch (...) {
     // A library's own exception type (HDF5's is not a std::exception) that no layer turned

@@ -36,7 +36,8 @@ DatasetSummary summarize_store(const std::string& path) {
   }
   for (auto& [id, task] : tasks) summary.tasks.push_back(task);
   if (!reader.episodes().empty()) summary.obs_keys = reader.obs_keys(reader.episodes().front().name);
-  for (const auto& [name, members] : reader.dataset_info().masks) summary.mask_sizes[name] = static_cast<int64_t>(members.size());
+  for (const auto& [name, members] : reader.dataset_info().masks)
+    summary.mask_sizes[name] = static_cast<int64_t>(members.size());
   return summary;
 }
 
@@ -48,8 +49,12 @@ std::string DatasetSummary::to_json() const {
   j["success_rate"] = episodes ? static_cast<double>(successes) / episodes : 0.0;
   j["tasks"] = nlohmann::json::array();
   for (const auto& t : tasks) {
-    j["tasks"].push_back({{"task_id", t.task_id}, {"task_name", t.task_name}, {"instruction", t.instruction},
-                          {"episodes", t.episodes}, {"successes", t.successes}, {"frames", t.frames},
+    j["tasks"].push_back({{"task_id", t.task_id},
+                          {"task_name", t.task_name},
+                          {"instruction", t.instruction},
+                          {"episodes", t.episodes},
+                          {"successes", t.successes},
+                          {"frames", t.frames},
                           {"success_rate", t.success_rate()}});
   }
   j["sources"] = sources;
@@ -87,7 +92,8 @@ std::string DatasetSummary::to_text() const {
     out << "    obs/" << k.key << " " << shape_to_string(k.shape) << (k.is_image ? " uint8 image" : " float32") << "\n";
   }
   std::snprintf(line, sizeof line, "  phase coverage %.1f%%, progress coverage %.1f%%\n",
-                frames ? 100.0 * frames_with_phase / frames : 0.0, frames ? 100.0 * frames_with_progress / frames : 0.0);
+                frames ? 100.0 * frames_with_phase / frames : 0.0,
+                frames ? 100.0 * frames_with_progress / frames : 0.0);
   out << line;
   if (!mask_sizes.empty()) {
     out << "  masks:";

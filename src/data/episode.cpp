@@ -12,9 +12,12 @@ std::string shape_to_string(const std::vector<int64_t>& shape) {
 
 std::string source_name(EpisodeSource source) {
   switch (source) {
-    case EpisodeSource::kDemo: return "demo";
-    case EpisodeSource::kRollout: return "rollout";
-    case EpisodeSource::kCorrection: return "correction";
+    case EpisodeSource::kDemo:
+      return "demo";
+    case EpisodeSource::kRollout:
+      return "rollout";
+    case EpisodeSource::kCorrection:
+      return "correction";
   }
   return "demo";
 }

@@ -7,6 +7,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -90,6 +91,7 @@ struct EpisodeReader::Impl {
 };
 
 EpisodeReader::EpisodeReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+  hdf5::ReadingFile reading(path);
   impl_->path = path;
   impl_->file = hdf5::open_read(path);
   if (!hdf5::has_child(impl_->file, "data")) throw Error("missing group", {path, "", "data"});
@@ -125,6 +127,7 @@ const std::vector<EpisodeInfo>& EpisodeReader::episodes() const { return impl_->
 const DatasetInfo& EpisodeReader::dataset_info() const { return impl_->info; }
 
 std::vector<ObsKeyInfo> EpisodeReader::obs_keys(const std::string& episode_name) const {
+  hdf5::ReadingFile reading(impl_->path);
   std::vector<ObsKeyInfo> keys;
   if (!hdf5::has_child(impl_->data, episode_name)) {
     throw Error("no such episode", {impl_->path, episode_name, ""});
@@ -149,6 +152,7 @@ Episode EpisodeReader::read(const std::string& episode_name, const ReadOptions& 
   auto it = std::find_if(impl_->episodes.begin(), impl_->episodes.end(),
                          [&](const EpisodeInfo& e) { return e.name == episode_name; });
   if (it == impl_->episodes.end()) throw Error("no such episode", {impl_->path, episode_name, ""});
+  hdf5::ReadingFile reading(impl_->path);
   Episode episode;
   episode.info = *it;
   const int64_t T = episode.info.num_samples;

@@ -3,6 +3,7 @@
 #include <H5Cpp.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <mutex>
@@ -192,7 +193,14 @@ void check_file_contained(const std::string& path) {
   }
   ChildLimits limits;
   limits.timeout_s = timeout_for(st);
-  ChildOutcome outcome = run_in_child([&path] { walk_file_metadata(path); }, limits);
+  ChildOutcome outcome;
+  try {
+    outcome = run_in_child([&path] { walk_file_metadata(path); }, limits);
+  } catch (const Error&) {
+    // No child process to be had (a process limit, strict overcommit): read as before the
+    // check existed rather than refuse every file.
+    return;
+  }
   switch (outcome.status) {
     case ChildOutcome::Status::kOk:
       break;
@@ -222,6 +230,24 @@ int64_t contained_checks_run() {
   std::lock_guard<std::mutex> lock(checked_mutex());
   return checks_run;
 }
+
+namespace {
+char reading_path[4096] = "";
+}  // namespace
+
+ReadingFile::ReadingFile(const std::string& path) : previous_(reading_path) {
+  const size_t n = std::min(path.size(), sizeof reading_path - 1);
+  std::memcpy(reading_path, path.data(), n);
+  reading_path[n] = '\0';
+}
+
+ReadingFile::~ReadingFile() {
+  const size_t n = std::min(previous_.size(), sizeof reading_path - 1);
+  std::memcpy(reading_path, previous_.data(), n);
+  reading_path[n] = '\0';
+}
+
+const char* file_being_read() { return reading_path; }
 
 void forget_checked_files() {
   std::lock_guard<std::mutex> lock(checked_mutex());

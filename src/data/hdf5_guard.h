@@ -26,6 +26,24 @@ void forget_checked_files();
 // How many contained checks this process has run (tests of the memory above).
 int64_t contained_checks_run();
 
+// The walk cannot catch everything: an out-of-bounds read inside libhdf5 faults or not
+// depending on where the heap put the buffer, so a file the child got through may still
+// crash the parent. For that the program (src/cli/main.cpp) installs a handler of fatal
+// signals that, while a ReadingFile scope is open, prints one line naming the file and
+// exits 1. The path is kept in a fixed buffer, readable from a signal handler.
+class ReadingFile {
+ public:
+  explicit ReadingFile(const std::string& path);
+  ~ReadingFile();
+  ReadingFile(const ReadingFile&) = delete;
+  ReadingFile& operator=(const ReadingFile&) = delete;
+
+ private:
+  std::string previous_;
+};
+// The file of the innermost open ReadingFile scope, "" when none. Async-signal-safe.
+const char* file_being_read();
+
 // The innermost message on HDF5's error stack after a failed call, e.g. "data error detected
 // by Fletcher32 checksum"; empty when there is none.
 std::string innermost_error_message();

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -105,6 +106,7 @@ namespace {
 void import_one_file(const std::string& path, const ImportOptions& options, EpisodeWriter& writer,
                      std::map<std::string, int64_t>& task_ids, nlohmann::json& env_args_all,
                      std::map<std::string, std::vector<std::string>>& masks, ImportResult& result) {
+  hdf5::ReadingFile reading(path);
   H5::H5File file = hdf5::open_read(path);
   if (!hdf5::has_child(file, "data")) throw Error("missing group", {path, "", "data"});
   H5::Group data = file.openGroup("data");

@@ -3,6 +3,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -43,6 +44,7 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
 }
 
 LabelsFile read_labels(const std::string& path) {
+  hdf5::ReadingFile reading(path);
   H5::H5File file = hdf5::open_read(path);
   if (!hdf5::has_child(file, "data")) throw Error("missing group", {path, "", "data"});
   LabelsFile labels;

@@ -5,6 +5,7 @@
 
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -14,8 +15,8 @@ namespace {
 template <class T>
 void check_rows(const NdArray<T>& array, int64_t T_frames, const ErrorContext& where) {
   if (array.shape.empty() || array.rows() != T_frames) {
-    throw Error("has " + std::to_string(array.rows()) + " frames, expected num_samples = " +
-                    std::to_string(T_frames) + " (shape " + shape_to_string(array.shape) + ")",
+    throw Error("has " + std::to_string(array.rows()) + " frames, expected num_samples = " + std::to_string(T_frames) +
+                    " (shape " + shape_to_string(array.shape) + ")",
                 where);
   }
 }
@@ -25,8 +26,7 @@ void check_finite(const NdArray<float>& array, const ErrorContext& where) {
   for (size_t i = 0; i < array.values.size(); ++i) {
     if (!std::isfinite(array.values[i])) {
       int64_t t = row > 0 ? static_cast<int64_t>(i) / row : 0;
-      throw Error(std::string(std::isnan(array.values[i]) ? "NaN" : "Inf") + " at frame " + std::to_string(t),
-                  where);
+      throw Error(std::string(std::isnan(array.values[i]) ? "NaN" : "Inf") + " at frame " + std::to_string(t), where);
     }
   }
 }
@@ -39,8 +39,7 @@ void check_episode(const Episode& episode, const std::string& file) {
   if (T <= 0) throw Error("zero-length episode", {file, name, "num_samples"});
   check_rows(episode.actions, T, {file, name, "actions"});
   if (episode.actions.shape.size() != 2 || episode.actions.shape[1] != kActionDim) {
-    throw Error("expected shape [T," + std::to_string(kActionDim) + "], got " +
-                    shape_to_string(episode.actions.shape),
+    throw Error("expected shape [T," + std::to_string(kActionDim) + "], got " + shape_to_string(episode.actions.shape),
                 {file, name, "actions"});
   }
   check_finite(episode.actions, {file, name, "actions"});
@@ -63,8 +62,7 @@ void check_episode(const Episode& episode, const std::string& file) {
   for (size_t t = 0; t < episode.phase.size(); ++t) {
     int16_t p = episode.phase[t];
     if (p < -1 || (episode.info.num_phases > 0 && p >= episode.info.num_phases)) {
-      throw Error("phase " + std::to_string(p) + " out of range at frame " + std::to_string(t),
-                  {file, name, "phase"});
+      throw Error("phase " + std::to_string(p) + " out of range at frame " + std::to_string(t), {file, name, "phase"});
     }
   }
   auto check_progress = [&](const std::vector<float>& progress, const std::string& key) {
@@ -76,8 +74,7 @@ void check_episode(const Episode& episode, const std::string& file) {
       float v = progress[t];
       if (std::isnan(v)) continue;  // unknown
       if (!(v >= 0.0f && v <= 1.0f)) {
-        throw Error("value " + std::to_string(v) + " outside [0,1] at frame " + std::to_string(t),
-                    {file, name, key});
+        throw Error("value " + std::to_string(v) + " outside [0,1] at frame " + std::to_string(t), {file, name, key});
       }
     }
   };
@@ -106,8 +103,8 @@ ValidationReport validate_store(const std::string& path) {
       if (!task_names.count(info.task_id)) {
         task_names[info.task_id] = info.task_name;
       } else if (task_names[info.task_id] != info.task_name) {
-        throw Error("task_id " + std::to_string(info.task_id) + " is named '" + info.task_name +
-                        "' here but '" + task_names[info.task_id] + "' elsewhere",
+        throw Error("task_id " + std::to_string(info.task_id) + " is named '" + info.task_name + "' here but '" +
+                        task_names[info.task_id] + "' elsewhere",
                     {path, info.name, "task_name"});
       }
     } catch (const Error& e) {
@@ -115,19 +112,21 @@ ValidationReport validate_store(const std::string& path) {
     }
     report.episodes_checked += 1;
   }
-  if (reader->episodes().empty()) report.problems.push_back(Error("store holds no episodes", {path, "", "data"}).what());
+  if (reader->episodes().empty())
+    report.problems.push_back(Error("store holds no episodes", {path, "", "data"}).what());
   // data/total must equal the frames stored (robomimic relies on it).
   try {
+    hdf5::ReadingFile reading(path);
     H5::H5File file = hdf5::open_read(path);
     H5::Group data = file.openGroup("data");
     auto total = hdf5::read_int_attr(data, "total");
     if (!total) {
       report.problems.push_back(Error("missing attribute", {path, "data", "total"}).what());
     } else if (*total != frames && report.problems.empty()) {
-      report.problems.push_back(Error("total = " + std::to_string(*total) + " but the demos hold " +
-                                          std::to_string(frames) + " frames",
-                                      {path, "data", "total"})
-                                    .what());
+      report.problems.push_back(
+          Error("total = " + std::to_string(*total) + " but the demos hold " + std::to_string(frames) + " frames",
+                {path, "data", "total"})
+              .what());
     }
   } catch (const Error& e) {
     report.problems.push_back(e.what());
@@ -138,7 +137,8 @@ ValidationReport validate_store(const std::string& path) {
     std::set<std::string> seen;
     for (const auto& member : members) {
       if (!names.count(member)) {
-        report.problems.push_back(Error("lists '" + member + "', which is not in data/", {path, "", "mask/" + mask_name}).what());
+        report.problems.push_back(
+            Error("lists '" + member + "', which is not in data/", {path, "", "mask/" + mask_name}).what());
       }
       if (!seen.insert(member).second) {
         report.problems.push_back(Error("lists '" + member + "' twice", {path, "", "mask/" + mask_name}).what());
@@ -150,7 +150,8 @@ ValidationReport validate_store(const std::string& path) {
     std::set<std::string> train(masks.at("train").begin(), masks.at("train").end());
     for (const auto& v : masks.at("valid")) {
       if (train.count(v)) {
-        report.problems.push_back(Error("'" + v + "' is in both mask/train and mask/valid", {path, "", "mask/valid"}).what());
+        report.problems.push_back(
+            Error("'" + v + "' is in both mask/train and mask/valid", {path, "", "mask/valid"}).what());
       }
     }
   }

@@ -53,13 +53,20 @@ int64_t checkpoint_digest(const std::string& config_json, const std::map<std::st
   return digest.value();
 }
 
+// LibTorch's messages run over several lines (a C++ backtrace); an error is one line.
+std::string first_line(const char* what) {
+  std::string text(what);
+  text = text.substr(0, text.find('\n'));
+  return text.size() > 120 ? text.substr(0, 120) + "..." : text;
+}
+
 torch::serialize::InputArchive open_archive(const std::string& path) {
   if (!std::filesystem::exists(path)) throw Error("checkpoint not found", {path, "", ""});
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(path);
   } catch (const std::exception& e) {
-    throw Error("not a readable checkpoint (" + std::string(e.what()).substr(0, 120) + ")", {path, "", ""});
+    throw Error("not a readable checkpoint (" + first_line(e.what()) + ")", {path, "", ""});
   }
   return archive;
 }
@@ -72,7 +79,7 @@ std::map<std::string, torch::Tensor> read_checked_tensors(torch::serialize::Inpu
   try {
     keys = archive.keys();
   } catch (const std::exception& e) {
-    throw Error("not a readable checkpoint (" + std::string(e.what()).substr(0, 120) + ")", {path, "", ""});
+    throw Error("not a readable checkpoint (" + first_line(e.what()) + ")", {path, "", ""});
   }
   for (const auto& key : keys) {
     if (key.rfind(kTensorPrefix, 0) != 0) continue;
@@ -81,7 +88,7 @@ std::map<std::string, torch::Tensor> read_checked_tensors(torch::serialize::Inpu
     try {
       read = archive.try_read(key, value);
     } catch (const std::exception& e) {
-      throw Error("cannot read tensor (" + std::string(e.what()).substr(0, 120) + ")", {path, "", key.substr(2)});
+      throw Error("cannot read tensor (" + first_line(e.what()) + ")", {path, "", key.substr(2)});
     }
     if (!read) throw Error("cannot read tensor", {path, "", key.substr(2)});
     tensors[key.substr(2)] = value;
@@ -120,7 +127,7 @@ void save_checkpoint(const std::string& path, const torch::nn::Module& module, c
   try {
     archive.save_to(file.temp_path());
   } catch (const std::exception& e) {
-    throw Error("cannot write checkpoint (" + std::string(e.what()).substr(0, 120) + ")", {path, "", ""});
+    throw Error("cannot write checkpoint (" + first_line(e.what()) + ")", {path, "", ""});
   }
   file.commit();
 }

@@ -1,2 +1,8 @@
 pace_add_test(test_data_cli test_data_cli.cpp)
 target_include_directories(test_data_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_kill_safety test_kill_safety.cpp)
+target_include_directories(test_kill_safety PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_disk_full test_disk_full.cpp)
+target_include_directories(test_disk_full PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_hostile_cli test_hostile_cli.cpp)
+target_include_directories(test_hostile_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)

@@ -1,7 +1,6 @@
-#include "core/config.h"
-
 #include <gtest/gtest.h>
 
+#include "core/config.h"
 #include "core/error.h"
 
 namespace pace {
@@ -73,6 +72,14 @@ TEST(Config, WrongTypeAndRangeAreErrors) {
   EXPECT_THROW(read_example(negative), Error);
   auto out_of_range = ConfigDocument::from_string("[critic]\nlr = 0.0\n", "c.toml");
   EXPECT_THROW(read_example(out_of_range), Error);
+  // 2^32 + 3 into an int: it used to wrap to 3 and pass the positivity check.
+  auto wraps = ConfigDocument::from_string("[critic]\nepochs = 4294967299\n", "c.toml");
+  try {
+    read_example(wraps);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "c.toml:critic.epochs: integer out of range");
+  }
 }
 
 TEST(Config, SyntaxErrorNamesTheLine) {

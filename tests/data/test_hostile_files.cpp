@@ -136,7 +136,7 @@ TEST_F(HostileFiles, ChecksumsNameSilentCorruptionOfOurOwnStore) {
     FAIL() << "corrupted actions were read";
   } catch (const Error& e) {
     EXPECT_EQ(e.context().file, path.string());
-    EXPECT_EQ(e.context().episode, "demo_1");
+    EXPECT_NE(e.context().episode.find("demo_1"), std::string::npos) << e.what();
     EXPECT_EQ(e.context().key, "actions");
     EXPECT_NE(e.message().find("checksum mismatch"), std::string::npos) << e.what();
   }
@@ -158,7 +158,7 @@ TEST_F(HostileFiles, ChecksumsNameSilentCorruptionOfOurOwnLabels) {
     read_labels(path.string());
     FAIL() << "corrupted labels were read";
   } catch (const Error& e) {
-    EXPECT_EQ(e.context().episode, "demo_0");
+    EXPECT_NE(e.context().episode.find("demo_0"), std::string::npos) << e.what();
     EXPECT_EQ(e.context().key, "cost_hat");
     EXPECT_NE(e.message().find("checksum mismatch"), std::string::npos) << e.what();
   }

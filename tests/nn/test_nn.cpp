@@ -71,11 +71,13 @@ TEST(InstructionWords, HashedCaseInsensitivePadded) {
   EXPECT_EQ(a[5], 0);
   EXPECT_NE(a[0], a[1]);
   auto t = instruction_word_ids("one two three four", 1024, 2);  // truncated
-  EXPECT_EQ(t, (std::vector<int64_t>{instruction_word_ids("one", 1024, 1)[0], instruction_word_ids("two", 1024, 1)[0]}));
+  EXPECT_EQ(t,
+            (std::vector<int64_t>{instruction_word_ids("one", 1024, 1)[0], instruction_word_ids("two", 1024, 1)[0]}));
 }
 
 TEST(ObservationLayout, ChooseCheckAndJson) {
-  std::vector<ObsKeyInfo> available = {{"state", {5}, false}, {"proprio", {4}, false}, {"agentview_rgb", {8, 8, 3}, true}};
+  std::vector<ObsKeyInfo> available = {
+      {"state", {5}, false}, {"proprio", {4}, false}, {"agentview_rgb", {8, 8, 3}, true}};
   ObservationLayout all = choose_observation_layout(available, {}, true, {"f.h5", "", ""});
   EXPECT_EQ(all.key_names(), (std::vector<std::string>{"agentview_rgb", "proprio", "state"}));
   ObservationLayout some = choose_observation_layout(available, {"state"}, false, {});
@@ -196,8 +198,63 @@ TEST(Checkpoint, RoundTripAndMismatches) {
   EXPECT_THROW(read_checkpoint_config((dir / "junk.pt").string()), Error);
   // No temporary file is left behind.
   int files = 0;
-  for (const auto& entry : std::filesystem::directory_iterator(dir)) files += entry.path().string().find(".tmp") == std::string::npos ? 1 : 100;
+  for (const auto& entry : std::filesystem::directory_iterator(dir))
+    files += entry.path().string().find(".tmp") == std::string::npos ? 1 : 100;
   EXPECT_EQ(files, 2);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(Checkpoint, ChangedBytesInTheWeightsAreAChecksumMismatch) {
+  auto dir = testing_support::scratch_dir("nn_ckpt_digest");
+  const std::string path = (dir / "linear.pt").string();
+  torch::nn::Linear linear(16, 16);
+  {
+    torch::NoGradGuard no_grad;
+    linear->weight.fill_(0.8125f);  // a pattern findable in the file
+  }
+  save_checkpoint(path, *linear, R"({"kind":"test"})");
+  torch::nn::Linear back(16, 16);
+  load_checkpoint_weights(path, *back);
+  EXPECT_TRUE(torch::equal(back->weight, linear->weight));
+
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const float value = 0.8125f;
+  std::string pattern;
+  for (int i = 0; i < 8; ++i) pattern.append(reinterpret_cast<const char*>(&value), sizeof value);
+  const size_t at = bytes.find(pattern);
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 2] = static_cast<char>(bytes[at + 2] ^ 0x01);  // 0.8125 -> 0.8164: still a plausible weight
+  std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes;
+  for (int which = 0; which < 2; ++which) {
+    try {
+      if (which == 0) read_checkpoint_config(path);
+      if (which == 1) load_checkpoint_weights(path, *back);
+      FAIL() << "a changed weight was loaded";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.context().file, path);
+      EXPECT_NE(e.message().find("checksum mismatch"), std::string::npos) << e.what();
+    }
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST(Checkpoint, ACheckpointWithoutADigestStillLoads) {
+  // Written as checkpoints were before the digest existed.
+  auto dir = testing_support::scratch_dir("nn_ckpt_old");
+  const std::string path = (dir / "old.pt").string();
+  torch::nn::Linear linear(3, 2);
+  torch::serialize::OutputArchive archive;
+  archive.write("pace_config", c10::IValue(std::string(R"({"kind":"old"})")));
+  for (const auto& item : linear->named_parameters(true)) archive.write("t:" + item.key(), item.value().detach());
+  archive.save_to(path);
+  EXPECT_EQ(read_checkpoint_config(path), R"({"kind":"old"})");
+  torch::nn::Linear back(3, 2);
+  load_checkpoint_weights(path, *back);
+  EXPECT_TRUE(torch::equal(back->bias, linear->bias));
   std::filesystem::remove_all(dir);
 }
 
