@@ -3,6 +3,7 @@
 // final name; the next run removes the temporaries the killed ones left.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <string>
@@ -55,23 +56,31 @@ class KillSafety : public ::testing::Test {
     return found;
   }
 
-  // Kills the command at each moment, then runs it to the end, then kills it once more with
-  // the complete output in place. `complete` throws (or fails) when the output is not whole.
+  // Runs the command to the end once to time it, then kills it at 20, 50, 80 and 95% of that
+  // time (so the moments fall in loading, working and writing whatever the machine's load),
+  // runs it to the end again, and kills it once more with the complete output in place.
+  // `complete` fails when the output is not whole.
   static void check_command(const std::string& name, const std::string& command, const std::string& out,
                             const std::function<void(const std::string&)>& complete) {
     fs::remove(out);
-    for (double seconds : {0.4, 1.2, 2.0, 3.0}) {
-      kill_after(command, seconds);
+    const auto start = std::chrono::steady_clock::now();
+    auto r = run_command(command);
+    const double full_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    ASSERT_EQ(r.exit_code, 0) << name << ": " << r.output;
+    complete(out);
+    fs::remove(out);
+    for (double fraction : {0.2, 0.5, 0.8, 0.95}) {
+      kill_after(command, fraction * full_s);
       if (fs::exists(out)) {
-        SCOPED_TRACE(name + " killed after " + std::to_string(seconds) + " s left " + out);
+        SCOPED_TRACE(name + " killed at " + std::to_string(fraction) + " of its run left " + out);
         complete(out);
       }
     }
-    auto r = run_command(command);
+    r = run_command(command);
     ASSERT_EQ(r.exit_code, 0) << name << ": " << r.output;
     complete(out);
     EXPECT_TRUE(temporaries(out).empty()) << name << " left " << temporaries(out).front();
-    kill_after(command, 1.5);
+    kill_after(command, 0.9 * full_s);
     ASSERT_TRUE(fs::exists(out)) << name << ": the previous output is gone";
     complete(out);
   }
