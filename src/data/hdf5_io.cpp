@@ -264,6 +264,15 @@ NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5:
   // filter we write shrinks data by more than kMaxCompression, agree with the bytes stored.
   const uint64_t bytes = checked_bytes(group, name, array.shape, sizeof(T));
   const uint64_t stored = dataset.getStorageSize();
+  // Unchunked (contiguous, compact) data is stored unfiltered: every byte must be there.
+  // A compact dataset whose header claims more made H5Dread copy past its buffer (found by
+  // fuzz/fuzz_labels).
+  if (dataset.getCreatePlist().getLayout() != H5D_CHUNKED &&
+      checked_bytes(group, name, array.shape, dataset.getDataType().getSize()) > stored) {
+    fail(group, name,
+         "header claims " + shape_to_string(array.shape) + " but the file stores only " + std::to_string(stored) +
+             " bytes (truncated or corrupt file?)");
+  }
   if (bytes > stored * kMaxCompression + (uint64_t{1} << 20)) {
     fail(group, name,
          "header claims " + shape_to_string(array.shape) + " but the file stores only " + std::to_string(stored) +

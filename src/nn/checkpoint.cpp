@@ -1,6 +1,8 @@
 #include "nn/checkpoint.h"
 
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <map>
 #include <set>
 
@@ -124,10 +126,20 @@ void save_checkpoint(const std::string& path, const torch::nn::Module& module, c
   }
   archive.write(kDigestKey, c10::IValue(checkpoint_digest(config_json, tensors)));
   AtomicFile file(path);
+  // Serialised in memory, then written by us: LibTorch's file writer throws from its
+  // destructor when the disk is full, which ends the program (std::terminate).
+  std::ostringstream bytes;
   try {
-    archive.save_to(file.temp_path());
+    archive.save_to(bytes);
   } catch (const std::exception& e) {
     throw Error("cannot write checkpoint (" + first_line(e.what()) + ")", {path, "", ""});
+  }
+  {
+    std::ofstream out(file.temp_path(), std::ios::binary | std::ios::trunc);
+    const std::string data = bytes.str();
+    out.write(data.data(), static_cast<std::streamsize>(data.size()));
+    out.flush();
+    if (!out) throw Error("cannot write checkpoint (disk full?)", {path, "", ""});
   }
   file.commit();
 }
