@@ -184,6 +184,18 @@ TEST_F(HostileFiles, AStringAttributeWithManyValuesIsRefused) {
   }
 }
 
+TEST_F(HostileFiles, ACompactDatasetClaimingMoreThanItHoldsIsRefused) {
+  // Found by fuzz/fuzz_labels: H5Dread copied 512 KiB out of a 20-byte buffer.
+  const std::string path = (hostile / "labels_compact_overread.h5").string();
+  try {
+    read_labels(path);
+    FAIL() << "read a labels file whose dataset claims more than it stores";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.context().file, path);
+    EXPECT_NE(e.message().find("stores only"), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(HostileFiles, AFileThatPassedIsNotWalkedAgainUntilItChanges) {
   const fs::path path = dir / "cached.h5";
   Dataset dataset;
