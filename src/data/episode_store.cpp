@@ -1,7 +1,5 @@
 #include "data/episode_store.h"
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -201,23 +199,7 @@ struct EpisodeWriter::Impl {
 
 EpisodeWriter::EpisodeWriter() : impl_(std::make_unique<Impl>()) {}
 
-EpisodeWriter::~EpisodeWriter() {
-  if (!impl_ || impl_->committed || !impl_->target) return;
-  // A write that failed for a full disk leaves libhdf5 with dirty metadata it cannot flush,
-  // and H5Fclose then faults (libhdf5 1.10.8). The temporary file is garbage: truncating it
-  // frees its space, so the close can flush and the file is then removed.
-  try {
-    impl_->data.close();
-    void* handle = nullptr;
-    if (impl_->file.getId() >= 0 && H5Fget_vfd_handle(impl_->file.getId(), H5P_DEFAULT, &handle) >= 0 && handle) {
-      if (::ftruncate(*static_cast<int*>(handle), 0) != 0) {
-        // Nothing more to do: the close below reports its own failure.
-      }
-    }
-    impl_->file.close();
-  } catch (const H5::Exception&) {
-  }
-}
+EpisodeWriter::~EpisodeWriter() = default;
 EpisodeWriter::EpisodeWriter(EpisodeWriter&&) noexcept = default;
 EpisodeWriter& EpisodeWriter::operator=(EpisodeWriter&&) noexcept = default;
 
