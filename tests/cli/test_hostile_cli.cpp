@@ -85,7 +85,7 @@ class HostileCli : public ::testing::Test {
 fs::path HostileCli::dir_;
 std::string HostileCli::demos_, HostileCli::critic_;
 
-TEST_F(HostileCli, StoresThatCrashedLibhdf5BeforeAreOneErrorLine) {
+TEST_F(HostileCli, StoresThatCrashedLibhdf5BeforeAreACleanError) {
   const std::string original = read_bytes(kHostile / "original.h5");
   std::ifstream patches(kHostile / "patches.txt");
   std::string line;
@@ -102,9 +102,10 @@ TEST_F(HostileCli, StoresThatCrashedLibhdf5BeforeAreOneErrorLine) {
     const std::string path = (dir_ / (name + ".h5")).string();
     write_bytes(path, bytes);
     auto r = run_command("timeout -s KILL 60 " + kPace + " data validate " + path);
+    // validate's own format: the problem, then "N problem(s) found".
     EXPECT_EQ(r.exit_code, 1) << name << ":\n" << r.output;
-    EXPECT_EQ(count_lines(r.output), 1) << r.output;
-    EXPECT_EQ(r.output.rfind("pace: error: " + path + ": ", 0), 0u) << r.output;
+    EXPECT_LE(count_lines(r.output), 2) << r.output;
+    EXPECT_EQ(r.output.rfind("pace: invalid: " + path + ":", 0), 0u) << r.output;
   }
 }
 
