@@ -7,6 +7,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -92,6 +93,7 @@ struct EpisodeReader::Impl {
 };
 
 EpisodeReader::EpisodeReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+  hdf5::ReadingFile reading(path);
   impl_->path = path;
   impl_->file = hdf5::open_read(path);
   if (!hdf5::has_child(impl_->file, "data")) throw Error("missing group", {path, "", "data"});
@@ -127,6 +129,7 @@ const std::vector<EpisodeInfo>& EpisodeReader::episodes() const { return impl_->
 const DatasetInfo& EpisodeReader::dataset_info() const { return impl_->info; }
 
 std::vector<ObsKeyInfo> EpisodeReader::obs_keys(const std::string& episode_name) const {
+  hdf5::ReadingFile reading(impl_->path);
   std::vector<ObsKeyInfo> keys;
   if (!hdf5::has_child(impl_->data, episode_name)) {
     throw Error("no such episode", {impl_->path, episode_name, ""});
@@ -151,6 +154,7 @@ Episode EpisodeReader::read(const std::string& episode_name, const ReadOptions& 
   auto it = std::find_if(impl_->episodes.begin(), impl_->episodes.end(),
                          [&](const EpisodeInfo& e) { return e.name == episode_name; });
   if (it == impl_->episodes.end()) throw Error("no such episode", {impl_->path, episode_name, ""});
+  hdf5::ReadingFile reading(impl_->path);
   Episode episode;
   episode.info = *it;
   const int64_t T = episode.info.num_samples;
@@ -196,6 +200,7 @@ struct EpisodeWriter::Impl {
 };
 
 EpisodeWriter::EpisodeWriter() : impl_(std::make_unique<Impl>()) {}
+
 EpisodeWriter::~EpisodeWriter() = default;
 EpisodeWriter::EpisodeWriter(EpisodeWriter&&) noexcept = default;
 EpisodeWriter& EpisodeWriter::operator=(EpisodeWriter&&) noexcept = default;
@@ -204,7 +209,11 @@ EpisodeWriter EpisodeWriter::create(const std::string& path, const std::string& 
   EpisodeWriter writer;
   writer.impl_->target = std::make_unique<AtomicFile>(path);
   writer.impl_->file = hdf5::create_truncate(writer.impl_->target->temp_path());
-  writer.impl_->data = writer.impl_->file.createGroup("data");
+  try {
+    writer.impl_->data = writer.impl_->file.createGroup("data");
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write store: " + e.getDetailMsg(), {path, "", "data"});
+  }
   hdf5::write_string_attr(writer.impl_->data, "env_args", env_args);
   hdf5::write_int_attr(writer.impl_->data, "pace_format", kFormatVersion);
   hdf5::write_int_attr(writer.impl_->data, "total", 0);
@@ -216,12 +225,18 @@ EpisodeWriter EpisodeWriter::append(const std::string& path) {
   { EpisodeReader existing(path); }
   EpisodeWriter writer;
   writer.impl_->target = std::make_unique<AtomicFile>(path);
-  std::filesystem::copy_file(path, writer.impl_->target->temp_path(),
-                             std::filesystem::copy_options::overwrite_existing);
+  std::error_code copy_error;
+  std::filesystem::copy_file(path, writer.impl_->target->temp_path(), std::filesystem::copy_options::overwrite_existing,
+                             copy_error);
+  if (copy_error) throw Error("cannot copy the store to append to it: " + copy_error.message(), {path, "", ""});
   writer.impl_->file = hdf5::open_read_write(writer.impl_->target->temp_path());
-  writer.impl_->data = writer.impl_->file.openGroup("data");
-  for (const auto& name : hdf5::child_names(writer.impl_->data)) {
-    writer.impl_->next_index = std::max(writer.impl_->next_index, demo_index(name) + 1);
+  try {
+    writer.impl_->data = writer.impl_->file.openGroup("data");
+    for (const auto& name : hdf5::child_names(writer.impl_->data)) {
+      writer.impl_->next_index = std::max(writer.impl_->next_index, demo_index(name) + 1);
+    }
+  } catch (const H5::Exception& e) {
+    throw Error("cannot append to store: " + e.getDetailMsg(), {path, "", "data"});
   }
   return writer;
 }
@@ -279,8 +294,12 @@ std::string EpisodeWriter::add(const Episode& episode) {
 
 void EpisodeWriter::set_mask(const std::string& mask_name, const std::vector<std::string>& demo_names) {
   if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
-  H5::Group mask = hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask")
-                                                         : impl_->file.createGroup("mask");
+  H5::Group mask;
+  try {
+    mask = hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask") : impl_->file.createGroup("mask");
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write mask: " + e.getDetailMsg(), {impl_->target->final_path(), "", "mask/" + mask_name});
+  }
   hdf5::write_string_list(mask, mask_name, demo_names);
 }
 
@@ -291,13 +310,19 @@ void EpisodeWriter::set_env_args(const std::string& env_args_json) {
 void EpisodeWriter::commit() {
   if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
   int64_t total = 0;
-  for (const auto& name : hdf5::child_names(impl_->data)) {
-    H5::Group demo = impl_->data.openGroup(name);
-    total += hdf5::read_int_attr(demo, "num_samples").value_or(0);
+  try {
+    for (const auto& name : hdf5::child_names(impl_->data)) {
+      H5::Group demo = impl_->data.openGroup(name);
+      total += hdf5::read_int_attr(demo, "num_samples").value_or(0);
+    }
+    hdf5::write_int_attr(impl_->data, "total", total);
+    // Closing flushes the metadata: a full disk shows here, before the rename.
+    impl_->data.close();
+    impl_->file.close();
+  } catch (const H5::Exception& e) {
+    throw Error("cannot finish writing the store (disk full?): " + e.getDetailMsg(),
+                {impl_->target->final_path(), "", ""});
   }
-  hdf5::write_int_attr(impl_->data, "total", total);
-  impl_->data.close();
-  impl_->file.close();
   impl_->target->commit();
   impl_->committed = true;
 }

@@ -3,6 +3,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
 
 namespace pace {
@@ -15,7 +16,7 @@ int64_t EpisodeLabels::length() const {
 
 void write_labels(const std::string& path, const LabelsFile& labels) {
   AtomicFile target(path);
-  {
+  try {
     H5::H5File file = hdf5::create_truncate(target.temp_path());
     H5::Group data = file.createGroup("data");
     for (const auto& [key, value] : labels.number_attrs) hdf5::write_double_attr(data, key, value);
@@ -33,11 +34,17 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
       for (const auto& [key, column] : episode.floats) hdf5::write_float_vector(demo, key, column);
       for (const auto& [key, column] : episode.ints) hdf5::write_i16_vector(demo, key, column);
     }
+    // Closing flushes the metadata: a full disk shows here, before the rename.
+    data.close();
+    file.close();
+  } catch (const H5::Exception& e) {
+    throw Error("cannot write labels (disk full?): " + e.getDetailMsg(), {path, "", ""});
   }
   target.commit();
 }
 
 LabelsFile read_labels(const std::string& path) {
+  hdf5::ReadingFile reading(path);
   H5::H5File file = hdf5::open_read(path);
   if (!hdf5::has_child(file, "data")) throw Error("missing group", {path, "", "data"});
   LabelsFile labels;
