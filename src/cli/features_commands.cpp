@@ -4,7 +4,6 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <string>
 
 #include "cli/commands.h"
@@ -18,14 +17,6 @@ namespace pace::cli {
 
 namespace {
 
-std::vector<std::string> split_commas(const std::string& text) {
-  std::vector<std::string> out;
-  std::stringstream ss(text);
-  for (std::string item; std::getline(ss, item, ',');)
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
 void add_encoder_train(CLI::App& encoder) {
   auto* cmd = encoder.add_subcommand(
       "train",
@@ -35,13 +26,14 @@ void add_encoder_train(CLI::App& encoder) {
       "channels, steps, batch_size, lr, frame_stride, seed, threads).\n"
       "Example: pace encoder train --data corpus.h5 --steps 1500 --out encoder.pt");
   struct Args {
-    std::string data, out, config_path, image_key;
+    std::vector<std::string> data;
+    std::string out, config_path, image_key;
     int steps = 0;
     int64_t seed = -1;
     bool json = false;
   };
   auto a = std::make_shared<Args>();
-  cmd->add_option("--data", a->data, "episode store(s) with camera frames, comma-separated")->required();
+  cmd->add_option("--data", a->data, "episode store(s) with camera frames, comma-separated")->required()->delimiter(',');
   cmd->add_option("--out", a->out, "encoder checkpoint (.pt), written atomically")->required();
   cmd->add_option("--config", a->config_path, "TOML file whose [features] table overrides the defaults");
   cmd->add_option("--image-key", a->image_key, "camera observation to encode (default agentview_rgb)");
@@ -62,7 +54,7 @@ void add_encoder_train(CLI::App& encoder) {
     if (a->seed >= 0) config.seed = a->seed;
     nn::VisualFeatureTrainSummary s;
     nn::VisualFeatureEncoder encoder =
-        nn::VisualFeatureEncoder::train(split_commas(a->data), config, /*progress=*/!a->json, &s);
+        nn::VisualFeatureEncoder::train(a->data, config, /*progress=*/!a->json, &s);
     encoder.save(a->out);
     if (a->json) {
       nlohmann::json j = {{"out", a->out},
