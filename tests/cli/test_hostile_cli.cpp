@@ -57,7 +57,9 @@ class HostileCli : public ::testing::Test {
         << input << ": exit " << r.exit_code << " (-1: a signal, 137: killed after 60 s)\n"
         << r.output;
     EXPECT_LE(count_lines(r.output), 3) << input << ":\n" << r.output;
-    if (r.exit_code == 1) EXPECT_NE(r.output.find(input), std::string::npos) << r.output;
+    if (r.exit_code == 1) {
+      EXPECT_NE(r.output.find(input), std::string::npos) << r.output;
+    }
   }
 
   // `copies` copies of `original` with 1..64 random bytes changed, each given to `command`

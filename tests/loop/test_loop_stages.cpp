@@ -206,7 +206,7 @@ TEST_F(PretrainLoop, TheLoopsCriticReadsCameraFeaturesAndProprioceptionNeverStat
     for (const auto& k : critic.layout().keys) EXPECT_FALSE(loop::is_privileged_obs_key(k.key)) << k.key;
     EXPECT_EQ(critic.layout().at("features").shape, (std::vector<int64_t>{8})) << seed;  // [features] feature_dim
     // Every store the critic reads holds features and, with keep_images off, no camera frames.
-    for (const fs::path store : {run / "shared" / seed / "round_0" / "demos.h5", run / "shared" / seed / "round_0" / "valid.h5",
+    for (const fs::path& store : {run / "shared" / seed / "round_0" / "demos.h5", run / "shared" / seed / "round_0" / "valid.h5",
                                  run / "shared" / seed / "round_0" / "eval_rollouts.h5",
                                  run / "pace" / seed / "round_1" / "rollouts.h5"}) {
       EpisodeReader reader(store.string());
