@@ -183,8 +183,11 @@ class Runner {
     o.first_init_state = c_.eval.first_state;
     o.seed = c_.eval.seed;
     o.env = env_;
-    // Unrecorded evaluations need no camera: the policy reads its own keys only.
-    if (record_path.empty() && !c_.observations.keep_images) o.env.agentview_rgb = o.env.eye_in_hand_rgb = false;
+    // Unrecorded evaluations render only the cameras the policy itself reads.
+    if (record_path.empty()) {
+      o.env.agentview_rgb = c_.policy_reads(kObsAgentviewRgb);
+      o.env.eye_in_hand_rgb = c_.policy_reads(kObsEyeInHandRgb);
+    }
     const bool with_features = !record_path.empty() && c_.critic_reads_features();
     o.num_threads = static_cast<size_t>(c_.run.collect_threads);
     o.round = round;

@@ -44,6 +44,7 @@ bool has_key(const std::vector<std::string>& keys, const std::string& key) {
 }  // namespace
 
 bool LoopConfig::critic_reads_features() const { return has_key(observations.critic, kObsFeatures); }
+bool LoopConfig::policy_reads(const std::string& key) const { return has_key(observations.policy, key); }
 bool LoopConfig::render_agentview() const {
   return critic_reads_features() || has_key(observations.critic, kObsAgentviewRgb) ||
          has_key(observations.policy, kObsAgentviewRgb);

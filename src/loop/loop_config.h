@@ -124,6 +124,7 @@ struct LoopConfig {
   // Cameras rendered in the loop's collections: those the critic's or the policy's keys need.
   bool render_agentview() const;
   bool render_eye_in_hand() const;
+  bool policy_reads(const std::string& key) const;
 
   // Initial state of round R's first rollout of a task (R >= 1).
   int64_t rollout_first_state(int round) const;

@@ -9,6 +9,7 @@
 #include <random>
 #include <sstream>
 
+#include "support/hostile_stores.h"
 #include "support/run_command.h"
 #include "support/synthetic_episode.h"
 
@@ -20,14 +21,8 @@ using testing_support::run_command;
 const std::string kPace = std::string(PACE_BINARY) + " --log-level off";
 const fs::path kHostile = fs::path(PACE_SOURCE_DIR) / "tests" / "data" / "hostile";
 
-std::string read_bytes(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-void write_bytes(const fs::path& path, const std::string& bytes) {
-  std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes;
-}
+using testing_support::read_bytes;
+using testing_support::write_bytes;
 
 int count_lines(const std::string& text) {
   int n = 0;
@@ -88,19 +83,7 @@ fs::path HostileCli::dir_;
 std::string HostileCli::demos_, HostileCli::critic_;
 
 TEST_F(HostileCli, StoresThatCrashedLibhdf5BeforeAreACleanError) {
-  const std::string original = read_bytes(kHostile / "original.h5");
-  std::ifstream patches(kHostile / "patches.txt");
-  std::string line;
-  while (std::getline(patches, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream fields(line);
-    std::string name, patch;
-    fields >> name;
-    std::string bytes = original;
-    while (fields >> patch) {
-      const size_t colon = patch.find(':');
-      bytes.at(std::stoul(patch.substr(0, colon))) = static_cast<char>(std::stoi(patch.substr(colon + 1)));
-    }
+  for (const auto& [name, bytes] : testing_support::hostile_stores(kHostile)) {
     const std::string path = (dir_ / (name + ".h5")).string();
     write_bytes(path, bytes);
     auto r = run_command("timeout -s KILL 60 " + kPace + " data validate " + path);
