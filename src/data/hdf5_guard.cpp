@@ -63,6 +63,8 @@ void read_whole(Walk& walk, hid_t object, bool is_attribute) {
   Id type(is_attribute ? H5Aget_type(object) : H5Dget_type(object));
   Id space(is_attribute ? H5Aget_space(object) : H5Dget_space(object));
   if (!type.ok() || !space.ok()) walk_fail(walk, "cannot read the type or shape");
+  const std::string unsafe = unsafe_element_type(type.get());
+  if (!unsafe.empty()) walk_fail(walk, unsafe);
   const hssize_t points = H5Sget_simple_extent_npoints(space.get());
   if (points < 0) walk_fail(walk, "cannot read the shape");
   if (!is_attribute && !needs_heap(type.get())) return;  // raw data: bounds-checked by the library
@@ -166,6 +168,45 @@ double timeout_for(const struct stat& st) {
 }
 
 }  // namespace
+
+std::string unsafe_element_type(hid_t type) {
+  const H5T_class_t cls = H5Tget_class(type);
+  const size_t size = H5Tget_size(type);
+  if (cls == H5T_NO_CLASS || size == 0) return "unreadable element type";
+  auto bits_inside = [&](size_t first, size_t count) { return first + count <= 8 * size; };
+  if (cls == H5T_INTEGER) {
+    if (size != 1 && size != 2 && size != 4 && size != 8) {
+      return "unsupported integer of " + std::to_string(size) + " bytes (corrupt file?)";
+    }
+    const int offset = H5Tget_offset(type);
+    const size_t precision = H5Tget_precision(type);
+    if (offset < 0 || precision == 0 || !bits_inside(static_cast<size_t>(offset), precision)) {
+      return "integer type with bit fields outside its " + std::to_string(size) + " bytes (corrupt file?)";
+    }
+    return "";
+  }
+  if (cls == H5T_FLOAT) {
+    if (size != 2 && size != 4 && size != 8) {
+      return "unsupported float of " + std::to_string(size) + " bytes (corrupt file?)";
+    }
+    const int offset = H5Tget_offset(type);
+    const size_t precision = H5Tget_precision(type);
+    size_t sign = 0, exponent_pos = 0, exponent_bits = 0, mantissa_pos = 0, mantissa_bits = 0;
+    if (offset < 0 || precision == 0 || !bits_inside(static_cast<size_t>(offset), precision) ||
+        H5Tget_fields(type, &sign, &exponent_pos, &exponent_bits, &mantissa_pos, &mantissa_bits) < 0 ||
+        exponent_bits == 0 || mantissa_bits == 0 || sign >= precision || exponent_pos + exponent_bits > precision ||
+        mantissa_pos + mantissa_bits > precision) {
+      return "float type with bit fields outside its " + std::to_string(size) + " bytes (corrupt file?)";
+    }
+    return "";
+  }
+  if (cls == H5T_ENUM) {
+    Id base(H5Tget_super(type));
+    if (!base.ok()) return "unreadable enum type";
+    return unsafe_element_type(base.get());
+  }
+  return "";
+}
 
 void walk_file_metadata(const std::string& path) {
   quiet();

@@ -11,6 +11,8 @@
 //
 // A file that passed is remembered by (device, inode, size, modification time), so opening
 // it again in the same process costs a stat().
+#include <H5Ipublic.h>
+
 #include <cstdint>
 #include <string>
 
@@ -21,6 +23,13 @@ namespace pace::hdf5 {
 void check_file_contained(const std::string& path);
 // The walk itself, in this process (what the child runs; exposed for fuzzing and tests).
 void walk_file_metadata(const std::string& path);
+// Why a stored element type cannot be read safely, or "" when it can. The library converts
+// elements in place in a buffer sized from the chunk it read, trusting the type's size: a
+// float whose header claims 524,292 bytes (a few changed bytes, found by fuzz/fuzz_labels)
+// made H5Dread copy 2 MiB out of a 16-byte chunk. Integers must be 1, 2, 4 or 8 bytes,
+// floats 2, 4 or 8, and their bit fields must lie inside them; enums are checked through
+// their base type; strings, as they are (the library bounds them).
+std::string unsafe_element_type(hid_t type);
 // Forgets which files passed, so the next open checks again (tests, benchmarks).
 void forget_checked_files();
 // How many contained checks this process has run (tests of the memory above).

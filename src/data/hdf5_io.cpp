@@ -32,9 +32,10 @@ std::string file_name(const H5::H5Object& object) {
   throw Error(message, {file_name(object), where, key});
 }
 
-template <class T>
-void read_all(const H5::DataSet& dataset, T* out, const H5::PredType& type) {
-  dataset.read(out, type);
+// Refuses an element type whose conversion could read past the library's buffer.
+void check_element_type(const H5::H5Object& object, const std::string& key, const H5::DataType& type) {
+  const std::string unsafe = unsafe_element_type(type.getId());
+  if (!unsafe.empty()) fail(object, key, unsafe);
 }
 
 }  // namespace
@@ -111,6 +112,7 @@ std::optional<int64_t> read_int_attr(const H5::H5Object& object, const std::stri
     H5::Attribute attr = object.openAttribute(name);
     H5T_class_t cls = attr.getTypeClass();
     if (attr.getSpace().getSimpleExtentNpoints() != 1) fail(object, name, "expected a scalar attribute");
+    check_element_type(object, name, attr.getDataType());
     if (cls == H5T_INTEGER) {
       int64_t value = 0;
       attr.read(H5::PredType::NATIVE_INT64, &value);
@@ -142,6 +144,7 @@ std::optional<double> read_double_attr(const H5::H5Object& object, const std::st
     H5T_class_t cls = attr.getTypeClass();
     if (cls != H5T_FLOAT && cls != H5T_INTEGER) fail(object, name, "expected a numeric attribute");
     if (attr.getSpace().getSimpleExtentNpoints() != 1) fail(object, name, "expected a scalar attribute");
+    check_element_type(object, name, attr.getDataType());
     double value = 0;
     attr.read(H5::PredType::NATIVE_DOUBLE, &value);
     return value;
@@ -257,6 +260,7 @@ NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5:
   bool ok = cls == expected || (cls == H5T_INTEGER && expected == H5T_FLOAT) ||
             (cls == H5T_FLOAT && expected == H5T_INTEGER && false);
   if (!ok) fail(group, name, std::string("expected ") + expected_name + " data");
+  check_element_type(group, name, dataset.getDataType());
   NdArray<T> array;
   array.shape = dataset_shape(dataset);
   if (array.shape.empty()) fail(group, name, "expected an array, got a scalar");
@@ -265,8 +269,6 @@ NdArray<T> read_array(const H5::Group& group, const std::string& name, const H5:
   const uint64_t bytes = checked_bytes(group, name, array.shape, sizeof(T));
   const uint64_t stored = dataset.getStorageSize();
   // Unchunked (contiguous, compact) data is stored unfiltered: every byte must be there.
-  // A compact dataset whose header claims more made H5Dread copy past its buffer (found by
-  // fuzz/fuzz_labels).
   if (dataset.getCreatePlist().getLayout() != H5D_CHUNKED &&
       checked_bytes(group, name, array.shape, dataset.getDataType().getSize()) > stored) {
     fail(group, name,

@@ -184,19 +184,39 @@ TEST_F(HostileFiles, AStringAttributeWithManyValuesIsRefused) {
   }
 }
 
-// Open defect (issue 15): found by fuzz/fuzz_labels, H5Dread copies 512 KiB out of a 20-byte
-// buffer for this file; the storage-size check before the read does not catch it, and in
-// this (unguarded) test process it faults. `pace` ends in one line through its crash guard.
-// Enable when the reader refuses it.
-TEST_F(HostileFiles, DISABLED_ACompactDatasetClaimingMoreThanItHoldsIsRefused) {
+// Found by fuzz/fuzz_labels: a few changed bytes made cost_hat's float type claim 524,292
+// bytes an element, and H5Dread copied 2 MiB out of a 16-byte chunk (in this unguarded test
+// process, a segfault or not depending on the heap). The reader refuses the type first.
+TEST_F(HostileFiles, AFloatTypeClaimingHalfAMegabyteAnElementIsRefused) {
   const std::string path = (hostile / "labels_compact_overread.h5").string();
   try {
     read_labels(path);
-    FAIL() << "read a labels file whose dataset claims more than it stores";
+    FAIL() << "read a labels file whose float type claims 524292 bytes an element";
   } catch (const Error& e) {
     EXPECT_EQ(e.context().file, path);
-    EXPECT_NE(e.message().find("stores only"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("data/demo_0/cost_hat"), std::string::npos) << e.what();
+    EXPECT_NE(e.message().find("unsupported float of 524292 bytes"), std::string::npos) << e.what();
   }
+}
+
+// The same check, on types made with the library: what a sane file holds passes, the rest not.
+TEST_F(HostileFiles, ElementTypesAreCheckedBeforeAnyConversion) {
+  EXPECT_EQ(hdf5::unsafe_element_type(H5T_NATIVE_FLOAT), "");
+  EXPECT_EQ(hdf5::unsafe_element_type(H5T_IEEE_F64BE), "");
+  EXPECT_EQ(hdf5::unsafe_element_type(H5T_STD_I16LE), "");
+  EXPECT_EQ(hdf5::unsafe_element_type(H5T_STD_U8LE), "");
+  EXPECT_EQ(hdf5::unsafe_element_type(H5T_C_S1), "");
+  hid_t wide = H5Tcopy(H5T_NATIVE_FLOAT);
+  ASSERT_GE(H5Tset_size(wide, 12), 0);
+  EXPECT_NE(hdf5::unsafe_element_type(wide).find("unsupported float of 12 bytes"), std::string::npos);
+  H5Tclose(wide);
+  hid_t odd = H5Tcopy(H5T_NATIVE_INT32);
+  ASSERT_GE(H5Tset_size(odd, 3), 0);
+  EXPECT_NE(hdf5::unsafe_element_type(odd).find("unsupported integer of 3 bytes"), std::string::npos);
+  H5Tclose(odd);
+  hid_t flag = H5Tenum_create(H5T_NATIVE_INT8);  // how h5py stores a numpy bool
+  EXPECT_EQ(hdf5::unsafe_element_type(flag), "");
+  H5Tclose(flag);
 }
 
 TEST_F(HostileFiles, AFileThatPassedIsNotWalkedAgainUntilItChanges) {
