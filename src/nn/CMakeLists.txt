@@ -1,8 +1,10 @@
 target_sources(pace_base PRIVATE
+  lr_schedule.cpp
   observation_layout.cpp)
 target_sources(pace_learning PRIVATE
   checkpoint.cpp
   mlp.cpp
   observation_encoder.cpp
   torch_runtime.cpp
-  visual_features.cpp)
+  visual_features.cpp
+  weight_average.cpp)

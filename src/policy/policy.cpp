@@ -13,7 +13,9 @@
 #include "core/rng.h"
 #include "nn/checkpoint.h"
 #include "nn/torch_runtime.h"
+#include "nn/lr_schedule.h"
 #include "nn/train_step.h"
+#include "nn/weight_average.h"
 #include "policy/flow_policy.h"
 #include "policy/objectives.h"
 #include "policy/policy_chunks.h"
@@ -194,9 +196,13 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   const size_t batch_size = std::min(order.size(), static_cast<size_t>(config.batch_size));
 
   const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip, {}};
+  nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   impl->model->train();
   ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
   for (int step = 1; step <= config.steps; ++step) {
+    const double lr =
+        nn::scheduled_lr(config.lr_schedule, config.lr, step, config.steps, config.warmup_steps, config.lr_min_ratio);
+    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
     // Epochs over a seeded permutation of all chunk starts.
     if (cursor + batch_size > order.size()) {
       rng.shuffle(order);
@@ -216,6 +222,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     });
     if (!std::isfinite(value))
       throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
+    average.update();
     if (step % std::max(log_every, 1) == 0 || step == config.steps) {
       sum.log.push_back({step, value, loss.unconditional, loss.conditional});
     }
@@ -225,6 +232,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     bar.advance();
   }
   bar.finish();
+  average.copy_to_parameters();
   impl->model->eval();
   return Policy(impl);
 }

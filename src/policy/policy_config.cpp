@@ -173,7 +173,15 @@ std::string PolicyConfig::to_json() const { return config_fields::fields_to_json
 PolicyConfig PolicyConfig::from_json(const std::string& json) {
   PolicyConfig c;
   try {
-    config_fields::fields_from_json(c, nlohmann::json::parse(json));
+    nlohmann::json j = nlohmann::json::parse(json);
+    // Training-only keys added after checkpoints were first written: a checkpoint without
+    // them was trained at a constant rate and keeps its last iterate.
+    const nlohmann::json before_schedules = {
+        {"lr_schedule", "constant"}, {"warmup_steps", 0}, {"lr_min_ratio", 0.1}, {"ema_decay", 0.0}};
+    for (const auto& [key, value] : before_schedules.items()) {
+      if (j.is_object() && !j.contains(key)) j[key] = value;
+    }
+    config_fields::fields_from_json(c, j);
   } catch (const nlohmann::json::exception& e) {
     throw Error(std::string("policy config JSON is malformed: ") + e.what(), {"", "", "pace_config"});
   }

@@ -13,6 +13,7 @@
 #include "core/config.h"
 #include "core/config_fields.h"
 #include "nn/encoder_config.h"
+#include "nn/lr_schedule.h"
 
 namespace pace {
 
@@ -107,6 +108,15 @@ struct PolicyConfig {
   int steps = 2000;            // optimiser steps
   int batch_size = 256;        // chunks per step
   double lr = 1e-3;            // AdamW
+  // The rate over the run (nn/lr_schedule.h) and the weights kept at its end
+  // (nn/weight_average.h); the paper leaves both open, openpi warms up, decays by a cosine
+  // and samples an EMA of the weights. Measured (docs/experiments.md, 2026-12-14): 800 more
+  // SFT steps on the demo's demos from its round-0 policy, three training seeds, 150 trials
+  // each: constant rate 52-69% SR, cosine 74-79%, EMA 0.99 75-79%, both 68-75%.
+  nn::LrSchedule lr_schedule = nn::LrSchedule::kCosine;
+  int warmup_steps = 0;
+  double lr_min_ratio = 0.1;   // the cosine's last rate / lr
+  double ema_decay = 0.0;      // 0: the last iterate
   double weight_decay = 1e-4;
   double grad_clip = 1.0;      // max gradient norm, 0 = off
   int64_t seed = 0;
@@ -138,6 +148,10 @@ struct PolicyConfig {
     v("steps", steps, Positive{});
     v("batch_size", batch_size, Positive{});
     v("lr", lr, Positive{});
+    v("lr_schedule", named(lr_schedule, nn::lr_schedule_name, nn::parse_lr_schedule));
+    v("warmup_steps", warmup_steps, AtLeast{0});
+    v("lr_min_ratio", lr_min_ratio, InRange{0.0, 1.0});
+    v("ema_decay", ema_decay, InRange{0.0, 1.0, false, true});
     v("weight_decay", weight_decay, InRange{0.0, 1e3});
     v("grad_clip", grad_clip, InRange{0.0, 1e9});
     v("seed", seed);

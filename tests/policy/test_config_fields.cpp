@@ -57,6 +57,9 @@ eta = 1.5
 eta_minus = 0.75
 steps = 77
 lr = 0.002
+lr_schedule = "constant"
+warmup_steps = 12
+ema_decay = 0.995
 seed = 5
 )";
   const PolicyConfig c = overlay_of<PolicyConfig>(text, "policy");
@@ -74,7 +77,25 @@ seed = 5
   EXPECT_EQ(back.encoder.vector_hidden, 24);
   EXPECT_EQ(back.steps, 77);
   EXPECT_DOUBLE_EQ(back.lr, 0.002);
+  EXPECT_EQ(back.lr_schedule, nn::LrSchedule::kConstant);
+  EXPECT_EQ(back.warmup_steps, 12);
+  EXPECT_DOUBLE_EQ(back.ema_decay, 0.995);
   EXPECT_EQ(back.seed, 5);
+}
+
+TEST(ConfigFields, APolicyCheckpointFromBeforeSchedulesReadsAsAConstantRate) {
+  // Checkpoints written before lr_schedule, warmup_steps, lr_min_ratio and ema_decay existed
+  // were trained at a constant rate on their last iterate, whatever today's defaults are.
+  json j = json::parse(PolicyConfig{}.to_json());
+  for (const char* key : {"lr_schedule", "warmup_steps", "lr_min_ratio", "ema_decay"}) j.erase(key);
+  const PolicyConfig old = PolicyConfig::from_json(j.dump());
+  EXPECT_EQ(old.lr_schedule, nn::LrSchedule::kConstant);
+  EXPECT_EQ(old.warmup_steps, 0);
+  EXPECT_DOUBLE_EQ(old.ema_decay, 0.0);
+  EXPECT_EQ(PolicyConfig{}.lr_schedule, nn::LrSchedule::kCosine);
+  // Any other missing key is still an error.
+  j.erase("hidden");
+  EXPECT_THROW(PolicyConfig::from_json(j.dump()), Error);
 }
 
 TEST(ConfigFields, TomlKeysAreTheJsonKeys) {
