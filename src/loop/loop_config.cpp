@@ -134,6 +134,13 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.read_in_range("noise", c.pretrain.noise, 0.0, 10.0);
     s.read_at_least("first_state", c.pretrain.first_state, 0);
     s.read_at_least("steps", c.pretrain.steps, 1);
+    std::string schedule = nn::lr_schedule_name(c.pretrain.lr_schedule);
+    s.read("lr_schedule", schedule);
+    try {
+      c.pretrain.lr_schedule = nn::parse_lr_schedule(schedule);
+    } catch (const Error& e) {
+      fail(doc, "pretrain.lr_schedule", e.message());
+    }
     int64_t seed = static_cast<int64_t>(c.pretrain.seed);
     s.read_at_least("seed", seed, 0);
     c.pretrain.seed = static_cast<uint64_t>(seed);

@@ -48,6 +48,11 @@ struct PretrainSettings {
   double noise = 0.5;                  // ExpertSettings::noise: noisier than the demos, for coverage
   int64_t first_state = 2000;          // corpus initial states: first_state .. + episodes_per_task - 1
   int steps = 15000;                   // optimiser steps of the pretrained policy
+  // The pretraining's learning-rate schedule, apart from [policy]'s (the fine-tuning's).
+  // Measured once each (docs/experiments.md, 2026-12-14): SFT with the cosine from a
+  // constant-rate pretrained policy 106 / 108 successes of 150, from a cosine-pretrained one
+  // 87 / 94 (4,000 steps: 101), though the cosine one scored better before fine-tuning (68 vs 49).
+  nn::LrSchedule lr_schedule = nn::LrSchedule::kConstant;
   uint64_t seed = 7;                   // corpus and training seed (not a training seed of the methods)
 };
 

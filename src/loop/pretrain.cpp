@@ -81,6 +81,7 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
     request.config = config.policy;
     request.config.objective = PolicyObjective::kSft;
     request.config.steps = p.steps;
+    request.config.lr_schedule = p.lr_schedule;
     request.config.seed = static_cast<int64_t>(p.seed);
     request.config.threads = config.run.threads;
     request.progress_bar = progress;

@@ -38,7 +38,11 @@ TEST(LoopConfig, DefaultsAreThePapersProtocol) {
   EXPECT_EQ(c.eval.states_per_task, 20);
   EXPECT_EQ(c.eval.first_state, 1000);
   EXPECT_EQ(c.sim.task_ids.size(), 10u);
-}
+  // Pretraining at a constant rate, fine-tuning with the cosine (measured, loop_config.h).
+  EXPECT_EQ(c.pretrain.lr_schedule, nn::LrSchedule::kConstant);
+  EXPECT_EQ(c.policy.lr_schedule, nn::LrSchedule::kCosine);
+  EXPECT_EQ(LoopConfig::from_string("[pretrain]\nlr_schedule = \"cosine\"\n", "x.toml").pretrain.lr_schedule,
+            nn::LrSchedule::kCosine);
 
 TEST(LoopConfig, OverlaysEverySection) {
   LoopConfig c = LoopConfig::from_string(R"(
@@ -94,6 +98,7 @@ TEST(LoopConfig, BadInputIsOneErrorNamingTheKey) {
   EXPECT_NE(error_of("[eval]\nvideo_size = 1024\n").find("eval.video_size"), std::string::npos);
   EXPECT_NE(error_of("[eval]\nvideos = 3\n").find("eval.videos"), std::string::npos);
   EXPECT_FALSE(LoopConfig::from_string("", "empty.toml").eval.videos);  // no video work unless asked for
+  EXPECT_NE(error_of("[pretrain]\nlr_schedule = \"linear\"\n").find("pretrain.lr_schedule"), std::string::npos);
   // Every message names the file.
   EXPECT_NE(error_of("[run]\nrounds = -1\n").find("x.toml"), std::string::npos);
 }
