@@ -16,6 +16,19 @@ option(PACE_BUILD_BENCH "Build the Google Benchmark programs" ON)
 find_package(Threads REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C CXX)
 find_package(Torch REQUIRED)
+# One thread pool for LibTorch and its BLAS (src/nn/torch_runtime.h): LibTorch loads OpenBLAS
+# through the libblas.so.3 alternative, Debian's default being the pthread build with a pool
+# of its own. The executables carry the OpenMP build's folder as DT_RPATH (not RUNPATH: only
+# DT_RPATH is searched for libtorch_cpu's own dependencies), so they load the OpenMP OpenBLAS,
+# which runs on LibTorch's OpenMP threads, whatever the system's alternative says.
+find_path(PACE_OPENBLAS_OPENMP_DIR libopenblas.so.0 PATHS /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/openblas-openmp
+          NO_DEFAULT_PATH)
+if(PACE_OPENBLAS_OPENMP_DIR)
+  message(STATUS "BLAS: OpenMP OpenBLAS from ${PACE_OPENBLAS_OPENMP_DIR}")
+else()
+  message(WARNING "libopenblas0-openmp is not installed (scripts/install-deps installs it): the program "
+                  "keeps OpenBLAS's pthread pool at one thread, so GEMMs run on one core")
+endif()
 # Debian's mujocoConfig.cmake names include paths of packages it does not depend on
 # (libqhull_r), so the library and header are found directly.
 find_library(MUJOCO_LIBRARY NAMES mujoco REQUIRED)
@@ -56,6 +69,10 @@ add_subdirectory(src)
 add_library(pace STATIC)
 set_target_properties(pace PROPERTIES LINKER_LANGUAGE CXX)
 target_link_libraries(pace PUBLIC pace_base pace_learning)
+if(PACE_OPENBLAS_OPENMP_DIR)
+  # Every executable linking libpace (the program, tests, benchmarks) gets the OpenMP BLAS.
+  target_link_options(pace INTERFACE "LINKER:--disable-new-dtags" "LINKER:-rpath,${PACE_OPENBLAS_OPENMP_DIR}")
+endif()
 
 add_executable(pace_cli)
 add_subdirectory(src/cli)
