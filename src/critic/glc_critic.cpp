@@ -1,5 +1,7 @@
 #include "critic/glc_critic.h"
 
+#include <cmath>
+#include <limits>
 #include <set>
 
 #include "core/error.h"
@@ -130,9 +132,9 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
     // The centre token is never masked: a centre past the episode's end (its loss is masked
     // by the caller) would otherwise attend to nothing and produce NaN.
     pad.select(1, r).fill_(false);
-    torch::Tensor src = (windows + positions_.unsqueeze(0)).transpose(0, 1);  // [W, N, F]
-    torch::Tensor encoded = temporal_->forward(src, /*src_mask=*/{}, /*src_key_padding_mask=*/pad);
-    fused.push_back(encoded.select(0, r));  // h_temp: the centre token
+    torch::Tensor src = windows + positions_.unsqueeze(0);  // [N, W, F]
+    const bool dropout_active = is_training() && config_.dropout > 0.0;
+    fused.push_back(dropout_active ? temporal_centre_reference(src, pad) : temporal_centre(src, pad));  // h_temp
   } else {
     fused.push_back(f_t);
   }
@@ -183,6 +185,56 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
   }
   out.cost_hat = out.cost_raw + lambda_ * out.delta;  // eq (7)
   return out;
+}
+
+torch::Tensor GlcCriticImpl::temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad) {
+  torch::Tensor encoded = temporal_->forward(windows.transpose(0, 1), /*src_mask=*/{}, /*src_key_padding_mask=*/pad);
+  return encoded.select(0, config_.window_radius);
+}
+
+torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad) {
+  const int64_t N = windows.size(0), W = windows.size(1), F = windows.size(2);
+  const int64_t H = config_.temporal_heads, d = F / H, r = config_.window_radius;
+  const double scaling = 1.0 / std::sqrt(static_cast<double>(d));  // as MultiheadAttention scales q
+  // Padding keys get -inf before the softmax (masked_fill as MultiheadAttention does).
+  const torch::Tensor key_mask = pad.view({N, 1, 1, W});
+  const int64_t num_layers = static_cast<int64_t>(temporal_->layers->size());
+  if (num_layers == 0) return windows.select(1, r);
+  torch::Tensor x = windows.contiguous();  // [N, W, F]
+  for (int64_t l = 0; l < num_layers; ++l) {
+    auto layer = temporal_->layers[static_cast<size_t>(l)]->as<torch::nn::TransformerEncoderLayerImpl>();
+    auto& attn = layer->self_attn;
+    const torch::Tensor& w_in = attn->in_proj_weight;  // [3F, F]: q, k, v
+    const torch::Tensor& b_in = attn->in_proj_bias;
+    const bool last = l + 1 == num_layers;
+    torch::Tensor q, k, v, rows;  // rows: the inputs of the rows this layer outputs
+    if (!last) {
+      torch::Tensor qkv = torch::linear(x, w_in, b_in);  // [N, W, 3F], one GEMM
+      auto parts = qkv.chunk(3, -1);
+      q = parts[0] * scaling, k = parts[1], v = parts[2];
+      rows = x;
+    } else {
+      // Keys and values of every token, the query of the centre token alone.
+      rows = x.select(1, r);  // [N, F]
+      q = torch::linear(rows, w_in.narrow(0, 0, F), b_in.narrow(0, 0, F)).unsqueeze(1) * scaling;  // [N, 1, F]
+      torch::Tensor kv = torch::linear(x, w_in.narrow(0, F, 2 * F), b_in.narrow(0, F, 2 * F));    // [N, W, 2F]
+      auto parts = kv.chunk(2, -1);
+      k = parts[0], v = parts[1];
+    }
+    const int64_t Q = q.size(1);
+    auto heads = [&](const torch::Tensor& t) { return t.reshape({N, t.size(1), H, d}).transpose(1, 2); };  // [N, H, *, d]
+    torch::Tensor scores = torch::matmul(heads(q), heads(k).transpose(-2, -1));                            // [N, H, Q, W]
+    scores = scores.masked_fill(key_mask, -std::numeric_limits<float>::infinity());
+    torch::Tensor context = torch::matmul(torch::softmax(scores, -1), heads(v));  // [N, H, Q, d]
+    context = context.transpose(1, 2).reshape({N, Q, F});
+    torch::Tensor attended = attn->out_proj->forward(context);
+    if (last) attended = attended.squeeze(1);
+    // Post-norm as TransformerEncoderLayer: norm1(x + attn), then norm2(. + FF(.)), GELU.
+    torch::Tensor y = layer->norm1->forward(rows + attended);
+    y = layer->norm2->forward(y + layer->linear2->forward(torch::gelu(layer->linear1->forward(y))));
+    x = y;
+  }
+  return x;  // [N, F]: the last layer's centre rows
 }
 
 torch::Tensor two_hot_targets(const torch::Tensor& cost_norm, int64_t num_bins) {

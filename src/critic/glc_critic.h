@@ -71,6 +71,17 @@ class GlcCriticImpl : public torch::nn::Module {
   std::vector<torch::Tensor> stage1_parameters();
   torch::Tensor lambda() const { return lambda_; }
 
+  // TempEnc's centre-token output h_temp, eq (3): windows [N, W, F] (positions added),
+  // pad [N, W] bool (true: a padding key). Computes what temporal_->forward's centre row
+  // holds, but batch-first and with the last layer's queries, attention and feed-forward for
+  // the centre token only (its other rows are never read): about 1.6x fewer FLOPs at the
+  // default size, and a few large GEMMs instead of per-layer transposes. Needs dropout off
+  // (eval mode or dropout 0): with dropout the last layer would draw fewer random numbers.
+  torch::Tensor temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad);
+  // The same through LibTorch's TransformerEncoder, all rows of every layer: the reference
+  // temporal_centre is tested against, and the path taken while training with dropout.
+  torch::Tensor temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad);
+
  private:
   CriticConfig config_;
   std::vector<CriticTask> tasks_;

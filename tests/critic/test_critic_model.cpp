@@ -172,6 +172,49 @@ TEST(GlcCritic, PaddingIsMaskedAndChunkingDoesNotMatter) {
   EXPECT_EQ(m.cost_raw[8].item<float>(), a.cost_raw[8].item<float>());  // C_raw is single-frame
 }
 
+// The centre-only TempEnc (batch-first, the last layer for the centre token alone) computes
+// what LibTorch's TransformerEncoder computes for the centre row, with padding keys, in eval
+// mode and, with dropout 0, in training (values and parameter gradients).
+TEST(GlcCritic, CentreOnlyTemporalEncoderEqualsTheTransformerEncoder) {
+  Fixture fx;
+  for (int layers : {1, 2, 3}) {
+    torch::manual_seed(layers);
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.temporal_layers = layers;
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    const int64_t N = 37, W = 2 * cfg.window_radius + 1, F = cfg.frame_dim;
+    torch::Tensor windows = torch::randn({N, W, F});
+    torch::Tensor pad = torch::rand({N, W}) < 0.3;
+    pad.select(1, cfg.window_radius).fill_(false);  // as forward(): the centre is never padding
+    for (bool training : {false, true}) {
+      model->train(training);
+      model->zero_grad();
+      torch::Tensor fast = model->temporal_centre(windows, pad);
+      std::vector<torch::Tensor> fast_grads;
+      if (training) {
+        (fast * torch::linspace(-1.0, 1.0, F)).sum().backward();
+        for (auto& p : model->parameters()) fast_grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+        model->zero_grad();
+      }
+      torch::Tensor reference = model->temporal_centre_reference(windows, pad);
+      ASSERT_EQ(fast.sizes(), reference.sizes());
+      EXPECT_TRUE(torch::allclose(fast, reference, 1e-5, 1e-5))
+          << "layers " << layers << ": " << (fast - reference).abs().max().item<float>();
+      if (training) {
+        (reference * torch::linspace(-1.0, 1.0, F)).sum().backward();
+        auto params = model->parameters();
+        int compared = 0;
+        for (size_t i = 0; i < params.size(); ++i) {
+          if (!params[i].grad().defined() || !fast_grads[i].defined()) continue;
+          EXPECT_TRUE(torch::allclose(fast_grads[i], params[i].grad(), 1e-4, 1e-5)) << "parameter " << i;
+          ++compared;
+        }
+        EXPECT_GT(compared, 8 * layers);
+      }
+    }
+  }
+}
+
 TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
   Fixture fx;
   for (bool learn_lambda : {false, true}) {
