@@ -3,6 +3,7 @@
 #include <ATen/Parallel.h>
 #include <ATen/Version.h>
 #include <dlfcn.h>
+#include <malloc.h>
 #include <torch/version.h>
 
 #include <mutex>
@@ -31,6 +32,19 @@ const OpenBlasControl& openblas() {
     return c;
   }();
   return control;
+}
+
+// glibc serves blocks above its mmap threshold (128 KiB, rising to at most 32 MiB) with
+// fresh mmap'd pages and unmaps them when freed; a forward pass over 512 windows allocates
+// such tensors by the dozen, and page faults and zeroing of new pages took a third of
+// labelling's time. Keeping blocks up to 256 MiB in the heap, and trimming it only above
+// 512 MiB, reuses the same pages pass after pass. Numerics do not depend on it.
+void keep_tensor_memory() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    mallopt(M_MMAP_THRESHOLD, 256 << 20);
+    mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  });
 }
 
 }  // namespace
@@ -75,6 +89,7 @@ int blas_threads() {
 
 void set_torch_threads(int num_threads) {
   if (num_threads <= 0) throw Error("threads must be positive, got " + std::to_string(num_threads));
+  keep_tensor_memory();
   at::set_num_threads(num_threads);
   // Inter-op threads can be set once per process, before any parallel work.
   static std::once_flag interop_once;
