@@ -60,7 +60,13 @@ target_include_directories(pace_base SYSTEM PUBLIC ${HDF5_INCLUDE_DIRS} ${MUJOCO
 target_link_libraries(pace_base PUBLIC
   ${HDF5_CXX_LIBRARIES} ${HDF5_LIBRARIES} ${MUJOCO_LIBRARY} PkgConfig::OSMESA PkgConfig::LIBAV
   spdlog::spdlog nlohmann_json::nlohmann_json PkgConfig::TOMLPLUSPLUS Threads::Threads)
-target_link_libraries(pace_learning PUBLIC pace_base ${TORCH_LIBRARIES})
+# LibTorch parallelises with OpenMP; its header-inline at::parallel_for only runs in parallel
+# when the caller is compiled with OpenMP too (critic labelling runs its passes through it).
+# Only learning code is compiled with OpenMP (tests and benchmarks keep their flags); libgomp
+# is linked to everything, as LibTorch itself needs it.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+target_link_libraries(pace_learning PUBLIC pace_base ${TORCH_LIBRARIES} ${OpenMP_CXX_LIBRARIES})
+target_compile_options(pace_learning PRIVATE ${OpenMP_CXX_FLAGS})
 target_include_directories(pace_learning SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
 target_precompile_headers(pace_learning PRIVATE src/nn/torch_pch.h)
 

@@ -1,14 +1,23 @@
 // GLC-Critic throughput at the default model size on state observations (a 32-D state and
 // the instruction), 1 and 2 LibTorch threads:
+//   BM_Sgemm: the machine's measured sgemm peak (512^3, through LibTorch's BLAS), GFLOP/s;
 //   BM_CriticTrainStage1 / BM_CriticTrainStage2: frames per second through one optimiser step
 //     (stage 1: every part of the model; stage 2: forward of all, backward of G_psi only);
 //   BM_CriticLabel: frames per second of Critic::predict over whole episodes (labelling), at
-//     the default pass size (512 centres) and two others.
-// Run: build-*/bench/critic/bench_critic --benchmark_counters_tabular=true
+//     the default pass size (512 centres) and two others, and `gemm_frac`: the fraction of
+//     the sgemm peak (measured in this run, at the same thread count) that the TempEnc's
+//     nominal FLOPs at that rate make up. Nominal: every one of the 2r+1 window tokens through
+//     every layer (2.38 MFLOP per centre at the default size), as issue 14 counts them; the
+//     centre-only last layer does about 1.6x fewer, so gemm_frac can be read as "share of the
+//     sgemm-bound rate of the full computation".
+// Run: build/bench/critic/bench_critic --benchmark_counters_tabular=true
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <map>
 
 #include "core/rng.h"
 #include "critic/critic.h"
@@ -67,6 +76,42 @@ struct TrainSetup {
   }
 };
 
+// sgemm GFLOP/s at `threads` threads: the median of a few 512^3 products (after a warm-up).
+double sgemm_gflops(int threads) {
+  static std::map<int, double> measured;
+  auto it = measured.find(threads);
+  if (it != measured.end()) return it->second;
+  set_torch_threads(threads);
+  torch::NoGradGuard no_grad;
+  const int64_t n = 512;
+  torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n}), c = torch::empty({n, n});
+  for (int i = 0; i < 3; ++i) torch::mm_out(c, a, b);
+  std::vector<double> rates;
+  for (int rep = 0; rep < 7; ++rep) {
+    const int reps = 8;
+    auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < reps; ++i) torch::mm_out(c, a, b);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    rates.push_back(2.0 * n * n * n * reps / s / 1e9);
+  }
+  std::sort(rates.begin(), rates.end());
+  return measured[threads] = rates[rates.size() / 2];
+}
+
+// TempEnc's nominal FLOPs per centre: every window token through every layer (in-projection,
+// attention scores and context, out-projection, feed-forward), multiply-adds counted as 2.
+double temporal_flops_per_centre(const CriticConfig& c) {
+  const double W = 2.0 * c.window_radius + 1, F = c.frame_dim, ff = c.temporal_ff;
+  return 2.0 * c.temporal_layers * W * (4.0 * F * F + 2.0 * F * ff + 2.0 * W * F);
+}
+
+void BM_Sgemm(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  double gflops = 0.0;
+  for (auto _ : state) gflops = sgemm_gflops(threads);
+  state.counters["GFLOP_per_s"] = gflops;
+}
+
 void run_train(benchmark::State& state, int stage) {
   set_torch_threads(static_cast<int>(state.range(0)));
   TrainSetup s;
@@ -101,7 +146,9 @@ void BM_CriticLabel(benchmark::State& state) {
   config.stage2_epochs = 1;
   config.eval_batch_frames = static_cast<int>(state.range(1));
   Critic critic = Critic::train({{"bench", data}}, config);  // sets 1 thread; the benchmark's count follows
-  set_torch_threads(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(0));
+  sgemm_gflops(threads);  // measured before, not inside, the timed loop
+  set_torch_threads(threads);
   std::vector<const Episode*> episodes;
   for (const auto& e : data.episodes) episodes.push_back(&e);
   benchmark::DoNotOptimize(critic.predict(episodes).data());  // warm-up: allocator, thread pool
@@ -113,11 +160,16 @@ void BM_CriticLabel(benchmark::State& state) {
   }
   state.SetItemsProcessed(processed);
   state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(processed), benchmark::Counter::kIsRate);
+  // Fraction of the sgemm peak: nominal FLOP/s over measured sgemm FLOP/s (1.0 = sgemm-bound).
+  state.counters["gemm_frac"] = benchmark::Counter(
+      static_cast<double>(processed) * temporal_flops_per_centre(config) / (sgemm_gflops(threads) * 1e9),
+      benchmark::Counter::kIsRate);
 }
 
+BENCHMARK(BM_Sgemm)->Arg(1)->Arg(2)->Iterations(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage1)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage2)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_CriticLabel)->Args({1, 512})->Args({2, 512})->Args({1, 128})->Args({1, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CriticLabel)->Args({1, 512})->Args({2, 512})->Args({1, 128})->Args({1, 2048})->Args({2, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

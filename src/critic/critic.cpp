@@ -2,7 +2,11 @@
 
 #include <torch/torch.h>
 
+#include <ATen/Parallel.h>
+
 #include <algorithm>
+#include <atomic>
+#include <exception>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -361,19 +365,57 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
   torch::Tensor cost_raw = torch::zeros({frames.num_frames()}), cost_hat = torch::zeros({frames.num_frames()});
   torch::Tensor phase = torch::full({frames.num_frames()}, -1, torch::kInt64);
   torch::Tensor progress = torch::full({frames.num_frames()}, std::numeric_limits<float>::quiet_NaN());
-  for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
+  struct PassResult {
+    torch::Tensor where, cost_raw, cost_hat, phase, progress;
+  };
+  const size_t num_passes = (chunks.size() + chunks_per_pass - 1) / chunks_per_pass;
+  std::vector<PassResult> passes(num_passes);
+  auto run_pass = [&](size_t pass) {
+    const size_t i = pass * chunks_per_pass;
     std::vector<FrameChunk> part(
         chunks.begin() + static_cast<std::ptrdiff_t>(i),
         chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames.batch(part, L, cfg.context_radius());
     CriticOutput out = model->forward(b.input);
     torch::Tensor valid = b.valid.nonzero().squeeze(1);
-    torch::Tensor where = b.frame.index_select(0, valid);
-    cost_raw.index_copy_(0, where, out.cost_raw.index_select(0, valid));
-    cost_hat.index_copy_(0, where, out.cost_hat.index_select(0, valid));
-    if (out.phase_log_probs.defined())
-      phase.index_copy_(0, where, out.phase_log_probs.index_select(0, valid).argmax(1));
-    if (out.progress.defined()) progress.index_copy_(0, where, out.progress.index_select(0, valid));
+    PassResult& r = passes[pass];
+    r.where = b.frame.index_select(0, valid);
+    r.cost_raw = out.cost_raw.index_select(0, valid);
+    r.cost_hat = out.cost_hat.index_select(0, valid);
+    if (out.phase_log_probs.defined()) r.phase = out.phase_log_probs.index_select(0, valid).argmax(1);
+    if (out.progress.defined()) r.progress = out.progress.index_select(0, valid);
+  };
+  const int threads = torch_threads();
+  if (threads > 1 && num_passes > 1) {
+    // Passes are independent: each runs whole on one thread of LibTorch's pool, with every
+    // kernel inside it (GEMMs included) on that thread, and the threads take passes from a
+    // shared counter. One synchronisation per call instead of one per operator: a thread the
+    // scheduler preempts on a busy machine delays only its own pass, and the passes (so the
+    // results, bit for bit) are the same for any number of threads.
+    std::atomic<size_t> next{0};
+    std::vector<std::exception_ptr> errors(static_cast<size_t>(threads));
+    at::parallel_for(0, threads, 1, [&](int64_t begin, int64_t end) {
+      for (int64_t worker = begin; worker < end; ++worker) {
+        try {
+          torch::NoGradGuard worker_no_grad;  // thread-local, as the caller's
+          for (size_t pass = next++; pass < num_passes; pass = next++) run_pass(pass);
+        } catch (...) {
+          errors[static_cast<size_t>(worker)] = std::current_exception();
+          next = num_passes;
+        }
+      }
+    });
+    for (const auto& e : errors) {
+      if (e) std::rethrow_exception(e);
+    }
+  } else {
+    for (size_t pass = 0; pass < num_passes; ++pass) run_pass(pass);
+  }
+  for (const PassResult& r : passes) {
+    cost_raw.index_copy_(0, r.where, r.cost_raw);
+    cost_hat.index_copy_(0, r.where, r.cost_hat);
+    if (r.phase.defined()) phase.index_copy_(0, r.where, r.phase);
+    if (r.progress.defined()) progress.index_copy_(0, r.where, r.progress);
   }
   auto raw_a = cost_raw.accessor<float, 1>();
   auto hat_a = cost_hat.accessor<float, 1>();

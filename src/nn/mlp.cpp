@@ -27,6 +27,15 @@ MlpImpl::MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_d
 
 torch::Tensor MlpImpl::forward(torch::Tensor x) { return layers_->forward(x); }
 
+torch::nn::Linear MlpImpl::first_linear() const {
+  return torch::nn::Linear(layers_->ptr<torch::nn::LinearImpl>(0));
+}
+
+torch::Tensor MlpImpl::forward_after_first_linear(torch::Tensor pre_activation) {
+  for (auto it = layers_->begin() + 1; it != layers_->end(); ++it) pre_activation = it->forward(pre_activation);
+  return pre_activation;
+}
+
 void MlpImpl::zero_init_output() {
   torch::NoGradGuard no_grad;
   auto last = layers_->ptr(layers_->size() - 1)->as<torch::nn::Linear>();

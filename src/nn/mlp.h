@@ -21,6 +21,12 @@ class MlpImpl : public torch::nn::Module {
   int64_t in_dim() const { return in_dim_; }
   int64_t out_dim() const { return out_dim_; }
 
+  // The first Linear, and the rest of the network applied to its output: for callers that
+  // assemble the first layer's pre-activation from parts computed at different rates (the
+  // policy's sampler reuses the observation's share across Euler steps and branches).
+  torch::nn::Linear first_linear() const;
+  torch::Tensor forward_after_first_linear(torch::Tensor pre_activation);
+
  private:
   int64_t in_dim_;
   int64_t out_dim_;

@@ -75,11 +75,47 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   torch::NoGradGuard no_grad;
   const int64_t n = noise.size(0);
   const double dt = 1.0 / steps;
+  // velocity() feeds [f(o); emb(tau); emb(g); a] to the head's first Linear. Its
+  // pre-activation is a sum of one term per part, computed here at the rate each part
+  // changes: f(o) once per call, emb(g) once per branch, emb(tau) once per step (tau is the
+  // same for every row), and only the action term per row and step. The branches share all
+  // but their emb(g) term, so a guided step adds only the layers after the first per extra
+  // branch. The same function as guided_velocity's, up to float summation order (tested).
+  const int64_t F = features.size(1), T = config_.time_embed_dim, G = config_.condition_embed_dim;
+  torch::nn::Linear first = head_->first_linear();
+  const torch::Tensor& w = first->weight;  // [hidden, F + T + G + H*A]
+  torch::Tensor w_time = w.narrow(1, F, T), w_action = w.narrow(1, F + T + G, w.size(1) - F - T - G).t();
+  torch::Tensor obs_term = torch::addmm(first->bias, features, w.narrow(1, 0, F).t());  // [n, hidden]
+  std::vector<int64_t> branches{kBranchNone};
+  if (rule.kind == GuidanceKind::kPositive || rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchPositive);
+  if (rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchNegative);
+  const int64_t b = static_cast<int64_t>(branches.size());
+  torch::Tensor cond_term = torch::matmul(condition_embedding_->forward(torch::tensor(branches, torch::kInt64)),
+                                          w.narrow(1, F + T, G).t());  // [b, hidden]
+  // Each step's tau as velocity() gets it: k * dt in double, stored as float.
+  std::vector<float> tau_values(static_cast<size_t>(steps));
+  for (int k = 0; k < steps; ++k) tau_values[static_cast<size_t>(k)] = static_cast<float>(k * dt);
+  torch::Tensor taus = torch::tensor(tau_values);
+  torch::Tensor time_term = torch::matmul(
+      nn::sinusoidal_embedding(taus * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod), w_time.t());  // [K, hidden]
   // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
   torch::Tensor a = noise.clone();
+  const int64_t hidden = w.size(0);
   for (int k = 0; k < steps; ++k) {
-    torch::Tensor tau = torch::full({n}, k * dt, torch::kFloat32);
-    a = a + dt * guided_velocity(features, a, tau, rule);
+    torch::Tensor shared = torch::addmm(obs_term + time_term[k], a.reshape({n, -1}), w_action);  // [n, hidden]
+    // Branch-major rows [j n, (j+1) n): branch j, as guided_velocity stacks them.
+    torch::Tensor pre = (shared.unsqueeze(0) + cond_term.unsqueeze(1)).reshape({b * n, hidden});
+    torch::Tensor v = head_->forward_after_first_linear(pre).reshape({b, n, config_.chunk_len, config_.action_dim});
+    torch::Tensor v_unc = v[0];
+    torch::Tensor step;
+    if (rule.kind == GuidanceKind::kPositive) {
+      step = v_unc + rule.eta * (v[1] - v_unc);  // eq (15)
+    } else if (rule.kind == GuidanceKind::kFacd) {
+      step = v_unc + rule.eta_plus * (v[1] - v_unc) - rule.eta_minus * (v[2] - v_unc);  // eq (17)
+    } else {
+      step = v_unc;
+    }
+    a = a + dt * step;
   }
   return a;
 }

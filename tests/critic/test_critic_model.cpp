@@ -11,6 +11,7 @@
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
 #include "critic/glc_critic.h"
+#include "nn/torch_runtime.h"
 #include "critic_test_data.h"
 #include "support/synthetic_episode.h"
 #include "targets/cost_normalizer.h"
@@ -283,6 +284,45 @@ TEST(CriticTrainer, StageOneLossesAreMasked) {
   ASSERT_LT(known.numel(), valid.numel());  // the failed episode's last phase has no progress label
   EXPECT_TRUE(torch::isfinite(l.total).item<bool>());
   EXPECT_NEAR(l.total.item<float>(), (l.cost + cfg.alpha_z * l.phase + cfg.alpha_p * l.progress).item<float>(), 1e-5);
+}
+
+// Labelling runs its passes concurrently on LibTorch's threads: the predictions are the same
+// bits at 1 and 2 threads, and the same as one pass over everything up to summation order.
+TEST(Critic, PredictionsDoNotDependOnThreadsOrPassSize) {
+  Fixture fx(6);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  cfg.stage1_epochs = 2;
+  cfg.stage2_epochs = 1;
+  Dataset data;
+  data.episodes = fx.episodes;
+  Critic critic = Critic::train({{"threads.h5", data}}, cfg);
+  std::vector<const Episode*> episodes;
+  for (const auto& e : data.episodes) episodes.push_back(&e);
+  const int saved = torch_threads();
+  set_torch_threads(1);
+  auto one = critic.predict(episodes);
+  set_torch_threads(2);
+  auto two = critic.predict(episodes);
+  set_torch_threads(saved);
+  ASSERT_EQ(one.size(), two.size());
+  for (size_t i = 0; i < one.size(); ++i) {
+    EXPECT_EQ(one[i].cost_hat_norm, two[i].cost_hat_norm) << "episode " << i;
+    EXPECT_EQ(one[i].cost_raw_norm, two[i].cost_raw_norm) << "episode " << i;
+    EXPECT_EQ(one[i].phase_pred, two[i].phase_pred) << "episode " << i;
+    for (size_t t = 0; t < one[i].progress_pred.size(); ++t)
+      EXPECT_EQ(one[i].progress_pred[t], two[i].progress_pred[t]) << "episode " << i << " frame " << t;
+  }
+  // Several passes were run (so the concurrent path was taken), and they agree with a model
+  // forward over one whole episode at a time.
+  ASSERT_GT(static_cast<int64_t>(fx.episodes.size()) * fx.episodes[0].length(),
+            static_cast<int64_t>(cfg.eval_batch_frames));
+  std::vector<CriticPrediction> single;
+  for (const Episode* e : episodes) single.push_back(critic.predict(*e));
+  for (size_t i = 0; i < one.size(); ++i) {
+    ASSERT_EQ(one[i].cost_hat_norm.size(), single[i].cost_hat_norm.size());
+    for (size_t t = 0; t < one[i].cost_hat_norm.size(); ++t)
+      EXPECT_NEAR(one[i].cost_hat_norm[t], single[i].cost_hat_norm[t], 1e-5);
+  }
 }
 
 TEST(Critic, NonFiniteTrainingIsAnErrorBeforeAnyWrite) {
