@@ -11,6 +11,7 @@
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
 #include "critic/glc_critic.h"
+#include "nn/torch_runtime.h"
 #include "critic_test_data.h"
 #include "support/synthetic_episode.h"
 #include "targets/cost_normalizer.h"
@@ -172,6 +173,49 @@ TEST(GlcCritic, PaddingIsMaskedAndChunkingDoesNotMatter) {
   EXPECT_EQ(m.cost_raw[8].item<float>(), a.cost_raw[8].item<float>());  // C_raw is single-frame
 }
 
+// The centre-only TempEnc (batch-first, the last layer for the centre token alone) computes
+// what LibTorch's TransformerEncoder computes for the centre row, with padding keys, in eval
+// mode and, with dropout 0, in training (values and parameter gradients).
+TEST(GlcCritic, CentreOnlyTemporalEncoderEqualsTheTransformerEncoder) {
+  Fixture fx;
+  for (int layers : {1, 2, 3}) {
+    torch::manual_seed(layers);
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.temporal_layers = layers;
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    const int64_t N = 37, W = 2 * cfg.window_radius + 1, F = cfg.frame_dim;
+    torch::Tensor windows = torch::randn({N, W, F});
+    torch::Tensor pad = torch::rand({N, W}) < 0.3;
+    pad.select(1, cfg.window_radius).fill_(false);  // as forward(): the centre is never padding
+    for (bool training : {false, true}) {
+      model->train(training);
+      model->zero_grad();
+      torch::Tensor fast = model->temporal_centre(windows, pad);
+      std::vector<torch::Tensor> fast_grads;
+      if (training) {
+        (fast * torch::linspace(-1.0, 1.0, F)).sum().backward();
+        for (auto& p : model->parameters()) fast_grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+        model->zero_grad();
+      }
+      torch::Tensor reference = model->temporal_centre_reference(windows, pad);
+      ASSERT_EQ(fast.sizes(), reference.sizes());
+      EXPECT_TRUE(torch::allclose(fast, reference, 1e-5, 1e-5))
+          << "layers " << layers << ": " << (fast - reference).abs().max().item<float>();
+      if (training) {
+        (reference * torch::linspace(-1.0, 1.0, F)).sum().backward();
+        auto params = model->parameters();
+        int compared = 0;
+        for (size_t i = 0; i < params.size(); ++i) {
+          if (!params[i].grad().defined() || !fast_grads[i].defined()) continue;
+          EXPECT_TRUE(torch::allclose(fast_grads[i], params[i].grad(), 1e-4, 1e-5)) << "parameter " << i;
+          ++compared;
+        }
+        EXPECT_GT(compared, 8 * layers);
+      }
+    }
+  }
+}
+
 TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
   Fixture fx;
   for (bool learn_lambda : {false, true}) {
@@ -240,6 +284,45 @@ TEST(CriticTrainer, StageOneLossesAreMasked) {
   ASSERT_LT(known.numel(), valid.numel());  // the failed episode's last phase has no progress label
   EXPECT_TRUE(torch::isfinite(l.total).item<bool>());
   EXPECT_NEAR(l.total.item<float>(), (l.cost + cfg.alpha_z * l.phase + cfg.alpha_p * l.progress).item<float>(), 1e-5);
+}
+
+// Labelling runs its passes concurrently on LibTorch's threads: the predictions are the same
+// bits at 1 and 2 threads, and the same as one pass over everything up to summation order.
+TEST(Critic, PredictionsDoNotDependOnThreadsOrPassSize) {
+  Fixture fx(6);
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  cfg.stage1_epochs = 2;
+  cfg.stage2_epochs = 1;
+  Dataset data;
+  data.episodes = fx.episodes;
+  Critic critic = Critic::train({{"threads.h5", data}}, cfg);
+  std::vector<const Episode*> episodes;
+  for (const auto& e : data.episodes) episodes.push_back(&e);
+  const int saved = torch_threads();
+  set_torch_threads(1);
+  auto one = critic.predict(episodes);
+  set_torch_threads(2);
+  auto two = critic.predict(episodes);
+  set_torch_threads(saved);
+  ASSERT_EQ(one.size(), two.size());
+  for (size_t i = 0; i < one.size(); ++i) {
+    EXPECT_EQ(one[i].cost_hat_norm, two[i].cost_hat_norm) << "episode " << i;
+    EXPECT_EQ(one[i].cost_raw_norm, two[i].cost_raw_norm) << "episode " << i;
+    EXPECT_EQ(one[i].phase_pred, two[i].phase_pred) << "episode " << i;
+    for (size_t t = 0; t < one[i].progress_pred.size(); ++t)
+      EXPECT_EQ(one[i].progress_pred[t], two[i].progress_pred[t]) << "episode " << i << " frame " << t;
+  }
+  // Several passes were run (so the concurrent path was taken), and they agree with a model
+  // forward over one whole episode at a time.
+  ASSERT_GT(static_cast<int64_t>(fx.episodes.size()) * fx.episodes[0].length(),
+            static_cast<int64_t>(cfg.eval_batch_frames));
+  std::vector<CriticPrediction> single;
+  for (const Episode* e : episodes) single.push_back(critic.predict(*e));
+  for (size_t i = 0; i < one.size(); ++i) {
+    ASSERT_EQ(one[i].cost_hat_norm.size(), single[i].cost_hat_norm.size());
+    for (size_t t = 0; t < one[i].cost_hat_norm.size(); ++t)
+      EXPECT_NEAR(one[i].cost_hat_norm[t], single[i].cost_hat_norm[t], 1e-5);
+  }
 }
 
 TEST(Critic, NonFiniteTrainingIsAnErrorBeforeAnyWrite) {
