@@ -43,6 +43,7 @@ TEST(LoopConfig, DefaultsAreThePapersProtocol) {
   EXPECT_EQ(c.policy.lr_schedule, nn::LrSchedule::kCosine);
   EXPECT_EQ(LoopConfig::from_string("[pretrain]\nlr_schedule = \"cosine\"\n", "x.toml").pretrain.lr_schedule,
             nn::LrSchedule::kCosine);
+}
 
 TEST(LoopConfig, OverlaysEverySection) {
   LoopConfig c = LoopConfig::from_string(R"(
