@@ -36,6 +36,7 @@ add_library(pace_fuzz_readers STATIC
   ${SRC}/data/labels_store.cpp
   ${SRC}/data/validation.cpp
   ${SRC}/critic/critic_config.cpp
+  ${SRC}/nn/lr_schedule.cpp
   ${SRC}/policy/policy_config.cpp
   ${SRC}/credit/credit_labels.cpp
   ${SRC}/targets/remaining_cost.cpp)
