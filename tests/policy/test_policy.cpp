@@ -1,0 +1,117 @@
+// Policy::train applies the learning-rate schedule and the weight average it is configured
+// with: observed through the trained weights, checked against what the schedule and the
+// recurrence say they must be.
+#include "policy/policy.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "nn/checkpoint.h"
+#include "policy/flow_policy.h"
+#include "support/synthetic_episode.h"
+
+namespace pace {
+namespace {
+
+namespace fs = std::filesystem;
+
+class PolicyTraining : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("pace_policy_train_" + std::to_string(::getpid()));
+    fs::create_directories(dir_);
+    for (int i = 0; i < 3; ++i) {
+      Episode e = testing_support::make_episode(30, i, true);
+      e.info.name = "demo_" + std::to_string(i);
+      data_.episodes.push_back(std::move(e));
+    }
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  PolicyConfig config(int steps) const {
+    PolicyConfig c;
+    c.objective = PolicyObjective::kSft;
+    c.encoder.obs_keys = {"state", "proprio"};
+    c.encoder.instruction = false;
+    c.obs_dim = 16;
+    c.encoder.vector_hidden = 16;
+    c.hidden = {32};
+    c.chunk_len = 4;
+    c.execute_steps = 2;
+    c.flow_steps = 2;
+    c.batch_size = 16;
+    c.lr = 1e-2;
+    c.steps = steps;
+    c.seed = 3;
+    c.threads = 1;
+    return c;
+  }
+
+  // The trained weights, read back from a checkpoint into a model of the same layout.
+  std::vector<torch::Tensor> weights(const PolicyConfig& c, const std::string& name) {
+    const Policy policy = Policy::train(data_, policy_train_request(c, "demos.h5"));
+    const std::string path = (dir_ / (name + ".pt")).string();
+    policy.save(path);
+    FlowPolicy model(c, policy.layout());
+    nn::load_checkpoint_weights(path, *model);
+    layout_ = policy.layout();
+    return model->trainable_parameters();
+  }
+
+  static bool same(const std::vector<torch::Tensor>& a, const std::vector<torch::Tensor>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i) {
+      if (!torch::equal(a[i], b[i])) return false;
+    }
+    return true;
+  }
+
+  fs::path dir_;
+  Dataset data_;
+  nn::ObservationLayout layout_;
+};
+
+TEST_F(PolicyTraining, TheCosineReachesTheOptimiser) {
+  // A cosine down to 0 over 2 steps runs step 1 at lr and step 2 at 0, so it must leave
+  // exactly the weights of one constant-rate step (AdamW's decay is scaled by lr too);
+  // two constant-rate steps must not.
+  PolicyConfig constant = config(1);
+  constant.lr_schedule = nn::LrSchedule::kConstant;
+  PolicyConfig cosine = config(2);
+  cosine.lr_schedule = nn::LrSchedule::kCosine;
+  cosine.lr_min_ratio = 0.0;
+  PolicyConfig constant_two = config(2);
+  constant_two.lr_schedule = nn::LrSchedule::kConstant;
+  const auto one_step = weights(constant, "constant1");
+  EXPECT_TRUE(same(weights(cosine, "cosine2"), one_step));
+  EXPECT_FALSE(same(weights(constant_two, "constant2"), one_step));
+}
+
+TEST_F(PolicyTraining, TheWeightAverageIsWhatTheRecurrenceGives) {
+  // One step with decay 0.9: d = min(0.9, 2 / 11), so the kept weights are
+  // d * initial + (1 - d) * after-one-step.
+  PolicyConfig plain = config(1);
+  plain.lr_schedule = nn::LrSchedule::kConstant;
+  PolicyConfig averaged = plain;
+  averaged.ema_decay = 0.9;
+  const auto stepped = weights(plain, "plain");
+  const auto kept = weights(averaged, "averaged");
+  torch::manual_seed(static_cast<uint64_t>(plain.seed));  // how Policy::train initialises
+  FlowPolicy initial(plain, layout_);
+  const auto start = initial->trainable_parameters();
+  ASSERT_EQ(kept.size(), start.size());
+  const double d = 2.0 / 11.0;
+  bool moved = false;
+  for (size_t i = 0; i < kept.size(); ++i) {
+    EXPECT_TRUE(torch::allclose(kept[i], d * start[i] + (1.0 - d) * stepped[i], 1e-5, 1e-6)) << i;
+    moved = moved || !torch::equal(stepped[i], start[i]);
+  }
+  EXPECT_TRUE(moved);  // the step changed something, so the average is not trivially equal
+}
+
+}  // namespace
+}  // namespace pace
