@@ -28,6 +28,7 @@
 #include "policy/policy.h"
 #include "policy/router.h"
 #include "sim/collect.h"
+#include "sim/replay.h"
 #include "sim/rollout_video.h"
 
 namespace fs = std::filesystem;
@@ -172,9 +173,16 @@ class Runner {
     return p;
   }
 
+  // What a recorded evaluation keeps of its episodes.
+  enum class Record {
+    kNone,
+    kActions,       // actions and state, for videos: the filmed episodes are rendered on replay
+    kCriticFrames,  // + the critic's cameras (and obs/features): the critics' validation set
+  };
+
   // The policy on the fixed evaluation states, with the guidance of its objective.
   void evaluate_policy(const std::string& policy_path, const std::string& eval_path, const std::string& method,
-                       int64_t seed, int round, const std::string& record_path) {
+                       int64_t seed, int round, const std::string& record_path, Record record) {
     auto policy = std::make_shared<const Policy>(Policy::load(policy_path));
     const GuidanceRule rule = guidance_for(policy->config().objective, policy->config().guidance);
     eval::RolloutEvalOptions o;
@@ -183,18 +191,20 @@ class Runner {
     o.first_init_state = c_.eval.first_state;
     o.seed = c_.eval.seed;
     o.env = env_;
-    // Unrecorded evaluations render only the cameras the policy itself reads.
-    if (record_path.empty()) {
+    // Evaluations that do not keep the critic's frames render only the cameras the policy reads.
+    if (record != Record::kCriticFrames) {
       o.env.agentview_rgb = c_.policy_reads(kObsAgentviewRgb);
       o.env.eye_in_hand_rgb = c_.policy_reads(kObsEyeInHandRgb);
     }
-    const bool with_features = !record_path.empty() && c_.critic_reads_features();
+    const bool with_features = record == Record::kCriticFrames && c_.critic_reads_features();
     o.num_threads = static_cast<size_t>(c_.run.collect_threads);
     o.round = round;
     ProgressBar bar("eval " + method + " r" + std::to_string(round),
                     static_cast<int64_t>(o.task_ids.size()) * o.trials_per_task, progress_);
     eval::EvalResult r = eval::evaluate_rollouts(o, eval::make_policy_action_source_factory(policy, rule, policy_path),
-                                                 &bar, with_features ? frames_path(record_path) : record_path);
+                                                 &bar, with_features ? frames_path(record_path)
+                                                       : record == Record::kNone ? ""
+                                                                                 : record_path);
     bar.finish();
     if (with_features) add_features(frames_path(record_path), record_path);
     r.method = method;
@@ -330,7 +340,7 @@ void Runner::round0(int64_t seed) {
     distill(demos, "", init, policy_config(PolicyObjective::kSft, seed, 0), policy);
   }
   // The round-0 evaluation episodes are kept: they join the critics' validation set.
-  if (!exists(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts);
+  if (!exists(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts, Record::kCriticFrames);
   if (films(seed, 0)) film_evaluation("sft", dir, eval_rollouts, "");
 }
 
@@ -345,7 +355,27 @@ void Runner::film_evaluation(const std::string& label, const std::string& round_
   settings.which = sim::VideoSelection::kOutcomes;
   settings.render.frame_size = c_.eval.video_size;
   if (!critic_path.empty()) {
-    settings.curve = eval::critic_cost_curve(std::make_shared<const Critic>(Critic::load(critic_path)), critic_path);
+    auto curve = eval::critic_cost_curve(std::make_shared<const Critic>(Critic::load(critic_path)), critic_path);
+    if (c_.critic_reads_features()) {
+      // The filmed evaluation was recorded without cameras (Record::kActions): the critic's
+      // features of the few filmed episodes come from their pictures rendered on a replay,
+      // the ones a recording would have stored (sim/replay.h).
+      if (!encoder_) encoder_ = std::make_unique<nn::VisualFeatureEncoder>(nn::VisualFeatureEncoder::load(encoder_path(run_)));
+      settings.curve = [this, curve](const Episode& episode) {
+        if (episode.float_obs.count(kObsFeatures)) return curve(episode);
+        const std::string key = encoder_->config().image_key;
+        sim::EnvOptions cameras;
+        cameras.agentview_rgb = key == kObsAgentviewRgb;
+        cameras.eye_in_hand_rgb = key == kObsEyeInHandRgb;
+        cameras.image_size = static_cast<int>(encoder_->image_size());
+        Episode with = episode;
+        with.float_obs[kObsFeatures] =
+            encoder_->encode(sim::replay_camera_observations(episode, cameras).at(key), {"", episode.info.name, "obs/" + key});
+        return curve(with);
+      };
+    } else {
+      settings.curve = curve;
+    }
   }
   sim::RolloutFilmer filmer(settings);
   EpisodeReader reader(episodes);
@@ -457,7 +487,7 @@ void Runner::curriculum_ablation(const MethodSpec& method, int64_t seed, int rou
       continue;
     }
     if (!exists(ap)) distill(p.train, p.labels, p.incoming_policy, policy_config(alt, seed, round), ap);
-    if (!exists(ae)) evaluate_policy(ap, ae, method.name + "/" + objective_name(alt), seed, round, "");
+    if (!exists(ae)) evaluate_policy(ap, ae, method.name + "/" + objective_name(alt), seed, round, "", Record::kNone);
   }
 }
 
@@ -481,7 +511,9 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
     }
     // The filmed round keeps its evaluation episodes: the videos replay them.
     const bool film = films(seed, round);
-    if (!exists(p.eval)) evaluate_policy(p.policy, p.eval, method.name, seed, round, film ? p.eval_rollouts : "");
+    if (!exists(p.eval)) {
+      evaluate_policy(p.policy, p.eval, method.name, seed, round, p.eval_rollouts, film ? Record::kActions : Record::kNone);
+    }
     if (film) film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : "");
     if (c_.run.curriculum_ablation && method.uses_router()) curriculum_ablation(method, seed, round, objective, p);
   }

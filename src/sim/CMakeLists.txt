@@ -8,6 +8,7 @@ target_sources(pace_base PRIVATE
   expert.cpp
   png.cpp
   renderer.cpp
+  replay.cpp
   rollout_video.cpp
   scene.cpp
   task.cpp

@@ -265,6 +265,18 @@ TEST_F(PretrainLoop, TheFirstSeedsEvaluationsAreFilmedAndTheReportLinksThem) {
     }
     EXPECT_TRUE(fs::exists(round / "eval_rollouts.h5"));  // the episodes the videos replay
   }
+  // Round 0's evaluation keeps the critic's features (the critics' validation set); the filmed
+  // last round keeps actions and state only: its filmed episodes are rendered on a replay.
+  auto keys_of = [](const fs::path& store) {
+    EpisodeReader reader(store.string());
+    std::set<std::string> keys;
+    for (const auto& k : reader.obs_keys(reader.episodes().at(0).name)) keys.insert(k.key);
+    return keys;
+  };
+  EXPECT_EQ(keys_of(sft / "eval_rollouts.h5").count("features"), 1u);
+  const std::set<std::string> last = keys_of(pace / "eval_rollouts.h5");
+  EXPECT_EQ(last.count("features") + last.count("agentview_rgb") + last.count("eye_in_hand_rgb"), 0u);
+  EXPECT_EQ(last.count("state"), 1u);
   // Only the first seed is filmed; the other seeds' evaluations keep no episodes.
   EXPECT_FALSE(fs::exists(run / "shared" / "seed_1" / "round_0" / "videos"));
   EXPECT_FALSE(fs::exists(run / "pace" / "seed_1" / "round_1" / "videos"));

@@ -1,0 +1,28 @@
+#pragma once
+// Camera pictures of a recorded episode, rendered again by replaying its actions.
+//
+// A store recorded without cameras (state and actions only) can still be filmed or given to a
+// critic that reads camera features: the Env is deterministic (same task, init_state and
+// actions give bitwise the same trajectory), so the pictures rendered on a replay are the
+// ones a recording with those cameras would have stored. The loop records its filmed
+// evaluations this way and renders only the episodes it films.
+//
+//   EnvOptions cameras;
+//   cameras.agentview_rgb = true;
+//   cameras.image_size = 64;
+//   auto images = replay_camera_observations(episode, cameras);  // {"agentview_rgb": [T, 64, 64, 3]}
+#include <map>
+#include <string>
+
+#include "data/episode.h"
+#include "sim/env.h"
+
+namespace pace::sim {
+
+// The episode's frames 0..T-1 (before each recorded action) from the cameras `cameras` asks
+// for, keyed like a recording's obs/ (kObsAgentviewRgb, kObsEyeInHandRgb). pace::Error, naming
+// the episode, when it has no init_state or frames, its step limit is not the task's, a replay
+// ends early, or it does not reproduce the recorded obs/state (not from this simulator).
+std::map<std::string, NdArray<uint8_t>> replay_camera_observations(const Episode& episode, const EnvOptions& cameras);
+
+}  // namespace pace::sim
