@@ -515,7 +515,7 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
       evaluate_policy(p.policy, p.eval, method.name, seed, round, p.eval_rollouts, film ? Record::kActions : Record::kNone);
     }
     if (film) film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : "");
-    if (c_.run.curriculum_ablation && method.uses_router()) curriculum_ablation(method, seed, round, objective, p);
+    if (c_.run.curriculum_ablation && method.curriculum_ablated) curriculum_ablation(method, seed, round, objective, p);
   }
 }
 

@@ -47,6 +47,7 @@ std::vector<MethodSpec> make_method_specs() {
     MethodSpec pace = critic_method("pace", "PACE", 3, CriticVariant::kFull);
     pace.compared_with = {"recap", "sft"};
     pace.critic_figure = true;
+    pace.curriculum_ablated = true;
     specs.push_back(pace);
   }
   // Critic ablations: PACE with one part of the critic removed.

@@ -36,6 +36,9 @@ struct MethodSpec {
   TrainingSet training_set = TrainingSet::kLatestRound;
   std::vector<std::string> compared_with;  // the report's exact tests: this method against these
   bool critic_figure = false;              // the report draws its critic's Figure-1 curves
+  // [run] curriculum_ablation distils both PR-CFG and FACD every round for this method (paper
+  // Table 3 ablates PACE's curriculum; the critic ablations route as PACE does and skip it).
+  bool curriculum_ablated = false;
 
   bool uses_router() const { return objective_rule == ObjectiveRule::kRouter; }
 };

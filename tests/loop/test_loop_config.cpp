@@ -128,6 +128,8 @@ TEST(MethodRegistry, SpecsSayWhatEachMethodDoes) {
   EXPECT_EQ(method_spec("sft").display_name, "SFT");
   EXPECT_EQ(method_spec("pace").compared_with, (std::vector<std::string>{"recap", "sft"}));
   EXPECT_EQ(find_method_spec("nope"), nullptr);
+  // The curriculum ablation (Table 3) is PACE's alone; the critic ablations route without it.
+  for (const auto& m : method_specs()) EXPECT_EQ(m.curriculum_ablated, m.name == "pace") << m.name;
 }
 
 TEST(MethodRegistry, NamesAreUniqueAndInReportOrder) {

@@ -229,7 +229,7 @@ TEST_F(PretrainLoop, TheLoopsCriticReadsCameraFeaturesAndProprioceptionNeverStat
 TEST(PretrainConfig, ShippedConfigsKeepPrivilegedStateOutOfTheCritic) {
   const std::vector<ObsKeyInfo> recorded = {
       {"agentview_rgb", {64, 64, 3}, true}, {"features", {32}, false}, {"proprio", {8}, false}, {"state", {52}, false}};
-  for (const char* name : {"quick.toml", "default.toml", "paper.toml"}) {
+  for (const char* name : {"quick.toml", "default.toml", "paper.toml", "reproduce.toml"}) {
     const loop::LoopConfig c = loop::LoopConfig::from_file(std::string(PACE_SOURCE_DIR) + "/configs/" + name);
     ASSERT_FALSE(c.critic.encoder.obs_keys.empty()) << name;  // empty would mean "every key", state included
     const nn::ObservationLayout layout =
@@ -312,7 +312,7 @@ TEST(PretrainConfig, OverlappingInitialStatesAreRefusedNamingTheKey) {
 // The shipped configs parse, and their training, validation, evaluation and pretraining
 // initial states are disjoint (checked here from the parsed numbers, not the config text).
 TEST(PretrainConfig, ShippedConfigsNameDisjointInitialStates) {
-  for (const char* name : {"quick.toml", "default.toml", "paper.toml"}) {
+  for (const char* name : {"quick.toml", "default.toml", "paper.toml", "reproduce.toml"}) {
     const loop::LoopConfig c = loop::LoopConfig::from_file(std::string(PACE_SOURCE_DIR) + "/configs/" + name);
     const int64_t training_end = c.rollout_first_state(c.run.rounds + 1);  // demos and every round's rollouts
     const int64_t valid_begin = loop::LoopConfig::kValidFirstState, valid_end = valid_begin + c.sim.valid_demos_per_task;
