@@ -2,6 +2,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <set>
@@ -189,11 +190,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   torch::optim::AdamW optimizer(impl->model->trainable_parameters(),
                                 torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
-  Rng rng = Rng(static_cast<uint64_t>(config.seed)).split(1);
-  std::vector<int64_t> order(static_cast<size_t>(chunks.num_frames()));
-  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int64_t>(i);
-  size_t cursor = order.size();  // forces a shuffle before the first batch
-  const size_t batch_size = std::min(order.size(), static_cast<size_t>(config.batch_size));
+  ChunkStartSampler sampler(chunks, config.batch_size, config.demo_fraction, static_cast<uint64_t>(config.seed));
 
   const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip, {}};
   nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
@@ -203,17 +200,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     const double lr =
         nn::scheduled_lr(config.lr_schedule, config.lr, step, config.steps, config.warmup_steps, config.lr_min_ratio);
     for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
-    // Epochs over a seeded permutation of all chunk starts.
-    if (cursor + batch_size > order.size()) {
-      rng.shuffle(order);
-      cursor = 0;
-    }
-    torch::Tensor frames =
-        torch::tensor(std::vector<int64_t>(order.begin() + static_cast<std::ptrdiff_t>(cursor),
-                                           order.begin() + static_cast<std::ptrdiff_t>(cursor + batch_size)),
-                      torch::kInt64);
-    cursor += batch_size;
-    PolicyBatch batch = chunks.batch(frames);
+    PolicyBatch batch = chunks.batch(sampler.next());
     batch.actions = impl->model->normalize_actions(batch.actions);
     ObjectiveLoss loss;
     const double value = train_step([&] {

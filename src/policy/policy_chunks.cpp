@@ -1,5 +1,7 @@
 #include "policy/policy_chunks.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstring>
 
 #include "core/error.h"
@@ -141,6 +143,59 @@ std::map<std::string, torch::Tensor> PolicyChunks::vector_obs() const {
   for (const auto& k : layout_.keys) {
     if (!k.is_image) out[k.key] = obs_.at(k.key);
   }
+  return out;
+}
+
+ChunkStartSampler::ChunkStartSampler(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction,
+                                     uint64_t seed)
+    : rng_(Rng(seed).split(1)) {
+  const int64_t n = chunks.num_frames();
+  std::vector<int64_t> demo, other;
+  if (demo_fraction > 0.0) {
+    torch::Tensor is_demo = chunks.demo().to(torch::kUInt8).contiguous();
+    const uint8_t* d = is_demo.data_ptr<uint8_t>();
+    for (int64_t i = 0; i < n; ++i) (d[i] ? demo : other).push_back(i);
+  }
+  if (demo.empty() || other.empty()) {
+    std::vector<int64_t> all(static_cast<size_t>(n));
+    for (int64_t i = 0; i < n; ++i) all[static_cast<size_t>(i)] = i;
+    add_group(std::move(all), std::min<int64_t>(n, batch_size));
+    return;
+  }
+  const int64_t want = std::clamp<int64_t>(std::llround(demo_fraction * static_cast<double>(batch_size)), 1,
+                                           std::max<int64_t>(batch_size - 1, 1));
+  const int64_t from_demo = std::min<int64_t>(want, static_cast<int64_t>(demo.size()));
+  const int64_t from_other =
+      std::max<int64_t>(std::min<int64_t>(batch_size - want, static_cast<int64_t>(other.size())), 1);
+  add_group(std::move(demo), from_demo);
+  add_group(std::move(other), from_other);
+}
+
+void ChunkStartSampler::add_group(std::vector<int64_t> frames, int64_t per_batch) {
+  Group g;
+  g.per_batch = static_cast<size_t>(per_batch);
+  g.cursor = frames.size();  // forces a shuffle before the first batch
+  g.order = std::move(frames);
+  groups_.push_back(std::move(g));
+}
+
+torch::Tensor ChunkStartSampler::next() {
+  std::vector<int64_t> starts;
+  for (auto& g : groups_) {
+    if (g.cursor + g.per_batch > g.order.size()) {
+      rng_.shuffle(g.order);
+      g.cursor = 0;
+    }
+    starts.insert(starts.end(), g.order.begin() + static_cast<std::ptrdiff_t>(g.cursor),
+                  g.order.begin() + static_cast<std::ptrdiff_t>(g.cursor + g.per_batch));
+    g.cursor += g.per_batch;
+  }
+  return torch::tensor(starts, torch::kInt64);
+}
+
+std::vector<int64_t> ChunkStartSampler::per_batch() const {
+  std::vector<int64_t> out;
+  for (const auto& g : groups_) out.push_back(static_cast<int64_t>(g.per_batch));
   return out;
 }
 

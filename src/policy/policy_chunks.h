@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "core/rng.h"
 #include "data/episode.h"
 #include "nn/observation_layout.h"
 #include "policy/objectives.h"
@@ -35,6 +36,7 @@ class PolicyChunks {
   // Observations of the given global frames (for sampling from data states).
   nn::ObsBatch observations(const torch::Tensor& frames) const;
   const torch::Tensor& actions() const { return actions_; }  // [N_total, A]
+  const torch::Tensor& demo() const { return demo_; }        // [N_total] bool: frame of a demonstration
   // Vector observations of every frame, [N_total, D] per key: for the encoder's standardisation.
   std::map<std::string, torch::Tensor> vector_obs() const;
 
@@ -49,6 +51,30 @@ class PolicyChunks {
   torch::Tensor episode_of_frame_;             // [N_total] int64
   torch::Tensor instruction_table_;            // [E, max_words] int64 (defined iff the layout reads it)
   torch::Tensor condition_, task_, demo_;      // [N_total]
+};
+
+// The chunk starts of each training batch: epochs over seeded permutations of frame groups,
+// each group giving a fixed number of starts per batch. One group of every frame is plain
+// minibatch SGD over E_{i~D} (demo_fraction 0, the default). demo_fraction > 0 on a set that
+// holds demonstration and other frames splits them: round(f * B) demonstration starts per
+// batch (at least 1, at most B - 1; a group smaller than its share gives all of its frames)
+// and the rest from the other frames, whatever the mix of the set.
+class ChunkStartSampler {
+ public:
+  ChunkStartSampler(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction, uint64_t seed);
+  torch::Tensor next();  // [B] int64 global frame indices
+  // Starts per batch of each group: {all} or {demonstrations, others}.
+  std::vector<int64_t> per_batch() const;
+
+ private:
+  struct Group {
+    std::vector<int64_t> order;
+    size_t per_batch = 0;
+    size_t cursor = 0;
+  };
+  void add_group(std::vector<int64_t> frames, int64_t per_batch);
+  Rng rng_;
+  std::vector<Group> groups_;
 };
 
 }  // namespace pace

@@ -117,6 +117,12 @@ struct PolicyConfig {
   int warmup_steps = 0;
   double lr_min_ratio = 0.1;   // the cosine's last rate / lr
   double ema_decay = 0.0;      // 0: the last iterate
+  // Share of each batch drawn from demonstration frames when the training set holds both
+  // demonstrations and rollouts; 0 draws every frame alike (the paper's E_{i~D}). The paper
+  // leaves the mix open; a round's Delta_R can outweigh the demos many times over (a failed
+  // rollout is 400 frames), and on this benchmark every use of the rollouts measured so far
+  // scored below more demonstration training (docs/experiments.md, 2026-12-14).
+  double demo_fraction = 0.0;
   double weight_decay = 1e-4;
   double grad_clip = 1.0;      // max gradient norm, 0 = off
   int64_t seed = 0;
@@ -152,6 +158,7 @@ struct PolicyConfig {
     v("warmup_steps", warmup_steps, AtLeast{0});
     v("lr_min_ratio", lr_min_ratio, InRange{0.0, 1.0});
     v("ema_decay", ema_decay, InRange{0.0, 1.0, false, true});
+    v("demo_fraction", demo_fraction, InRange{0.0, 1.0, false, true});
     v("weight_decay", weight_decay, InRange{0.0, 1e3});
     v("grad_clip", grad_clip, InRange{0.0, 1e9});
     v("seed", seed);

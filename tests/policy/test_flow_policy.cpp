@@ -295,5 +295,53 @@ TEST(PolicyChunks, PadsWithTheLastActionAndMasksThePadding) {
   EXPECT_THROW(PolicyChunks({&e, &d}, constant_layout(), 3, 1024, 16, bad), Error);
 }
 
+// Episodes of `n` frames each, a demonstration or a rollout, for the sampler.
+Episode sampler_episode(const std::string& name, int64_t n, EpisodeSource source) {
+  Episode e;
+  e.info.name = name;
+  e.info.num_samples = n;
+  e.info.task_id = 0;
+  e.info.source = source;
+  e.actions = NdArray<float>({n, kActionDim});
+  e.float_obs["state"] = NdArray<float>({n, 1});
+  return e;
+}
+
+TEST(ChunkStartSampler, UniformEpochsByDefaultAndAFixedDemoShareOnRequest) {
+  // 10 demonstration frames (global 0..9) and 90 rollout frames (10..99).
+  const Episode demo = sampler_episode("demo_0", 10, EpisodeSource::kDemo);
+  const Episode rollout = sampler_episode("demo_1", 90, EpisodeSource::kRollout);
+  PolicyChunks chunks({&demo, &rollout}, constant_layout(), 3, 1024, 16, {});
+  auto count_demo = [](const torch::Tensor& starts) { return (starts < 10).sum().item<int64_t>(); };
+
+  // demo_fraction 0: one group; 5 batches of 20 are one epoch, every frame exactly once.
+  ChunkStartSampler uniform(chunks, 20, 0.0, 7);
+  EXPECT_EQ(uniform.per_batch(), (std::vector<int64_t>{20}));
+  std::vector<int64_t> seen(100, 0);
+  for (int b = 0; b < 5; ++b) {
+    torch::Tensor s = uniform.next();
+    ASSERT_EQ(s.numel(), 20);
+    for (int64_t i = 0; i < s.numel(); ++i) ++seen[static_cast<size_t>(s[i].item<int64_t>())];
+  }
+  for (int64_t c : seen) EXPECT_EQ(c, 1);
+
+  // demo_fraction 0.5: half of every batch from the 10 demonstration frames, whatever the mix.
+  ChunkStartSampler mixed(chunks, 20, 0.5, 7);
+  EXPECT_EQ(mixed.per_batch(), (std::vector<int64_t>{10, 10}));
+  for (int b = 0; b < 6; ++b) EXPECT_EQ(count_demo(mixed.next()), 10) << "batch " << b;
+  // A share larger than the demonstrations gives all of them; at least one start of each kind.
+  EXPECT_EQ(ChunkStartSampler(chunks, 40, 0.9, 7).per_batch(), (std::vector<int64_t>{10, 4}));
+  EXPECT_EQ(ChunkStartSampler(chunks, 20, 0.001, 7).per_batch(), (std::vector<int64_t>{1, 19}));
+  // A set of demonstrations only (round 0) samples uniformly whatever the share.
+  PolicyChunks demos_only({&demo}, constant_layout(), 3, 1024, 16, {});
+  EXPECT_EQ(ChunkStartSampler(demos_only, 8, 0.5, 7).per_batch(), (std::vector<int64_t>{8}));
+  // The same seed draws the same batches.
+  ChunkStartSampler again(chunks, 20, 0.5, 7), other(chunks, 20, 0.5, 8);
+  ChunkStartSampler first(chunks, 20, 0.5, 7);
+  const torch::Tensor a = first.next();
+  EXPECT_TRUE(torch::equal(a, again.next()));
+  EXPECT_FALSE(torch::equal(a, other.next()));
+}
+
 }  // namespace
 }  // namespace pace
