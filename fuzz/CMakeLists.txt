@@ -33,6 +33,7 @@ add_library(pace_fuzz_readers STATIC
   ${SRC}/data/episode_store.cpp
   ${SRC}/data/hdf5_guard.cpp
   ${SRC}/data/hdf5_io.cpp
+  ${SRC}/data/hdf5_write_driver.cpp
   ${SRC}/data/labels_store.cpp
   ${SRC}/data/validation.cpp
   ${SRC}/critic/critic_config.cpp

@@ -1,5 +1,6 @@
 #include "core/atomic_file.h"
 
+#include <fcntl.h>
 #include <signal.h>
 #include <unistd.h>
 
@@ -69,15 +70,40 @@ void AtomicFile::commit() {
   committed_ = true;
 }
 
+void AtomicFile::write_all(const std::string& bytes, const std::string& what) {
+  const int fd = ::open(temp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0) throw Error(std::string("cannot create the file: ") + std::strerror(errno), {final_path_, "", ""});
+  const char* data = bytes.data();
+  size_t left = bytes.size();
+  while (left > 0) {
+    const ssize_t n = ::write(fd, data, left);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int error = n < 0 ? errno : ENOSPC;
+      ::close(fd);
+      throw_write_error(error, final_path_, what);
+    }
+    data += n;
+    left -= static_cast<size_t>(n);
+  }
+  // Network filesystems may report a failed write only when the file is closed.
+  if (::close(fd) != 0) throw_write_error(errno, final_path_, what);
+}
+
+std::string describe_write_error(int error) {
+  if (error == ENOSPC) return "no space left on device";
+  if (error == EDQUOT) return "disk quota exceeded";
+  return std::string("write failed: ") + std::strerror(error);
+}
+
+void throw_write_error(int error, const std::string& path, const std::string& what) {
+  throw Error(describe_write_error(error) + ": " + what + " was not written (a previous file under this name is unchanged)",
+              {path, "", ""});
+}
+
 void write_text_file_atomically(const std::string& path, const std::string& contents) {
   AtomicFile file(path);
-  {
-    std::ofstream out(file.temp_path(), std::ios::binary);
-    if (!out) throw Error("cannot open for writing", {path, "", ""});
-    out << contents;
-    out.flush();
-    if (!out) throw Error("write failed", {path, "", ""});
-  }
+  file.write_all(contents, "the file");
   file.commit();
 }
 

@@ -15,6 +15,10 @@ class AtomicFile {
 
   const std::string& temp_path() const { return temp_path_; }
   const std::string& final_path() const { return final_path_; }
+  // Writes `bytes` as the whole temporary file with write(2) and closes it, so that a full
+  // disk is seen here, with its errno: a pace::Error naming the final path, e.g. "no space
+  // left on device: the checkpoint was not written (...)". `what`: "the checkpoint".
+  void write_all(const std::string& bytes, const std::string& what);
   // Renames the temporary file onto the final path (atomic on POSIX within a filesystem).
   void commit();
   bool committed() const { return committed_; }
@@ -24,6 +28,12 @@ class AtomicFile {
   std::string temp_path_;
   bool committed_ = false;
 };
+
+// A failed write's errno in words, e.g. "no space left on device".
+std::string describe_write_error(int error);
+// The error for an output that could not be written: "<path>: <cause>: <what> was not
+// written (a previous file under this name is unchanged)".
+[[noreturn]] void throw_write_error(int error, const std::string& path, const std::string& what);
 
 // Writes a whole text file atomically.
 void write_text_file_atomically(const std::string& path, const std::string& contents);

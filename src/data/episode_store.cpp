@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
+#include "data/hdf5_write_driver.h"
 
 namespace pace {
 
@@ -193,10 +194,20 @@ Episode EpisodeReader::read(const std::string& episode_name, const ReadOptions& 
 
 struct EpisodeWriter::Impl {
   std::unique_ptr<AtomicFile> target;
+  // Declared before `file`, so that it outlives it: the driver reports into it until the
+  // file is closed (hdf5_write_driver.h).
+  hdf5::WriteFailure failure;
   H5::H5File file;
   H5::Group data;
   int64_t next_index = 0;
   bool committed = false;
+
+  // A write that failed (a full disk) is the cause of whatever failed after it: named so.
+  void check_written() const { hdf5::throw_if_failed(failure, target->final_path(), "the store"); }
+  void check_open() const {
+    if (!target || committed) throw Error("episode writer is closed");
+    check_written();
+  }
 };
 
 EpisodeWriter::EpisodeWriter() : impl_(std::make_unique<Impl>()) {}
@@ -208,15 +219,20 @@ EpisodeWriter& EpisodeWriter::operator=(EpisodeWriter&&) noexcept = default;
 EpisodeWriter EpisodeWriter::create(const std::string& path, const std::string& env_args) {
   EpisodeWriter writer;
   writer.impl_->target = std::make_unique<AtomicFile>(path);
-  writer.impl_->file = hdf5::create_truncate(writer.impl_->target->temp_path());
+  writer.impl_->file = hdf5::create_truncate(writer.impl_->target->temp_path(), &writer.impl_->failure);
   try {
     writer.impl_->data = writer.impl_->file.createGroup("data");
+    hdf5::write_string_attr(writer.impl_->data, "env_args", env_args);
+    hdf5::write_int_attr(writer.impl_->data, "pace_format", kFormatVersion);
+    hdf5::write_int_attr(writer.impl_->data, "total", 0);
   } catch (const H5::Exception& e) {
+    writer.impl_->check_written();
     throw Error("cannot write store: " + e.getDetailMsg(), {path, "", "data"});
+  } catch (const Error&) {
+    writer.impl_->check_written();
+    throw;
   }
-  hdf5::write_string_attr(writer.impl_->data, "env_args", env_args);
-  hdf5::write_int_attr(writer.impl_->data, "pace_format", kFormatVersion);
-  hdf5::write_int_attr(writer.impl_->data, "total", 0);
+  writer.impl_->check_written();
   return writer;
 }
 
@@ -229,7 +245,7 @@ EpisodeWriter EpisodeWriter::append(const std::string& path) {
   std::filesystem::copy_file(path, writer.impl_->target->temp_path(), std::filesystem::copy_options::overwrite_existing,
                              copy_error);
   if (copy_error) throw Error("cannot copy the store to append to it: " + copy_error.message(), {path, "", ""});
-  writer.impl_->file = hdf5::open_read_write(writer.impl_->target->temp_path());
+  writer.impl_->file = hdf5::open_read_write(writer.impl_->target->temp_path(), &writer.impl_->failure);
   try {
     writer.impl_->data = writer.impl_->file.openGroup("data");
     for (const auto& name : hdf5::child_names(writer.impl_->data)) {
@@ -242,7 +258,7 @@ EpisodeWriter EpisodeWriter::append(const std::string& path) {
 }
 
 std::string EpisodeWriter::add(const Episode& episode) {
-  if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
+  impl_->check_open();
   const std::string name = "demo_" + std::to_string(impl_->next_index);
   try {
     check_episode(episode, impl_->target->final_path());
@@ -286,29 +302,48 @@ std::string EpisodeWriter::add(const Episode& episode) {
     hdf5::write_float_vector(demo, "rewards", rewards);
     hdf5::write_u8_vector(demo, "dones", dones);
   } catch (const H5::Exception& e) {
+    impl_->check_written();
     throw Error("cannot write episode: " + e.getDetailMsg(), {impl_->target->final_path(), name, ""});
+  } catch (const Error&) {
+    impl_->check_written();
+    throw;
   }
+  // Checked once an episode: after a failure the driver holds what is written in memory
+  // (hdf5_write_driver.h), and this bounds that to one episode.
+  impl_->check_written();
   impl_->next_index += 1;
   return name;
 }
 
 void EpisodeWriter::set_mask(const std::string& mask_name, const std::vector<std::string>& demo_names) {
-  if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
-  H5::Group mask;
+  impl_->check_open();
   try {
-    mask = hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask") : impl_->file.createGroup("mask");
+    H5::Group mask =
+        hdf5::has_child(impl_->file, "mask") ? impl_->file.openGroup("mask") : impl_->file.createGroup("mask");
+    hdf5::write_string_list(mask, mask_name, demo_names);
   } catch (const H5::Exception& e) {
+    impl_->check_written();
     throw Error("cannot write mask: " + e.getDetailMsg(), {impl_->target->final_path(), "", "mask/" + mask_name});
+  } catch (const Error&) {
+    impl_->check_written();
+    throw;
   }
-  hdf5::write_string_list(mask, mask_name, demo_names);
+  impl_->check_written();
 }
 
 void EpisodeWriter::set_env_args(const std::string& env_args_json) {
-  hdf5::write_string_attr(impl_->data, "env_args", env_args_json);
+  impl_->check_open();
+  try {
+    hdf5::write_string_attr(impl_->data, "env_args", env_args_json);
+  } catch (const Error&) {
+    impl_->check_written();
+    throw;
+  }
+  impl_->check_written();
 }
 
 void EpisodeWriter::commit() {
-  if (!impl_->target || impl_->committed) throw Error("episode writer is closed");
+  impl_->check_open();
   int64_t total = 0;
   try {
     for (const auto& name : hdf5::child_names(impl_->data)) {
@@ -320,9 +355,14 @@ void EpisodeWriter::commit() {
     impl_->data.close();
     impl_->file.close();
   } catch (const H5::Exception& e) {
-    throw Error("cannot finish writing the store (disk full?): " + e.getDetailMsg(),
-                {impl_->target->final_path(), "", ""});
+    impl_->check_written();
+    throw Error("cannot finish writing the store: " + e.getDetailMsg(), {impl_->target->final_path(), "", ""});
+  } catch (const Error&) {
+    impl_->check_written();
+    throw;
   }
+  // Most of the metadata reaches the disk only now, as the file is closed.
+  impl_->check_written();
   impl_->target->commit();
   impl_->committed = true;
 }

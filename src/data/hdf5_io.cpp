@@ -5,6 +5,7 @@
 
 #include "core/error.h"
 #include "data/hdf5_guard.h"
+#include "data/hdf5_write_driver.h"
 
 namespace pace::hdf5 {
 
@@ -58,24 +59,24 @@ H5::H5File open_read(const std::string& path) {
   }
 }
 
-H5::H5File create_truncate(const std::string& path) {
+H5::H5File create_truncate(const std::string& path, WriteFailure* failure) {
   quiet();
   try {
     // Our datasets are chunked for their checksums, most in one chunk: B-tree nodes of the
     // default rank (32) would cost ~2 KB of index per dataset; rank 2 costs ~200 bytes.
     H5::FileCreatPropList create;
     if (H5Pset_istore_k(create.getId(), 2) < 0) throw Error("cannot set the chunk index rank", {path, "", ""});
-    return H5::H5File(path, H5F_ACC_TRUNC, create);
+    return H5::H5File(path, H5F_ACC_TRUNC, create, write_access(failure));
   } catch (const H5::Exception& e) {
     throw Error("cannot create HDF5 file: " + e.getDetailMsg(), {path, "", ""});
   }
 }
 
-H5::H5File open_read_write(const std::string& path) {
+H5::H5File open_read_write(const std::string& path, WriteFailure* failure) {
   quiet();
   try {
     if (!H5::H5File::isHdf5(path)) throw Error("not an HDF5 file", {path, "", ""});
-    return H5::H5File(path, H5F_ACC_RDWR);
+    return H5::H5File(path, H5F_ACC_RDWR, H5::FileCreatPropList::DEFAULT, write_access(failure));
   } catch (const H5::Exception& e) {
     throw Error("cannot open HDF5 file for writing: " + e.getDetailMsg(), {path, "", ""});
   }

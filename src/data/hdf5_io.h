@@ -15,8 +15,12 @@ namespace pace::hdf5 {
 void quiet();
 // Opens an existing HDF5 file read-only; a missing, truncated or non-HDF5 file is an error.
 H5::H5File open_read(const std::string& path);
-H5::H5File create_truncate(const std::string& path);
-H5::H5File open_read_write(const std::string& path);
+// Files we write go through hdf5_write_driver.h: a failed write (a full disk) is recorded in
+// `failure` (which must outlive the file) instead of breaking the library; check it after
+// writing and after closing.
+struct WriteFailure;
+H5::H5File create_truncate(const std::string& path, WriteFailure* failure);
+H5::H5File open_read_write(const std::string& path, WriteFailure* failure);
 
 bool has_child(const H5::Group& group, const std::string& name);
 std::vector<std::string> child_names(const H5::Group& group);

@@ -5,6 +5,7 @@
 #include "data/episode_store.h"
 #include "data/hdf5_guard.h"
 #include "data/hdf5_io.h"
+#include "data/hdf5_write_driver.h"
 
 namespace pace {
 
@@ -16,8 +17,10 @@ int64_t EpisodeLabels::length() const {
 
 void write_labels(const std::string& path, const LabelsFile& labels) {
   AtomicFile target(path);
+  // Outlives the file: the driver reports a failed write (a full disk) into it.
+  hdf5::WriteFailure failure;
   try {
-    H5::H5File file = hdf5::create_truncate(target.temp_path());
+    H5::H5File file = hdf5::create_truncate(target.temp_path(), &failure);
     H5::Group data = file.createGroup("data");
     for (const auto& [key, value] : labels.number_attrs) hdf5::write_double_attr(data, key, value);
     for (const auto& [key, value] : labels.string_attrs) hdf5::write_string_attr(data, key, value);
@@ -38,8 +41,13 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
     data.close();
     file.close();
   } catch (const H5::Exception& e) {
-    throw Error("cannot write labels (disk full?): " + e.getDetailMsg(), {path, "", ""});
+    hdf5::throw_if_failed(failure, path, "the labels file");
+    throw Error("cannot write labels: " + e.getDetailMsg(), {path, "", ""});
+  } catch (const Error&) {
+    hdf5::throw_if_failed(failure, path, "the labels file");
+    throw;
   }
+  hdf5::throw_if_failed(failure, path, "the labels file");
   target.commit();
 }
 

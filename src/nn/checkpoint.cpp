@@ -134,13 +134,7 @@ void save_checkpoint(const std::string& path, const torch::nn::Module& module, c
   } catch (const std::exception& e) {
     throw Error("cannot write checkpoint (" + first_line(e.what()) + ")", {path, "", ""});
   }
-  {
-    std::ofstream out(file.temp_path(), std::ios::binary | std::ios::trunc);
-    const std::string data = bytes.str();
-    out.write(data.data(), static_cast<std::streamsize>(data.size()));
-    out.flush();
-    if (!out) throw Error("cannot write checkpoint (disk full?)", {path, "", ""});
-  }
+  file.write_all(bytes.str(), "the checkpoint");
   file.commit();
 }
 

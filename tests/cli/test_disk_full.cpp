@@ -9,6 +9,8 @@
 #include <fstream>
 #include <string>
 
+#include "core/atomic_file.h"
+#include "core/error.h"
 #include "data/episode_store.h"
 #include "data/validation.h"
 #include "support/run_command.h"
@@ -75,11 +77,10 @@ class DiskFull : public ::testing::Test {
   bool mounted_ = false;
 };
 
-// Open defect (issue 15): after a chunk write fails with ENOSPC, libhdf5 1.10.8's file
-// object is broken and the next call on it (H5Fclose from ~H5File, even H5Fget_vfd_handle)
-// faults: exit 139 and the temporary left behind. The previous store does stay intact.
-// Enable when the writer no longer touches the file after a failed write.
-TEST_F(DiskFull, DISABLED_StoreWriteFailsCleanlyAndKeepsThePreviousStore) {
+// A store that runs out of space part-way: libhdf5's own driver left the library unable to
+// close the file (exit 139, the temporary left behind); ours records the failure and lets
+// the file close (src/data/hdf5_write_driver.h).
+TEST_F(DiskFull, StoreWriteFailsCleanlyAndKeepsThePreviousStore) {
   const std::string small = make_store("small.h5", 1, true);
   const std::string big = make_store("big.h5", 12, true);  // ~600 KiB: does not fit
   const std::string out = (mount_ / "store.h5").string();
@@ -87,10 +88,61 @@ TEST_F(DiskFull, DISABLED_StoreWriteFailsCleanlyAndKeepsThePreviousStore) {
   auto r = run_command(kPace + " data import " + big + " --format robomimic --out " + out);
   EXPECT_EQ(r.exit_code, 1) << r.output;
   EXPECT_EQ(lines(r.output), 1) << r.output;
-  EXPECT_NE(r.output.find(out), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(out + ": no space left on device: the store was not written"), std::string::npos)
+      << r.output;
   ValidationReport report = validate_store(out);
   EXPECT_TRUE(report.ok());
   EXPECT_EQ(report.episodes_checked, 1);
+  EXPECT_TRUE(only_final_files({"store.h5"}));
+}
+
+// The same in this process, through the library: the failure is a pace::Error naming the
+// store, the temporary is gone, and the library still works: the next store written here
+// (once there is room) is whole. Before the driver the first writer's destructor faulted.
+TEST_F(DiskFull, AFailedStoreWriteLeavesTheLibraryUsable) {
+  const std::string out = (mount_ / "store.h5").string();
+  uint32_t x = 88172645u;
+  auto noisy_episode = [&x](int seed) {
+    Episode e = testing_support::make_episode(40, seed, true, 16);
+    for (auto& v : e.image_obs.begin()->second.values) {
+      x ^= x << 13, x ^= x >> 17, x ^= x << 5;
+      v = static_cast<uint8_t>(x);
+    }
+    return e;
+  };
+  int added = 0;
+  try {
+    EpisodeWriter writer = EpisodeWriter::create(out);
+    for (; added < 12; ++added) writer.add(noisy_episode(added));
+    writer.commit();
+    ADD_FAILURE() << "12 episodes of ~50 KiB fitted into 256 KiB";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.context().file, out);
+    EXPECT_NE(std::string(e.what()).find("no space left on device"), std::string::npos) << e.what();
+  }
+  EXPECT_GT(added, 0) << "the first episode should have fitted";
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_TRUE(only_final_files({}));
+  // Appending to a store on a disk with room for the copy but not for the new episodes: the
+  // store stays as it was.
+  const Episode kept = noisy_episode(100);
+  {
+    EpisodeWriter writer = EpisodeWriter::create(out);
+    writer.add(kept);
+    writer.commit();
+  }
+  EXPECT_THROW(
+      {
+        EpisodeWriter writer = EpisodeWriter::append(out);
+        for (int i = 0; i < 12; ++i) writer.add(noisy_episode(200 + i));
+        writer.commit();
+      },
+      Error);
+  ValidationReport report = validate_store(out);
+  EXPECT_TRUE(report.ok()) << (report.problems.empty() ? "" : report.problems.front());
+  EXPECT_EQ(report.episodes_checked, 1);
+  EXPECT_EQ(EpisodeReader(out).read("demo_0").image_obs.begin()->second.values,
+            kept.image_obs.begin()->second.values);
   EXPECT_TRUE(only_final_files({"store.h5"}));
 }
 
@@ -106,13 +158,23 @@ TEST_F(DiskFull, LabelsAndCheckpointsOnAFullDiskFailCleanly) {
   auto r = run_command(kPace + " data targets " + demos + " --out " + labels + " --c-fail 300");
   EXPECT_EQ(r.exit_code, 1) << r.output;
   EXPECT_EQ(lines(r.output), 1) << r.output;
-  EXPECT_NE(r.output.find(labels), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(labels + ": no space left on device"), std::string::npos) << r.output;
   const std::string toml = (dir_ / "tiny.toml").string();
   std::ofstream(toml) << "[critic]\nstage1_epochs = 1\nstage2_epochs = 1\n";
   const std::string critic = (mount_ / "critic.pt").string();
   r = run_command(kPace + " critic train --data " + demos + " --variant raw --config " + toml + " --out " + critic);
   EXPECT_EQ(r.exit_code, 1) << r.output;
-  EXPECT_NE(r.output.find(critic), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(critic + ": no space left on device: the checkpoint was not written"), std::string::npos)
+      << r.output;
+  // Text outputs (run summaries, configs) go through the same write.
+  const std::string notes = (mount_ / "notes.txt").string();
+  try {
+    write_text_file_atomically(notes, std::string(64 * 1024, 'n'));
+    ADD_FAILURE() << "64 KiB fitted on a full disk";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), (notes + ": no space left on device: the file was not written (a previous file under "
+                                     "this name is unchanged)").c_str());
+  }
   EXPECT_TRUE(only_final_files({"filler"}));
 }
 
