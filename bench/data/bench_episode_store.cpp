@@ -6,6 +6,7 @@
 
 #include <filesystem>
 
+#include "core/child_process.h"
 #include "data/episode_store.h"
 #include "data/hdf5_guard.h"
 #include "support/synthetic_episode.h"
@@ -61,6 +62,16 @@ void BM_OpenAndListMetadataFirstTime(benchmark::State& state) {
   }
 }
 
+// The two parts of that first open's cost, apart: the walk in this process (what the child
+// does), and a child that does nothing (fork, the child's set-up, exit, wait).
+void BM_MetadataWalkInThisProcess(benchmark::State& state) {
+  const std::string path = make_store("img128.h5", 128);
+  for (auto _ : state) pace::hdf5::walk_file_metadata(path);
+}
+void BM_EmptyChildProcess(benchmark::State& state) {
+  for (auto _ : state) benchmark::DoNotOptimize(pace::run_in_child([] {}, {}).status);
+}
+
 void BM_WriteImages128(benchmark::State& state) {
   auto dir = pace::testing_support::scratch_dir("bench_store_write");
   pace::Episode e = pace::testing_support::make_episode(kFrames, 1, true, 128);
@@ -81,5 +92,7 @@ BENCHMARK(BM_ReadImages128)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ReadImages128SkippingImages)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_OpenAndListMetadata)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_OpenAndListMetadataFirstTime)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_MetadataWalkInThisProcess)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_EmptyChildProcess)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_WriteImages128)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();
