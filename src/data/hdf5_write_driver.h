@@ -3,10 +3,12 @@
 //
 // Why not libhdf5's own POSIX driver: when a write fails (a full disk), libhdf5 1.10.8 cannot
 // close the file any more. H5Fclose tries to flush the dirty cache again, fails again, and
-// H5F__dest then frees the file object but leaves its identifier registered (H5I_dec_ref
-// keeps an id whose free callback failed), so the next call on it -- another H5Fclose, the
-// C++ wrappers' destructors, H5close at exit -- reads freed memory: the store writer exited
-// 139 on a full disk. No call sequence of the public API gets out of that state.
+// H5F__dest then destroys the file object anyway (its shared part set to NULL, the block
+// returned to HDF5's free list) while H5I_dec_ref keeps the identifier whose free callback
+// failed; the next call on it -- ~H5File after close() threw, H5close at exit -- dereferences
+// NULL in H5F__close (gdb and valgrind; h5py on the same library faults the same way): the
+// store writer exited 139 on a full disk. No call sequence of the public API gets out of
+// that state, and checking the free space first would race with other writers.
 //
 // So this driver never reports a failed write to the library. It writes with pwrite() like
 // the POSIX driver; the first failed write is recorded (errno) in a WriteFailure owned by
@@ -18,6 +20,9 @@
 // nothing is held in memory (the fast path streams to the disk, as before); after one, the
 // writers stop at the end of the episode being written, so what is held is bounded by that
 // episode (already in memory as the Episode being written) and the library's caches.
+// It takes no file locks (libhdf5's driver does): it only opens our own temporary files,
+// which no other process opens. The files it writes are ordinary HDF5 files (no driver
+// information in the superblock), read by libhdf5's own driver, h5py and robomimic.
 #include <H5Cpp.h>
 
 #include <string>
