@@ -36,6 +36,9 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
       hdf5::write_int_attr(demo, "num_samples", T);
       for (const auto& [key, column] : episode.floats) hdf5::write_float_vector(demo, key, column);
       for (const auto& [key, column] : episode.ints) hdf5::write_i16_vector(demo, key, column);
+      // Once an episode, as the store writer: after a failed write the driver holds what
+      // follows in memory (hdf5_write_driver.h).
+      hdf5::throw_if_failed(failure, path, "the labels file");
     }
     // Closing flushes the metadata: a full disk shows here, before the rename.
     data.close();
