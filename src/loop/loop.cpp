@@ -440,7 +440,12 @@ PolicyObjective Runner::choose_objective(const MethodSpec& method, int64_t seed,
     write_text_file_atomically(p.router, d.to_json() + "\n");
     log().info("{} seed {} round {}: router {}", method.name, seed, round, d.reason);
   }
-  return RouterDecision::from_json(read_text_file(p.router)).choice;
+  try {
+    return RouterDecision::from_json(read_text_file(p.router)).choice;
+  } catch (const Error& e) {
+    // from_json knows the text, not the file it came from: named here.
+    throw Error(e.message(), {p.router, "", ""});
+  }
 }
 
 // Curriculum ablation (paper Table 3): both objectives from the same incoming checkpoint,

@@ -32,6 +32,21 @@ json load_json(const std::string& path) {
   }
 }
 
+// Reads one JSON artefact of a run and hands it to `use`: a file whose fields are missing or
+// of other types is one error naming it (nlohmann's exceptions and std::stoll's name neither
+// the file nor the field's place).
+template <class F>
+auto with_json(const std::string& path, F&& use) {
+  const json j = load_json(path);
+  try {
+    return use(j);
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw Error(std::string("unexpected content (corrupt or edited file?): ") + e.what(), {path, "", ""});
+  }
+}
+
 double num(const json& j) { return j.is_null() ? std::nan("") : j.get<double>(); }
 
 // An evaluation's Avg SR, AvgT and per-task trials into `r`; task names into `names`.
@@ -141,16 +156,19 @@ bool load_method_seed(const std::string& run_dir, const std::string& method, int
     r.sr_per_round[round] = eval::EvalResult::load(loop::round_file(dir, loop::kEvalFile)).success_rate;
     const std::string router = loop::round_file(dir, loop::kRouterFile);
     if (fs::exists(router)) {
-      json d = load_json(router);
-      m.router.push_back({seed, round, d.value("choice", std::string("?")), d.value("success_rate", 0.0),
-                          d.value("reason", std::string())});
+      m.router.push_back(with_json(router, [&](const json& d) {
+        return RouterRow{seed, round, d.value("choice", std::string("?")), d.value("success_rate", 0.0),
+                         d.value("reason", std::string())};
+      }));
     }
     const std::string credit = loop::round_file(dir, loop::kCreditEvalFile);
     if (fs::exists(credit)) {
-      const json o = load_json(credit).at("overall");
-      m.credit_eval.push_back({seed, round, o.value("frames", int64_t{0}), num(o.at("mae_hat_mc")),
-                               num(o.at("mae_raw_mc")), num(o.at("mae_realised_mc")), num(o.at("credit_spearman")),
-                               num(o.at("positive_precision")), num(o.at("negative_precision"))});
+      m.credit_eval.push_back(with_json(credit, [&](const json& j) {
+        const json& o = j.at("overall");
+        return CreditEvalRow{seed, round, o.value("frames", int64_t{0}), num(o.at("mae_hat_mc")),
+                             num(o.at("mae_raw_mc")), num(o.at("mae_realised_mc")), num(o.at("credit_spearman")),
+                             num(o.at("positive_precision")), num(o.at("negative_precision"))};
+      }));
     }
     const std::string prcfg = loop::round_file(loop::curriculum_dir(dir, "prcfg"), loop::kEvalFile);
     const std::string facd = loop::round_file(loop::curriculum_dir(dir, "facd"), loop::kEvalFile);
@@ -158,7 +176,9 @@ bool load_method_seed(const std::string& run_dir, const std::string& method, int
       CurriculumRow c{seed, round, "", 0.0, 0.0};
       c.prcfg_sr = eval::EvalResult::load(prcfg).success_rate;
       c.facd_sr = eval::EvalResult::load(facd).success_rate;
-      if (fs::exists(router)) c.router_choice = load_json(router).value("choice", std::string());
+      if (fs::exists(router)) {
+        c.router_choice = with_json(router, [](const json& d) { return d.value("choice", std::string()); });
+      }
       m.curriculum.push_back(c);
     }
   }
@@ -167,7 +187,7 @@ bool load_method_seed(const std::string& run_dir, const std::string& method, int
   read_eval(eval::EvalResult::load(loop::round_file(last, loop::kEvalFile)), r, out.task_names);
   r.heldout_mae = r.boundary_mae = r.boundary_spearman = std::nan("");
   const std::string metrics = loop::round_file(last, loop::kCriticMetricsFile);
-  if (fs::exists(metrics)) read_metrics(load_json(metrics), r);
+  if (fs::exists(metrics)) with_json(metrics, [&r](const json& j) { read_metrics(j, r); });
   m.seeds.push_back(r);
   return true;
 }
@@ -492,7 +512,8 @@ void videos_md(const RunResults& r, std::ostream& md) {
       const std::string dir = loop::method_round_dir(r.run_dir, m.method, s.seed, static_cast<int>(s.round));
       const std::string index = loop::videos_index_path(dir);
       if (!fs::exists(index)) continue;
-      rows.push_back({&m, s.seed, s.round, load_json(index).at("videos"), fs::relative(dir, r.run_dir).string()});
+      rows.push_back({&m, s.seed, s.round, with_json(index, [](const json& j) { return j.at("videos"); }),
+                      fs::relative(dir, r.run_dir).string()});
       break;
     }
   }
@@ -539,21 +560,22 @@ void critic_figures(const RunResults& r, const fs::path& figures, std::vector<st
         loop::method_round_dir(r.run_dir, spec.name, m->seeds[0].seed, static_cast<int>(m->seeds[0].round)),
         loop::kCurvesFile);
     if (!fs::exists(curves)) continue;
-    json j = load_json(curves);
-    for (const std::string kind : {"success", "failure"}) {
-      if (!j.contains(kind)) continue;
-      const json& e = j[kind];
-      const auto target = e.at("target").get<std::vector<double>>();
-      // curves.json from before the phases were stored: no boundaries drawn.
-      const auto phase =
-          e.contains("phase") ? e.at("phase").get<std::vector<int16_t>>() : std::vector<int16_t>(target.size(), -1);
-      const std::string png = "fig1_" + spec.name + "_" + kind + ".png";
-      plots::remaining_cost_plot(
-          (figures / png).string(),
-          spec.display_name + " critic, " + kind + " episode (" + e.at("task_name").get<std::string>() + ")", target,
-          e.at("cost_raw").get<std::vector<double>>(), e.at("cost_hat").get<std::vector<double>>(), phase);
-      pictures.push_back(png);
-    }
+    with_json(curves, [&](const json& j) {
+      for (const std::string kind : {"success", "failure"}) {
+        if (!j.contains(kind)) continue;
+        const json& e = j[kind];
+        const auto target = e.at("target").get<std::vector<double>>();
+        // curves.json from before the phases were stored: no boundaries drawn.
+        const auto phase =
+            e.contains("phase") ? e.at("phase").get<std::vector<int16_t>>() : std::vector<int16_t>(target.size(), -1);
+        const std::string png = "fig1_" + spec.name + "_" + kind + ".png";
+        plots::remaining_cost_plot(
+            (figures / png).string(),
+            spec.display_name + " critic, " + kind + " episode (" + e.at("task_name").get<std::string>() + ")", target,
+            e.at("cost_raw").get<std::vector<double>>(), e.at("cost_hat").get<std::vector<double>>(), phase);
+        pictures.push_back(png);
+      }
+    });
   }
 }
 

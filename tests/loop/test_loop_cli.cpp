@@ -2,6 +2,7 @@
 // One run of the quick loop is shared by the QuickLoop tests (it takes a minute or two).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -213,6 +214,31 @@ TEST_F(QuickLoop, RefusesToOverwriteOrToResumeAnotherConfig) {
   EXPECT_NE(r.output.find("another config"), std::string::npos) << r.output;
   EXPECT_EQ(read(run_ / "config.hash"), hash);
   EXPECT_EQ(read(run_ / "config.toml"), read(kQuick));
+}
+
+// A run's JSON artefacts edited or corrupted (issue 15): `pace report` ends in one line that
+// names the file, exit 1. Fields of the wrong type used to end in nlohmann's message alone.
+TEST_F(QuickLoop, AMangledArtefactIsOneErrorNamingTheFile) {
+  for (const fs::path& file : {round1("pace") / "router.json", round1("recap") / "critic_metrics.json",
+                               round1("pace") / "credit_eval.json"}) {
+    if (!fs::exists(file)) continue;  // credit_eval.json only where [loop] evaluates credit
+    const std::string kept = read(file);
+    struct Restore {
+      fs::path file;
+      std::string text;
+      ~Restore() { std::ofstream(file, std::ios::trunc) << text; }
+    } restore{file, kept};
+    for (const std::string& mangled :
+         {std::string("{\"choice\": 3, \"success_rate\": [], \"overall\": 1, \"per_task\": 2}"),
+          kept.substr(0, kept.size() / 2)}) {
+      std::ofstream(file, std::ios::trunc) << mangled;
+      auto r = run_command(kPace + " --log-level off report " + run_.string());
+      EXPECT_EQ(r.exit_code, 1) << file << ":\n" << r.output;
+      const size_t at = r.output.find("pace: error: " + file.string() + ": ");
+      EXPECT_NE(at, std::string::npos) << r.output;
+      EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+    }
+  }
 }
 
 TEST(LoopCli, BadConfigIsOneErrorAndWritesNothing) {
