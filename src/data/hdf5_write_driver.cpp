@@ -11,6 +11,7 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <new>
 #include <unordered_map>
 #include <vector>
 
@@ -65,10 +66,7 @@ void push_error(H5E_major_t major, H5E_minor_t minor, const char* function, cons
 }
 
 void record(File* file, int error) {
-  if (!file->failed) {
-    file->failed = true;
-    file->overlay = new Overlay();
-  }
+  file->failed = true;
   if (file->failure && file->failure->error == 0) file->failure->error = error;
 }
 
@@ -91,6 +89,7 @@ bool read_disk(const File* file, haddr_t addr, size_t size, unsigned char* out) 
 
 // The overlay page holding `page`, created from the disk's bytes when new.
 Page& overlay_page(File* file, uint64_t page) {
+  if (!file->overlay) file->overlay = new Overlay();
   auto it = file->overlay->pages.find(page);
   if (it != file->overlay->pages.end()) return it->second;
   Page& bytes = file->overlay->pages[page];
@@ -209,14 +208,18 @@ herr_t read_bytes(H5FD_t* h5file, H5FD_mem_t, hid_t, haddr_t addr, size_t size, 
     push_error(H5E_IO, H5E_READERROR, __func__, std::strerror(errno));
     return -1;
   }
-  // After a failure: page by page, from the overlay where metadata was kept.
+  // After a failure: page by page, from memory where what was written since is kept.
   while (size > 0) {
     const uint64_t page = addr / kPage;
     const size_t offset = static_cast<size_t>(addr % kPage);
     const size_t n = std::min(size, kPage - offset);
-    auto it = file->overlay->pages.find(page);
-    if (it != file->overlay->pages.end()) {
-      std::memcpy(out, it->second.data() + offset, n);
+    const Page* kept = nullptr;
+    if (file->overlay) {
+      auto it = file->overlay->pages.find(page);
+      if (it != file->overlay->pages.end()) kept = &it->second;
+    }
+    if (kept) {
+      std::memcpy(out, kept->data() + offset, n);
     } else if (!read_disk(file, addr, n, out)) {
       std::memset(out, 0, n);
     }
@@ -248,14 +251,21 @@ herr_t write_bytes(H5FD_t* h5file, H5FD_mem_t, hid_t, haddr_t addr, size_t size,
   }
   if (size == 0) return 0;
   // Failed: nothing more goes to the disk; kept in memory for reads (see the header).
-  while (size > 0) {
-    const uint64_t page = addr / kPage;
-    const size_t offset = static_cast<size_t>(addr % kPage);
-    const size_t n = std::min(size, kPage - offset);
-    std::memcpy(overlay_page(file, page).data() + offset, in, n);
-    addr += n;
-    in += n;
-    size -= n;
+  try {
+    while (size > 0) {
+      const uint64_t page = addr / kPage;
+      const size_t offset = static_cast<size_t>(addr % kPage);
+      const size_t n = std::min(size, kPage - offset);
+      std::memcpy(overlay_page(file, page).data() + offset, in, n);
+      addr += n;
+      in += n;
+      size -= n;
+    }
+  } catch (const std::bad_alloc&) {
+    // No memory to keep it in: the library is told (which it may not survive, see the
+    // header), as an exception must not unwind through its C frames.
+    push_error(H5E_RESOURCE, H5E_NOSPACE, __func__, "out of memory for what a failed write could not store");
+    return -1;
   }
   return 0;
 }
