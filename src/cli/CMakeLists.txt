@@ -5,7 +5,9 @@ target_sources(pace_cli PRIVATE
   critic_commands.cpp
   critic_plot_command.cpp
   data_commands.cpp
+  dist_group.cpp
   features_commands.cpp
+  launch_command.cpp
   loop_commands.cpp
   main.cpp
   policy_commands.cpp

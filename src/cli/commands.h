@@ -16,5 +16,6 @@ void add_features_commands(CLI::App& app);    // after add_data_commands: adds `
 void add_critic_plot_command(CLI::App& app);  // after add_critic_commands: adds `critic plot`
 void add_stats_commands(CLI::App& app);
 void add_loop_commands(CLI::App& app);
+void add_launch_command(CLI::App& app);  // `pace launch --nproc N -- <command>`
 
 }  // namespace pace::cli

@@ -72,9 +72,12 @@ int main(int argc, char** argv) {
   pace::cli::add_policy_eval_command(app);
   pace::cli::add_stats_commands(app);
   pace::cli::add_loop_commands(app);
+  pace::cli::add_launch_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
+    // Also CLI::RuntimeError, by which `pace launch` passes on its failed rank's exit code
+    // (app.exit prints nothing for it: the rank has said why).
     return app.exit(e);
   } catch (const pace::Error& e) {
     std::fprintf(stderr, "pace: error: %s\n", e.what());

@@ -1,0 +1,1 @@
+pace_add_test(test_dist_environment test_dist_environment.cpp)
