@@ -6,6 +6,7 @@
 #include <set>
 
 #include "cli/commands.h"
+#include "cli/dist_group.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/log.h"
@@ -66,7 +67,9 @@ void add_train(CLI::App& critic) {
     }
     if (args->seed >= 0) config.seed = args->seed;
     config.validate();
-    Critic critic = Critic::train_files(args->data, config, /*progress_bar=*/true);
+    const auto group = join_process_group();
+    Critic critic = Critic::train_files(args->data, config, /*progress_bar=*/speaks(group), group.get());
+    if (!speaks(group)) return;  // every rank holds the same weights; rank 0 writes them
     critic.save(args->out);
     double best_mae = std::nan("");
     for (const auto& e : critic.training_log()) {
@@ -75,6 +78,10 @@ void add_train(CLI::App& critic) {
     std::printf("wrote %s (%s critic, %zu tasks, %zu validation episodes, final validation MAE %.3f in return units)\n",
                 args->out.c_str(), variant_name(config.variant).c_str(), critic.tasks().size(),
                 critic.validation_episodes().size(), best_mae);
+    if (group) {
+      std::printf("data-parallel over %d ranks: %.3f s in the gradient all-reduce over %lld steps\n",
+                  group->world_size(), critic.all_reduce_s(), static_cast<long long>(critic.all_reduce_steps()));
+    }
   });
 }
 

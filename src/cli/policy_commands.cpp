@@ -10,6 +10,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/dist_group.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/log.h"
@@ -51,7 +52,6 @@ void add_train(CLI::App& policy) {
     request.data_path = a->data;
     request.labels_path = a->labels;
     request.init_path = a->init;
-    request.progress_bar = true;
     if (!a->config.empty()) {
       ConfigDocument doc = ConfigDocument::from_file(a->config);
       ConfigSection section = doc.section("policy");
@@ -62,8 +62,11 @@ void add_train(CLI::App& policy) {
     if (a->steps < 0) throw Error("--steps must be positive", {"", "", "--steps"});
     if (a->steps > 0) request.config.steps = a->steps;
     if (a->freeze_encoder) request.config.freeze_encoder = true;
+    request.group = join_process_group();
+    request.progress_bar = speaks(request.group);
     PolicyTrainSummary summary;
     Policy policy = Policy::train_files(request, &summary);
+    if (!speaks(request.group)) return;  // every rank holds the same weights; rank 0 writes them
     policy.save(a->out);
     const PolicyTrainLog last = summary.log.empty() ? PolicyTrainLog{} : summary.log.back();
     if (a->json) {
@@ -78,6 +81,9 @@ void add_train(CLI::App& policy) {
       j["negative_frames"] = summary.negative_frames;
       j["steps"] = last.step;
       j["final_loss"] = last.loss;
+      j["ranks"] = request.group ? request.group->world_size() : 1;
+      j["train_s"] = summary.train_s;
+      j["all_reduce_s"] = summary.all_reduce_s;
       std::cout << j.dump() << "\n";
     } else {
       std::printf(

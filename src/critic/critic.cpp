@@ -38,6 +38,8 @@ struct Critic::Impl {
   std::vector<CriticEpochLog> log;
   std::vector<std::string> validation;
   GlcCritic model{nullptr};
+  double all_reduce_s = 0.0;  // of the last train(), not saved
+  int64_t all_reduce_steps = 0;
 
   void index_tasks() {
     head_of_task.clear();
@@ -189,7 +191,8 @@ std::pair<std::vector<int64_t>, std::vector<int64_t>> split_episodes(const std::
 
 }  // namespace
 
-Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar) {
+Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar,
+                     dist::ProcessGroup* group) {
   config.validate();
   if (sources.empty()) throw Error("no data to train the critic on");
   set_torch_threads(config.threads);
@@ -219,12 +222,15 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
                for (const auto& p : impl->model->parameters()) n += p.numel();
                return n;
              }());
-  CriticTrainer trainer(impl->model, frames, train_idx, valid_idx, config);
+  CriticTrainer trainer(impl->model, frames, train_idx, valid_idx, config, group);
   impl->log = trainer.run(progress_bar);
+  impl->all_reduce_s = trainer.all_reduce_s();
+  impl->all_reduce_steps = trainer.all_reduce_steps();
   return Critic(impl);
 }
 
-Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar) {
+Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar,
+                           dist::ProcessGroup* group) {
   std::vector<CriticSource> sources;
   ReadOptions options;
   if (!config.encoder.obs_keys.empty())
@@ -244,7 +250,7 @@ Critic Critic::train_files(const std::vector<std::string>& paths, const CriticCo
       }
     }
   }
-  return train(sources, config, progress_bar);
+  return train(sources, config, progress_bar, group);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -294,6 +300,8 @@ const RemainingCostModel& Critic::cost_model() const { return impl_->cost_model;
 const nn::ObservationLayout& Critic::layout() const { return impl_->layout; }
 const std::vector<CriticTask>& Critic::tasks() const { return impl_->tasks; }
 const std::vector<CriticEpochLog>& Critic::training_log() const { return impl_->log; }
+double Critic::all_reduce_s() const { return impl_->all_reduce_s; }
+int64_t Critic::all_reduce_steps() const { return impl_->all_reduce_steps; }
 const std::vector<std::string>& Critic::validation_episodes() const { return impl_->validation; }
 
 // ---------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
 //   critic.save("critic.pt");
 //   Critic loaded = Critic::load("critic.pt");
 //   CriticPrediction p = loaded.predict(episode);   // per frame, return units
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -17,6 +18,10 @@
 #include "data/episode_store.h"
 #include "nn/observation_layout.h"
 #include "targets/target_labels.h"
+
+namespace pace::dist {
+class ProcessGroup;
+}
 
 namespace pace {
 
@@ -49,8 +54,13 @@ class Critic {
   // Trains both stages. Split: a source's mask/valid demos are validation (mask/train, when
   // present, the training set, else the rest); sources without masks are split per task by
   // config.seed with config.valid_fraction.
-  static Critic train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar = false);
-  static Critic train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar = false);
+  // With `group` (data-parallel), every rank calls it with the same sources and config; each
+  // evaluates its share of every batch and all return the one-process critic up to float
+  // summation order (with dropout 0, the default: dropout masks are drawn per rank).
+  static Critic train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar = false,
+                      dist::ProcessGroup* group = nullptr);
+  static Critic train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar = false,
+                            dist::ProcessGroup* group = nullptr);
   static Critic load(const std::string& path);  // pace::Error naming the file on any mismatch
   void save(const std::string& path) const;     // weights + JSON, atomically
 
@@ -59,6 +69,9 @@ class Critic {
   const nn::ObservationLayout& layout() const;
   const std::vector<CriticTask>& tasks() const;
   const std::vector<CriticEpochLog>& training_log() const;
+  // Seconds the last train() spent in the gradient all-reduce (0 in one process; not saved).
+  double all_reduce_s() const;
+  int64_t all_reduce_steps() const;  // optimiser steps that went through it
   // "<file>#<demo>" of the validation episodes used in training.
   const std::vector<std::string>& validation_episodes() const;
 

@@ -33,48 +33,89 @@ void restore(torch::nn::Module& module, const std::vector<torch::Tensor>& state)
 
 }  // namespace
 
-Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config) {
+GlobalFrameCounts local_frame_counts(const CriticBatch& batch) {
+  GlobalFrameCounts c;
+  c.valid = batch.valid.sum().item<double>();
+  c.phase_known = batch.valid.logical_and(batch.phase >= 0).sum().item<double>();
+  c.progress_known = batch.valid.logical_and(torch::isfinite(batch.progress)).sum().item<double>();
+  return c;
+}
+
+namespace {
+// The mean of `values` over this batch, or with `count` (the global batch's count) its share.
+torch::Tensor mean_or_share(const torch::Tensor& values, const double* count) {
+  if (!count) return values.mean();
+  return *count > 0.0 ? values.sum() / *count : values.sum() * 0.0;
+}
+}  // namespace
+
+Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config,
+                           const GlobalFrameCounts* global) {
   Stage1Losses l;
   // Rows are selected rather than weighted so that padding centres can never leak a NaN.
   torch::Tensor valid = batch.valid.nonzero().squeeze(1);
   torch::Tensor target = two_hot_targets(batch.cost_norm.index_select(0, valid), config.num_bins);
   torch::Tensor log_p = torch::log_softmax(out.logits.index_select(0, valid), 1);
-  l.cost = -(target * log_p).sum(1).mean();  // eq (8) L_cost: categorical CE vs two-hot
+  // eq (8) L_cost: categorical CE vs two-hot
+  l.cost = mean_or_share(-(target * log_p).sum(1), global ? &global->valid : nullptr);
   l.total = l.cost;
   l.phase = torch::zeros({}, l.cost.options());
   l.progress = torch::zeros({}, l.cost.options());
   if (out.phase_log_probs.defined()) {
     torch::Tensor known = batch.valid.logical_and(batch.phase >= 0).nonzero().squeeze(1);
     if (known.numel() > 0) {
-      l.phase = torch::nll_loss(out.phase_log_probs.index_select(0, known), batch.phase.index_select(0, known));
+      if (!global) {
+        l.phase = torch::nll_loss(out.phase_log_probs.index_select(0, known), batch.phase.index_select(0, known));
+      } else {
+        l.phase = torch::nll_loss(out.phase_log_probs.index_select(0, known), batch.phase.index_select(0, known), {},
+                                  at::Reduction::Sum) /
+                  global->phase_known;
+      }
     }
     l.total = l.total + config.alpha_z * l.phase;  // eq (8) alpha_z L_phase
   }
   if (out.progress.defined()) {
     torch::Tensor known = batch.valid.logical_and(torch::isfinite(batch.progress)).nonzero().squeeze(1);
     if (known.numel() > 0) {
-      l.progress = torch::smooth_l1_loss(out.progress.index_select(0, known), batch.progress.index_select(0, known));
+      if (!global) {
+        l.progress = torch::smooth_l1_loss(out.progress.index_select(0, known), batch.progress.index_select(0, known));
+      } else {
+        l.progress = torch::smooth_l1_loss(out.progress.index_select(0, known), batch.progress.index_select(0, known),
+                                           at::Reduction::Sum) /
+                     global->progress_known;
+      }
     }
     l.total = l.total + config.alpha_p * l.progress;  // eq (8) alpha_p L_progress
   }
   return l;
 }
 
-torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch) {
+torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch, const GlobalFrameCounts* global) {
   torch::Tensor valid = batch.valid.nonzero().squeeze(1);
   // eq (9): (C_hat - C)^2 against the normalised target.
-  return masked_mean_or_zero((out.cost_hat.index_select(0, valid) - batch.cost_norm.index_select(0, valid)).pow(2));
+  torch::Tensor sq = (out.cost_hat.index_select(0, valid) - batch.cost_norm.index_select(0, valid)).pow(2);
+  if (!global) return masked_mean_or_zero(sq);
+  return global->valid > 0.0 ? sq.sum() / global->valid : sq.sum() * 0.0;
 }
 
 CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
-                             std::vector<int64_t> valid_episodes, const CriticConfig& config)
+                             std::vector<int64_t> valid_episodes, const CriticConfig& config, dist::ProcessGroup* group)
     : model_(std::move(model)),
       frames_(frames),
       train_(std::move(train_episodes)),
       valid_(std::move(valid_episodes)),
       config_(config),
-      rng_(Rng(static_cast<uint64_t>(config.seed)).split(2)) {
+      rng_(Rng(static_cast<uint64_t>(config.seed)).split(2)),
+      group_(group) {
   if (train_.empty()) throw Error("no training episodes for the critic");
+  if (group_) {
+    // As DDP does: every rank starts from rank 0's weights and normalisation.
+    std::vector<torch::Tensor> state = model_->parameters();
+    for (auto& b : model_->buffers()) state.push_back(b);
+    dist::broadcast(*group_, state, 0, "the critic's initial weights");
+    all_reduce_ = std::make_unique<dist::GradientAllReduce>(*group_);
+    gradient_hook_ = all_reduce_->hook();
+  }
   optimizer_ = std::make_unique<torch::optim::AdamW>(
       model_->stage1_parameters(), torch::optim::AdamWOptions(config_.lr).weight_decay(config_.weight_decay));
 }
@@ -90,8 +131,9 @@ void CriticTrainer::check_finite(double loss, int stage, const char* where) cons
 double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
   const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
-  const double loss = step([&] { return stage1_losses(model_->forward(batch.input), batch, config_).total; });
-  check_finite(loss, 1, "training step");
+  const double loss =
+      step([&] { return stage1_losses(model_->forward(batch.input), batch, config_, shard_counts_).total; });
+  if (!shard_counts_) check_finite(loss, 1, "training step");
   return loss;
 }
 
@@ -121,8 +163,48 @@ double CriticTrainer::stage2_step(const CriticBatch& batch) {
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
   const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
-  const double loss = step([&] { return stage2_loss(model_->forward(batch.input), batch); });
-  check_finite(loss, 2, "training step");
+  const double loss = step([&] { return stage2_loss(model_->forward(batch.input), batch, shard_counts_); });
+  if (!shard_counts_) check_finite(loss, 2, "training step");
+  return loss;
+}
+
+double CriticTrainer::train_step(int stage, const std::vector<FrameChunk>& chunks) {
+  if (!group_) {
+    CriticBatch b = frames_.batch(chunks, config_.chunk_len, config_.context_radius());
+    return stage == 1 ? stage1_step(b) : stage2_step(b);
+  }
+  const auto [begin, end] = dist::shard_range(static_cast<int64_t>(chunks.size()), group_->rank(), group_->world_size());
+  const std::vector<FrameChunk> mine(chunks.begin() + begin, chunks.begin() + end);
+  CriticBatch b;
+  GlobalFrameCounts counts;
+  if (!mine.empty()) {
+    b = frames_.batch(mine, config_.chunk_len, config_.context_radius());
+    counts = local_frame_counts(b);
+  }
+  const std::vector<double> totals = group_->all_reduce_sum(
+      {counts.valid, counts.phase_known, counts.progress_known}, "the critic's batch counts");
+  const GlobalFrameCounts global{totals[0], totals[1], totals[2]};
+  double local = 0.0;
+  if (!mine.empty()) {
+    shard_counts_ = &global;
+    try {
+      local = stage == 1 ? stage1_step(b) : stage2_step(b);
+    } catch (...) {
+      shard_counts_ = nullptr;
+      throw;
+    }
+    shard_counts_ = nullptr;
+  } else {
+    // No chunk of this batch here: the step still takes part in the all-reduce, with no
+    // gradient of its own, so that every rank applies the same update.
+    if (stage == 1) model_->train(); else model_->eval();
+    const nn::TrainStep step{optimizer_.get(),
+                             stage == 1 ? model_->stage1_parameters() : model_->correction_parameters(),
+                             config_.grad_clip, gradient_hook_};
+    step([&] { return torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true)); });
+  }
+  const double loss = group_->all_reduce_sum({local}, "the critic's loss")[0];
+  check_finite(loss, stage, "training step");
   return loss;
 }
 
@@ -158,7 +240,12 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
   torch::Tensor max_cost = frames_.max_cost_by_head();
   double loss_sum = 0.0, abs_sum = 0.0;
   int64_t frames = 0;
-  for (size_t i = 0; i < chunks.size(); i += chunks_per_pass) {
+  // With a group each rank evaluates its contiguous share of the passes; the sums are added.
+  const int64_t passes = static_cast<int64_t>((chunks.size() + chunks_per_pass - 1) / chunks_per_pass);
+  const auto [first_pass, end_pass] =
+      group_ ? dist::shard_range(passes, group_->rank(), group_->world_size()) : std::pair<int64_t, int64_t>{0, passes};
+  for (size_t i = static_cast<size_t>(first_pass) * chunks_per_pass;
+       i < std::min(chunks.size(), static_cast<size_t>(end_pass) * chunks_per_pass); i += chunks_per_pass) {
     std::vector<FrameChunk> part(
         chunks.begin() + static_cast<std::ptrdiff_t>(i),
         chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
@@ -172,6 +259,13 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
     torch::Tensor scale = max_cost.index_select(0, b.input.head.index_select(0, valid));
     abs_sum += ((pred - b.cost_norm.index_select(0, valid)).abs() * scale).sum().item<double>();
     frames += n;
+  }
+  if (group_) {
+    const std::vector<double> totals =
+        group_->all_reduce_sum({loss_sum, abs_sum, static_cast<double>(frames)}, "the critic's validation");
+    loss_sum = totals[0];
+    abs_sum = totals[1];
+    frames = static_cast<int64_t>(totals[2]);
   }
   return {loss_sum / static_cast<double>(frames), abs_sum / static_cast<double>(frames)};
 }
@@ -188,8 +282,7 @@ std::vector<CriticEpochLog> CriticTrainer::run_stage(int stage, int epochs, bool
     double train_sum = 0.0;
     int64_t steps = 0;
     for (const auto& chunks : epoch_batches()) {
-      CriticBatch b = frames_.batch(chunks, config_.chunk_len, config_.context_radius());
-      train_sum += stage == 1 ? stage1_step(b) : stage2_step(b);
+      train_sum += train_step(stage, chunks);
       ++steps;
       bar.advance();
     }

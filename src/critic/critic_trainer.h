@@ -15,6 +15,8 @@
 #include "critic/critic.h"
 #include "critic/critic_frames.h"
 #include "critic/glc_critic.h"
+#include "dist/process_group.h"
+#include "dist/tensor_collectives.h"
 #include "nn/train_step.h"
 
 namespace pace {
@@ -22,13 +24,30 @@ namespace pace {
 struct Stage1Losses {
   torch::Tensor total, cost, phase, progress;  // scalars; phase / progress 0 when masked out entirely
 };
-Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config);
-torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch);
+
+// How many frames each mean of a loss runs over in the whole global batch. A data-parallel
+// rank holds part of the batch: it sums its frames' terms and divides by these counts, so
+// that the ranks' losses add up to the one-process means.
+struct GlobalFrameCounts {
+  double valid = 0.0;           // real centres (L_cost, eq (9))
+  double phase_known = 0.0;     // real centres with a phase label (L_phase)
+  double progress_known = 0.0;  // real centres with a progress label (L_progress)
+};
+GlobalFrameCounts local_frame_counts(const CriticBatch& batch);
+
+// Without `global`, the means over `batch`; with it, this batch's share of the global means.
+Stage1Losses stage1_losses(const CriticOutput& out, const CriticBatch& batch, const CriticConfig& config,
+                           const GlobalFrameCounts* global = nullptr);
+torch::Tensor stage2_loss(const CriticOutput& out, const CriticBatch& batch, const GlobalFrameCounts* global = nullptr);
 
 class CriticTrainer {
  public:
+  // With `group`, data-parallel: every rank constructs the trainer with the same model, frames
+  // and episodes; each evaluates its contiguous share of every batch's chunks (and of the
+  // validation passes), the gradients are summed, and run() returns on every rank the
+  // weights and log of one process, up to float summation order.
   CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
-                std::vector<int64_t> valid_episodes, const CriticConfig& config);
+                std::vector<int64_t> valid_episodes, const CriticConfig& config, dist::ProcessGroup* group = nullptr);
 
   // Every optimiser step goes through nn::TrainStep with this hook (e.g. a gradient all-reduce).
   void set_gradient_hook(nn::GradientHook hook) { gradient_hook_ = std::move(hook); }
@@ -45,8 +64,13 @@ class CriticTrainer {
   std::pair<double, double> evaluate(int stage, const std::vector<int64_t>& episodes);
   // The shuffled training batches of one epoch.
   std::vector<std::vector<FrameChunk>> epoch_batches();
+  // Time spent in the gradient all-reduce so far (0 in one process).
+  double all_reduce_s() const { return all_reduce_ ? all_reduce_->total_seconds() : 0.0; }
+  int64_t all_reduce_steps() const { return all_reduce_ ? all_reduce_->calls() : 0; }
 
  private:
+  // One optimiser step of `stage` on the global batch `chunks` (this rank's share with a group).
+  double train_step(int stage, const std::vector<FrameChunk>& chunks);
   std::vector<CriticEpochLog> run_stage(int stage, int epochs, bool progress_bar);
   void check_finite(double loss, int stage, const char* where) const;
 
@@ -57,6 +81,9 @@ class CriticTrainer {
   Rng rng_;
   std::unique_ptr<torch::optim::AdamW> optimizer_;
   nn::GradientHook gradient_hook_;
+  dist::ProcessGroup* group_ = nullptr;
+  std::unique_ptr<dist::GradientAllReduce> all_reduce_;
+  const GlobalFrameCounts* shard_counts_ = nullptr;  // set during a data-parallel step
   int stage_ = 1;
   int epoch_ = 0;
 };

@@ -13,6 +13,13 @@ torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& featu
   auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
   torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
   torch::Tensor tau = torch::rand({m}, generator, f32);                        // tau ~ U(0, 1)
+  return flow_matching_terms(policy, features, actions, mask, condition, eps, tau);
+}
+
+torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                  const torch::Tensor& mask, const torch::Tensor& condition, const torch::Tensor& eps,
+                                  const torch::Tensor& tau) {
+  const int64_t m = actions.size(0);
   torch::Tensor t = tau.reshape({m, 1, 1});
   torch::Tensor a_tau = (1.0 - t) * eps + t * actions;                         // eq (11)
   torch::Tensor v = policy->velocity(features, a_tau, tau, condition);
@@ -38,9 +45,14 @@ torch::Tensor drop_conditions(const torch::Tensor& condition, double p, at::Gene
 }
 }  // namespace
 
-ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
-                             const PolicyConfig& config, at::Generator& generator) {
-  const int64_t n = batch.actions.size(0);
+ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch_rows,
+                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
+  // The weights and draws below read only the labels of the global batch.
+  struct {
+    torch::Tensor condition, task, demo;
+  } batch{shard ? shard->condition : batch_rows.condition, shard ? shard->task : batch_rows.task,
+          shard ? shard->demo : batch_rows.demo};
+  const int64_t n = batch.condition.size(0);
   if (n == 0) throw Error("empty policy batch");
   torch::Tensor all = torch::arange(n, torch::kInt64);
   torch::Tensor none = torch::zeros({n}, torch::kInt64);
@@ -86,16 +98,43 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
     }
   }
 
-  torch::Tensor features = policy->encode(batch.obs);
-  torch::Tensor terms = flow_matching_terms(policy, features.index_select(0, rows), batch.actions.index_select(0, rows),
-                                            batch.mask.index_select(0, rows), cond, generator);
   ObjectiveLoss out;
-  out.loss = (terms * weight).sum();
+  torch::Tensor terms;
+  if (!shard) {
+    torch::Tensor features = policy->encode(batch_rows.obs);
+    terms = flow_matching_terms(policy, features.index_select(0, rows), batch_rows.actions.index_select(0, rows),
+                                batch_rows.mask.index_select(0, rows), cond, generator);
+    out.loss = (terms * weight).sum();
+  } else {
+    // The noise of every term of the global batch, in the order one process draws it.
+    const int64_t m = rows.size(0);
+    auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
+    torch::Tensor eps = torch::randn({m, config.chunk_len, config.action_dim}, generator, f32);
+    torch::Tensor tau = torch::rand({m}, generator, f32);
+    torch::Tensor mine = ((rows >= shard->row_begin).logical_and(rows < shard->row_end)).nonzero().reshape({-1});
+    cond = cond.index_select(0, mine);
+    if (mine.numel() == 0) {
+      // Nothing of the batch here: a loss without parameters, so the step adds no gradient.
+      out.loss = torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
+      terms = torch::zeros({0});
+    } else {
+      torch::Tensor local = rows.index_select(0, mine) - shard->row_begin;
+      torch::Tensor features = policy->encode(batch_rows.obs);
+      terms = flow_matching_terms(policy, features.index_select(0, local), batch_rows.actions.index_select(0, local),
+                                  batch_rows.mask.index_select(0, local), cond, eps.index_select(0, mine),
+                                  tau.index_select(0, mine));
+      out.loss = (terms * weight.index_select(0, mine)).sum();
+    }
+  }
   torch::Tensor detached = terms.detach();
   torch::Tensor is_unc = cond == kBranchNone;
-  out.unconditional = mean_or_nan(detached.masked_select(is_unc));
-  out.conditional = mean_or_nan(detached.masked_select(is_unc.logical_not()));
-  out.conditional_terms = is_unc.logical_not().sum().item<int64_t>();
+  torch::Tensor unc = detached.masked_select(is_unc), con = detached.masked_select(is_unc.logical_not());
+  out.unconditional = mean_or_nan(unc);
+  out.conditional = mean_or_nan(con);
+  out.conditional_terms = con.numel();
+  out.unconditional_terms = unc.numel();
+  out.unconditional_sum = unc.sum().item<double>();
+  out.conditional_sum = con.sum().item<double>();
   return out;
 }
 

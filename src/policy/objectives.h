@@ -24,23 +24,42 @@ struct PolicyBatch {
   torch::Tensor demo;       // [N] bool: the chunk comes from an expert demonstration
 };
 
+// One rank's part of a data-parallel batch: the labels of the whole global batch (the
+// objectives' weights and random draws depend on all of it), and the rows
+// [row_begin, row_end) of it that this rank's PolicyBatch holds.
+struct BatchShard {
+  torch::Tensor condition, task, demo;  // [N_global], as in PolicyBatch
+  int64_t row_begin = 0, row_end = 0;
+};
+
 struct ObjectiveLoss {
   torch::Tensor loss;                // scalar, differentiable
   double unconditional = 0.0;        // mean L_FM of the g = none terms (NaN if none)
   double conditional = 0.0;          // mean L_FM of the g != none terms (NaN if none)
   int64_t conditional_terms = 0;
+  // Sums and counts behind the two means, so that ranks can combine theirs.
+  double unconditional_sum = 0.0, conditional_sum = 0.0;
+  int64_t unconditional_terms = 0;
 };
 
 // eq (11)-(12) per term: a^tau = (1 - tau) eps + tau a, loss ||v - (a - eps)||^2 averaged over
 // the real steps of the chunk (mask) and the action dimensions. Returns [M].
 torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
                                   const torch::Tensor& mask, const torch::Tensor& condition, at::Generator& generator);
+// The same with the noise given: eps [M, H, A] ~ N(0, I), tau [M] ~ U(0, 1).
+torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                  const torch::Tensor& mask, const torch::Tensor& condition, const torch::Tensor& eps,
+                                  const torch::Tensor& tau);
 
 // ReCAP's binary indicator from a labels' condition column: positive stays positive, and so
 // does every demonstration frame; anything else (none or negative) is negative.
 torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo);
 
+// With `shard`, `batch` holds only the shard's rows: every rank draws the terms, weights and
+// noise of the whole global batch from the same generator (so the draws do not depend on the
+// number of ranks) and evaluates the terms of its rows; the returned loss is its share, and
+// the shares of all ranks sum to the one-process loss. Empty shards are allowed.
 ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
-                             const PolicyConfig& config, at::Generator& generator);
+                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard = nullptr);
 
 }  // namespace pace

@@ -2,8 +2,10 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -11,6 +13,8 @@
 #include "core/error.h"
 #include "core/progress.h"
 #include "core/rng.h"
+#include "dist/process_group.h"
+#include "dist/tensor_collectives.h"
 #include "nn/checkpoint.h"
 #include "nn/torch_runtime.h"
 #include "nn/lr_schedule.h"
@@ -186,6 +190,15 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     throw Error("PR-CFG needs positive frames (eq (13)), the labels have none", {labels_file, "", "condition"});
   }
 
+  dist::ProcessGroup* group = request.group.get();
+  if (group) {
+    // As DDP does: every rank starts from rank 0's weights and normalisation. They are equal
+    // anyway for one seed and one data set; this keeps the ranks in step even if a rank's
+    // floating-point initialisation differed (another CPU, another BLAS).
+    std::vector<torch::Tensor> state = impl->model->parameters();
+    for (auto& b : impl->model->buffers()) state.push_back(b);
+    dist::broadcast(*group, state, 0, "the policy's initial weights");
+  }
   torch::optim::AdamW optimizer(impl->model->trainable_parameters(),
                                 torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
@@ -195,9 +208,13 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   size_t cursor = order.size();  // forces a shuffle before the first batch
   const size_t batch_size = std::min(order.size(), static_cast<size_t>(config.batch_size));
 
-  const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip, {}};
+  std::unique_ptr<dist::GradientAllReduce> all_reduce;
+  if (group) all_reduce = std::make_unique<dist::GradientAllReduce>(*group);
+  const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip,
+                                 all_reduce ? all_reduce->hook() : nn::GradientHook()};
   nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   impl->model->train();
+  const auto train_start = std::chrono::steady_clock::now();
   ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
   for (int step = 1; step <= config.steps; ++step) {
     const double lr =
@@ -213,13 +230,35 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
                                            order.begin() + static_cast<std::ptrdiff_t>(cursor + batch_size)),
                       torch::kInt64);
     cursor += batch_size;
-    PolicyBatch batch = chunks.batch(frames);
-    batch.actions = impl->model->normalize_actions(batch.actions);
     ObjectiveLoss loss;
-    const double value = train_step([&] {
-      loss = objective_loss(impl->model, config.objective, batch, config, generator);
-      return loss.loss;
-    });
+    double value = 0.0;
+    if (!group) {
+      PolicyBatch batch = chunks.batch(frames);
+      batch.actions = impl->model->normalize_actions(batch.actions);
+      value = train_step([&] {
+        loss = objective_loss(impl->model, config.objective, batch, config, generator);
+        return loss.loss;
+      });
+    } else {
+      const auto [begin, end] = dist::shard_range(frames.size(0), group->rank(), group->world_size());
+      const BatchShard shard = chunks.shard(frames, begin, end);
+      PolicyBatch batch = chunks.batch(frames.slice(0, begin, end));
+      batch.actions = impl->model->normalize_actions(batch.actions);
+      train_step([&] {
+        loss = objective_loss(impl->model, config.objective, batch, config, generator, &shard);
+        return loss.loss;
+      });
+      // The shares sum to the global batch's loss; every rank sees the same value (so a
+      // non-finite one stops all of them at the same step).
+      const std::vector<double> totals = group->all_reduce_sum(
+          {loss.loss.item<double>(), loss.unconditional_sum, static_cast<double>(loss.unconditional_terms),
+           loss.conditional_sum, static_cast<double>(loss.conditional_terms)},
+          "the policy's loss");
+      value = totals[0];
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      loss.unconditional = totals[2] > 0 ? totals[1] / totals[2] : nan;
+      loss.conditional = totals[4] > 0 ? totals[3] / totals[4] : nan;
+    }
     if (!std::isfinite(value))
       throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
     average.update();
@@ -232,6 +271,8 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     bar.advance();
   }
   bar.finish();
+  sum.train_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - train_start).count();
+  if (all_reduce) sum.all_reduce_s = all_reduce->total_seconds();
   average.copy_to_parameters();
   impl->model->eval();
   return Policy(impl);

@@ -21,6 +21,10 @@
 #include "nn/observation_layout.h"
 #include "policy/policy_config.h"
 
+namespace pace::dist {
+class ProcessGroup;
+}
+
 namespace pace {
 
 struct PolicyTrainLog {
@@ -36,6 +40,8 @@ struct PolicyTrainSummary {
   int64_t positive_frames = 0;  // labels' condition == positive
   int64_t negative_frames = 0;
   std::vector<PolicyTrainLog> log;  // every log_every steps and the last
+  double train_s = 0.0;             // wall time of the optimiser steps
+  double all_reduce_s = 0.0;        // of which in the gradient all-reduce (0 in one process)
 };
 
 struct PolicyTrainRequest {
@@ -45,6 +51,11 @@ struct PolicyTrainRequest {
   PolicyConfig config;
   bool progress_bar = false;
   int log_every = 100;
+  // Data-parallel training: every rank runs train() with the same request and data; each
+  // evaluates its contiguous share of every global batch of config.batch_size and the
+  // gradients are summed, so the result is the one-process result up to float summation
+  // order, whatever the number of ranks. Null: one process.
+  std::shared_ptr<dist::ProcessGroup> group;
 };
 // A request over data in memory: `data_name` and `labels_name` name them in errors.
 PolicyTrainRequest policy_train_request(const PolicyConfig& config, const std::string& data_name = "",

@@ -136,6 +136,16 @@ PolicyBatch PolicyChunks::batch(const torch::Tensor& frames) const {
   return b;
 }
 
+BatchShard PolicyChunks::shard(const torch::Tensor& frames, int64_t begin, int64_t end) const {
+  BatchShard s;
+  s.condition = condition_.index_select(0, frames);
+  s.task = task_.index_select(0, frames);
+  s.demo = demo_.index_select(0, frames);
+  s.row_begin = begin;
+  s.row_end = end;
+  return s;
+}
+
 std::map<std::string, torch::Tensor> PolicyChunks::vector_obs() const {
   std::map<std::string, torch::Tensor> out;
   for (const auto& k : layout_.keys) {

@@ -32,6 +32,9 @@ class PolicyChunks {
 
   // Chunks starting at the given global frames; actions are raw (not standardised).
   PolicyBatch batch(const torch::Tensor& frames) const;
+  // A data-parallel rank's view of the global batch at `frames`: the labels of all of it and
+  // its rows [begin, end), whose chunks batch(frames[begin:end]) holds.
+  BatchShard shard(const torch::Tensor& frames, int64_t begin, int64_t end) const;
   // Observations of the given global frames (for sampling from data states).
   nn::ObsBatch observations(const torch::Tensor& frames) const;
   const torch::Tensor& actions() const { return actions_; }  // [N_total, A]

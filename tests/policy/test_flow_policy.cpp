@@ -256,6 +256,61 @@ TEST(PolicyObjectives, TermsPerObjective) {
   EXPECT_EQ(objective_loss(policy, PolicyObjective::kRecap, b, config, gen).conditional_terms, 200);
 }
 
+// Data-parallel ranks each evaluate their rows of one global batch (BatchShard): the shares
+// of the loss and of its gradient must add up to the one-process loss and gradient, for every
+// objective, for uneven splits, and with ranks that hold no row at all.
+TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
+  const int64_t n = 10;
+  auto rows_of = [](const PolicyBatch& b, int64_t begin, int64_t end) {
+    PolicyBatch part;
+    for (const auto& [key, t] : b.obs.obs) part.obs.obs[key] = t.slice(0, begin, end);
+    part.actions = b.actions.slice(0, begin, end);
+    part.mask = b.mask.slice(0, begin, end);
+    part.condition = b.condition.slice(0, begin, end);
+    part.task = b.task.slice(0, begin, end);
+    part.demo = b.demo.slice(0, begin, end);
+    return part;
+  };
+  for (PolicyObjective objective :
+       {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+    torch::manual_seed(4);
+    PolicyConfig config = small_config(objective);
+    FlowPolicy policy(config, constant_layout());
+    PolicyBatch b;
+    b.obs.obs["state"] = torch::randn({n, 1});
+    b.actions = torch::randn({n, 1, 1});
+    b.mask = torch::ones({n, 1});
+    b.condition = torch::randint(0, 3, {n}, torch::kInt64);
+    b.task = torch::randint(0, 2, {n}, torch::kInt64);
+    b.demo = torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool);
+    at::Generator whole_gen = at::detail::createCPUGenerator(11);
+    policy->zero_grad();
+    const torch::Tensor whole = objective_loss(policy, objective, b, config, whole_gen).loss;
+    whole.backward();
+    std::vector<torch::Tensor> whole_grads;
+    for (auto& p : policy->parameters()) whole_grads.push_back(p.grad().clone());
+    for (int world : {1, 3, 12}) {  // 12 > n: two ranks hold nothing
+      policy->zero_grad();
+      double total = 0.0;
+      for (int rank = 0; rank < world; ++rank) {
+        const int64_t begin = n * rank / world, end = n * (rank + 1) / world;
+        BatchShard shard{b.condition, b.task, b.demo, begin, end};
+        at::Generator gen = at::detail::createCPUGenerator(11);  // every rank draws the same
+        ObjectiveLoss part = objective_loss(policy, objective, rows_of(b, begin, end), config, gen, &shard);
+        part.loss.backward();
+        total += part.loss.item<double>();
+      }
+      EXPECT_NEAR(total, whole.item<double>(), 1e-5) << objective_name(objective) << " over " << world;
+      size_t i = 0;
+      for (auto& p : policy->parameters()) {
+        ASSERT_TRUE(p.grad().defined());
+        EXPECT_LT((p.grad() - whole_grads[i++]).abs().max().item<double>(), 1e-5)
+            << objective_name(objective) << " over " << world;
+      }
+    }
+  }
+}
+
 TEST(PolicyChunks, PadsWithTheLastActionAndMasksThePadding) {
   Episode e;
   e.info.name = "demo_0";
