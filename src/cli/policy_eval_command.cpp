@@ -7,12 +7,14 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/dist_group.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/progress.h"
 #include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
 #include "eval/rollout_videos.h"
+#include "eval/sharded_rollouts.h"
 #include "policy/policy.h"
 #include "sim/tasks/tasks.h"
 
@@ -88,9 +90,15 @@ void add_policy_eval_command(CLI::App& app) {
     // Both checks before any environment is built: one clear line, nothing written.
     eval::check_policy_runs_on(*policy, options.env, a->policy);
     sim::ActionSourceFactory factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
-    ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials);
-    eval::EvalResult result = eval::evaluate_rollouts(options, factory, &bar, a->record, filmer.get());
+    const auto group = join_process_group();
+    if (group && filmer) {
+      throw Error("--video is not available with several ranks: film with one process", {"", "", "--video"});
+    }
+    ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials, speaks(group));
+    eval::EvalResult result = group ? eval::evaluate_rollouts_sharded(group.get(), options, factory, &bar, a->record)
+                                    : eval::evaluate_rollouts(options, factory, &bar, a->record, filmer.get());
     bar.finish();
+    if (!speaks(group)) return;
     const std::vector<sim::RolloutVideo> videos = filmer ? filmer->write() : std::vector<sim::RolloutVideo>{};
     result.objective = objective_name(policy->config().objective);
     result.guidance = guidance_name(rule.kind);

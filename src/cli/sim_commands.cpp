@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.h"
+#include "cli/dist_group.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/log.h"
@@ -13,6 +14,7 @@
 #include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
 #include "eval/rollout_videos.h"
+#include "eval/sharded_rollouts.h"
 #include "policy/policy.h"
 #include "sim/collect.h"
 #include "sim/env.h"
@@ -137,9 +139,15 @@ void add_collect(CLI::App& sim) {
       std::printf("%s (%s policy): guidance %s\n", a->policy.c_str(),
                   objective_name(policy->config().objective).c_str(), guidance_text(rule).c_str());
     }
-    ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes);
-    auto summary = sim::collect_to_store(a->out, options, factory, a->round, &bar, filmer.get());
+    const auto group = join_process_group();
+    if (group && filmer) {
+      throw Error("--video is not available with several ranks: film with one process", {"", "", "--video"});
+    }
+    ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes, speaks(group));
+    auto summary = group ? eval::collect_to_store_sharded(group.get(), a->out, options, factory, a->round, &bar)
+                         : sim::collect_to_store(a->out, options, factory, a->round, &bar, filmer.get());
     bar.finish();
+    if (!speaks(group)) return;
     std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),
                 static_cast<long long>(summary.episodes), static_cast<long long>(summary.frames),
                 static_cast<long long>(summary.successes));

@@ -10,3 +10,6 @@ target_sources(pace_base PRIVATE
 # Torch-free: gnuplot pictures (the run report, src/report/, draws with them).
 target_sources(pace_base PRIVATE
   plots.cpp)
+# Collection across the ranks of a data-parallel group: the group runs on LibTorch's c10d.
+target_sources(pace_learning PRIVATE
+  sharded_rollouts.cpp)
