@@ -8,6 +8,7 @@
 #include "cli/commands.h"
 #include "core/error.h"
 #include "core/progress.h"
+#include "dist/environment.h"
 #include "loop/loop.h"
 #include "loop/loop_config.h"
 #include "loop/methods.h"
@@ -52,6 +53,18 @@ void print_table(const std::string& run_dir) {
 
 }  // namespace
 
+namespace {
+// The loop does not split its steps over ranks: started as N processes, each would run the
+// whole loop into the same run folder. Its steps run data-parallel one by one instead
+// (`pace launch -- sim collect | critic train | policy train | policy eval`).
+void refuse_ranks(const std::string& verb) {
+  if (dist::read_dist_environment()) {
+    throw Error(verb + " runs as one process (WORLD_SIZE is set): start it without pace launch / RANK / WORLD_SIZE",
+                {"", "", "WORLD_SIZE"});
+  }
+}
+}  // namespace
+
 void add_loop_commands(CLI::App& app) {
   {
     auto* cmd =
@@ -71,6 +84,7 @@ void add_loop_commands(CLI::App& app) {
                   "continue a run folder made from the same config from its last completed step");
     cmd->add_flag("--no-report", *no_report, "do not write report.md at the end");
     cmd->callback([o, methods, no_report] {
+      refuse_ranks("pace loop");
       if (!methods->empty()) o->methods = loop::parse_method_list(*methods);
       const auto start = std::chrono::steady_clock::now();
       loop::run_loop(*o);
@@ -97,6 +111,7 @@ void add_loop_commands(CLI::App& app) {
     cmd->add_option("--config", *config, "config (default: configs/default.toml of the source tree)");
     cmd->add_flag("--resume", *resume, "continue an existing demo folder (implied when it holds this config's run)");
     cmd->callback([out, config, resume] {
+      refuse_ranks("pace demo");
       loop::LoopOptions o;
       o.config_path = config->empty() ? find_config("default.toml", binary_dir().c_str()) : *config;
       o.out_dir = *out;
