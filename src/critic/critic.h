@@ -59,8 +59,8 @@ class Critic {
   // summation order (with dropout 0, the default: dropout masks are drawn per rank).
   static Critic train(const std::vector<CriticSource>& sources, const CriticConfig& config, bool progress_bar = false,
                       dist::ProcessGroup* group = nullptr);
-  static Critic train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar = false,
-                            dist::ProcessGroup* group = nullptr);
+  static Critic train_files(const std::vector<std::string>& paths, const CriticConfig& config,
+                            bool progress_bar = false, dist::ProcessGroup* group = nullptr);
   static Critic load(const std::string& path);  // pace::Error naming the file on any mismatch
   void save(const std::string& path) const;     // weights + JSON, atomically
 

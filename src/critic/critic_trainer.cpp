@@ -173,7 +173,8 @@ double CriticTrainer::train_step(int stage, const std::vector<FrameChunk>& chunk
     CriticBatch b = frames_.batch(chunks, config_.chunk_len, config_.context_radius());
     return stage == 1 ? stage1_step(b) : stage2_step(b);
   }
-  const auto [begin, end] = dist::shard_range(static_cast<int64_t>(chunks.size()), group_->rank(), group_->world_size());
+  const auto [begin, end] =
+      dist::shard_range(static_cast<int64_t>(chunks.size()), group_->rank(), group_->world_size());
   const std::vector<FrameChunk> mine(chunks.begin() + begin, chunks.begin() + end);
   CriticBatch b;
   GlobalFrameCounts counts;
@@ -181,8 +182,8 @@ double CriticTrainer::train_step(int stage, const std::vector<FrameChunk>& chunk
     b = frames_.batch(mine, config_.chunk_len, config_.context_radius());
     counts = local_frame_counts(b);
   }
-  const std::vector<double> totals = group_->all_reduce_sum(
-      {counts.valid, counts.phase_known, counts.progress_known}, "the critic's batch counts");
+  const std::vector<double> totals =
+      group_->all_reduce_sum({counts.valid, counts.phase_known, counts.progress_known}, "the critic's batch counts");
   const GlobalFrameCounts global{totals[0], totals[1], totals[2]};
   double local = 0.0;
   if (!mine.empty()) {
@@ -197,7 +198,10 @@ double CriticTrainer::train_step(int stage, const std::vector<FrameChunk>& chunk
   } else {
     // No chunk of this batch here: the step still takes part in the all-reduce, with no
     // gradient of its own, so that every rank applies the same update.
-    if (stage == 1) model_->train(); else model_->eval();
+    if (stage == 1)
+      model_->train();
+    else
+      model_->eval();
     const nn::TrainStep step{optimizer_.get(),
                              stage == 1 ? model_->stage1_parameters() : model_->correction_parameters(),
                              config_.grad_clip, gradient_hook_};

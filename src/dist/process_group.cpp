@@ -1,8 +1,8 @@
 #include "dist/process_group.h"
 
 #include <arpa/inet.h>
-#include <signal.h>
 #include <netinet/in.h>
+#include <signal.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -162,9 +162,8 @@ void ProcessGroup::Impl::join() {
       }
       if (!reason.empty() || missing.empty()) break;
       if (Clock::now() >= deadline) {
-        reason = std::string(missing.size() == 1 ? "rank " : "ranks ") + join_ranks(missing) +
-                 " did not join within " + seconds_text(env.timeout_s) + " (WORLD_SIZE is " +
-                 std::to_string(env.world_size) + ")";
+        reason = std::string(missing.size() == 1 ? "rank " : "ranks ") + join_ranks(missing) + " did not join within " +
+                 seconds_text(env.timeout_s) + " (WORLD_SIZE is " + std::to_string(env.world_size) + ")";
         break;
       }
       std::this_thread::sleep_for(Millis(50));

@@ -126,8 +126,10 @@ double max_abs_difference(const std::string& a, const std::string& b, std::strin
       ADD_FAILURE() << "missing " << key;
       continue;
     }
-    const double d =
-        without_key_bias(key, t.to(torch::kFloat64), key_bias_diff, it->second.to(torch::kFloat64)).abs().max().item<double>();
+    const double d = without_key_bias(key, t.to(torch::kFloat64), key_bias_diff, it->second.to(torch::kFloat64))
+                         .abs()
+                         .max()
+                         .item<double>();
     if (d > worst && where) *where = key;
     worst = std::max(worst, d);
   }
@@ -286,8 +288,9 @@ void expect_same_store(const std::string& a, const std::string& b) {
 
 TEST_F(DistTraining, ShardedCollectionAndEvaluationMatchOneProcess) {
   // Three tasks over two ranks: tasks 0 and 1 on rank 0, task 2 on rank 1.
-  const std::string collect = "sim collect --tasks 0,1,2 --episodes 2 --policy expert --noise 0.3 --seed 4 --obs state "
-                              "--round 3 --out ";
+  const std::string collect =
+      "sim collect --tasks 0,1,2 --episodes 2 --policy expert --noise 0.3 --seed 4 --obs state "
+      "--round 3 --out ";
   const std::string one = path_of("collect_1.h5"), two = path_of("collect_2.h5");
   fs::remove(one);
   fs::remove(two);
