@@ -69,13 +69,11 @@ int exit_code_of(int status) { return WIFSIGNALED(status) ? 128 + WTERMSIG(statu
 }
 
 int launch(const LaunchArgs& a) {
-  if (a.nproc < 1) throw Error("--nproc must be at least 1", {"", "", "--nproc"});
-  if (a.master_port < 1 || a.master_port > 65535)
-    throw Error("--master-port must be in [1, 65535]", {"", "", "--master-port"});
-  if (!(a.timeout_s > 0.0)) throw Error("--timeout must be a positive number of seconds", {"", "", "--timeout"});
-  if (a.command.empty())
-    throw Error("no command to launch: pace launch --nproc N -- <pace command>", {"", "", "command"});
-  if (a.command.front() == "launch") throw Error("pace launch cannot launch itself", {"", "", "command"});
+  if (a.nproc < 1) throw Error("must be at least 1", {"", "", "--nproc"});
+  if (a.master_port < 1 || a.master_port > 65535) throw Error("must be in [1, 65535]", {"", "", "--master-port"});
+  if (!(a.timeout_s > 0.0)) throw Error("must be a positive number of seconds", {"", "", "--timeout"});
+  if (a.command.empty()) throw Error("no command to launch: pace launch --nproc N -- <pace command>");
+  if (a.command.front() == "launch") throw Error("pace launch cannot launch itself");
   std::fflush(nullptr);
   for (int rank = 0; rank < a.nproc; ++rank) {
     const pid_t pid = ::fork();
