@@ -8,24 +8,32 @@
 
 namespace pace::sim {
 
-std::map<std::string, NdArray<uint8_t>> replay_camera_observations(const Episode& episode, const EnvOptions& cameras) {
+std::shared_ptr<const Task> replay_task(const Episode& episode, const std::string& purpose) {
   const EpisodeInfo& info = episode.info;
-  const ErrorContext where{"", info.name, ""};
   if (info.init_state < 0) {
-    throw Error("the episode has no init_state, so its pictures cannot be rendered again", {"", info.name, "init_state"});
+    throw Error("the episode has no init_state, so it cannot be replayed " + purpose, {"", info.name, "init_state"});
   }
-  const int64_t T = episode.actions.rows();
-  if (T <= 0) throw Error("the episode has no frames to render", where);
+  if (episode.actions.rows() <= 0) throw Error("the episode has no frames to replay " + purpose, {"", info.name, ""});
   auto task = make_task(info.task_id);
   if (info.step_limit > 0 && info.step_limit != task->step_limit()) {
     throw Error("step limit " + std::to_string(info.step_limit) + " is not the benchmark task's " +
                     std::to_string(task->step_limit()),
                 {"", info.name, "step_limit"});
   }
-  const NdArray<float>* recorded = nullptr;
-  if (auto it = episode.float_obs.find(kObsState); it != episode.float_obs.end() && it->second.row_size() == kStateSize) {
-    recorded = &it->second;
-  }
+  return task;
+}
+
+const NdArray<float>* recorded_state(const Episode& episode) {
+  auto it = episode.float_obs.find(kObsState);
+  return it != episode.float_obs.end() && it->second.row_size() == kStateSize ? &it->second : nullptr;
+}
+
+std::map<std::string, NdArray<uint8_t>> replay_camera_observations(const Episode& episode, const EnvOptions& cameras) {
+  const EpisodeInfo& info = episode.info;
+  const ErrorContext where{"", info.name, ""};
+  auto task = replay_task(episode, "to render its pictures");
+  const int64_t T = episode.actions.rows();
+  const NdArray<float>* recorded = recorded_state(episode);
   EnvOptions options = cameras;
   options.state = true;  // the recorded obs/state is checked frame by frame
   Env env(task, info.task_id, options);

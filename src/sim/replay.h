@@ -12,12 +12,22 @@
 //   cameras.image_size = 64;
 //   auto images = replay_camera_observations(episode, cameras);  // {"agentview_rgb": [T, 64, 64, 3]}
 #include <map>
+#include <memory>
 #include <string>
 
 #include "data/episode.h"
 #include "sim/env.h"
+#include "sim/task.h"
 
 namespace pace::sim {
+
+// The benchmark task a recorded episode replays in, after the checks every replay needs: an
+// init_state, at least one frame, the task's own step limit. `purpose` ends the messages
+// ("for a video"). pace::Error naming the episode otherwise.
+std::shared_ptr<const Task> replay_task(const Episode& episode, const std::string& purpose);
+// The recorded obs/state [T, kStateSize] a replay must reproduce frame by frame; nullptr when
+// the episode has none.
+const NdArray<float>* recorded_state(const Episode& episode);
 
 // The episode's frames 0..T-1 (before each recorded action) from the cameras `cameras` asks
 // for, keyed like a recording's obs/ (kObsAgentviewRgb, kObsEyeInHandRgb). pace::Error, naming

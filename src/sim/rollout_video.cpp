@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "sim/env.h"
 #include "sim/png.h"
+#include "sim/replay.h"
 #include "sim/tasks/tasks.h"
 #include "sim/video.h"
 
@@ -136,17 +137,8 @@ RolloutVideo write_rollout_video(const Episode& episode, const std::string& vide
     throw Error("video frame size " + std::to_string(s) + " is not even in 16.." + std::to_string(kMaxRenderSize),
                 {"", "", "video_size"});
   }
-  if (info.init_state < 0) {
-    throw Error("the episode has no init_state, so it cannot be replayed for a video", {"", info.name, "init_state"});
-  }
+  auto task = replay_task(episode, "for a video");
   const int64_t T = episode.actions.rows();
-  if (T <= 0) throw Error("the episode has no frames to film", where);
-  auto task = make_task(info.task_id);
-  if (info.step_limit > 0 && info.step_limit != task->step_limit()) {
-    throw Error("step limit " + std::to_string(info.step_limit) + " is not the benchmark task's " +
-                    std::to_string(task->step_limit()),
-                {"", info.name, "step_limit"});
-  }
   if (curve && static_cast<int64_t>(curve->values.size()) != T) {
     throw Error(
         "the video curve has " + std::to_string(curve->values.size()) + " values for " + std::to_string(T) + " frames",
@@ -159,11 +151,7 @@ RolloutVideo write_rollout_video(const Episode& episode, const std::string& vide
       if (curve->top <= 0 && std::isfinite(v)) top = std::max(top, v);
     }
   }
-  const NdArray<float>* recorded = nullptr;
-  if (auto it = episode.float_obs.find(kObsState);
-      it != episode.float_obs.end() && it->second.row_size() == kStateSize) {
-    recorded = &it->second;
-  }
+  const NdArray<float>* recorded = recorded_state(episode);
 
   Env env(task, info.task_id);
   env.reset(info.init_state);
