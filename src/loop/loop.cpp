@@ -151,10 +151,15 @@ class Runner {
   // features; a kill in between leaves the frames file, which the next run collects again.
   static std::string frames_path(const std::string& path) { return path + ".frames.h5"; }
 
+  // The run folder's frozen visual encoder, loaded on first use.
+  const nn::VisualFeatureEncoder& encoder() {
+    if (!encoder_) encoder_ = std::make_unique<nn::VisualFeatureEncoder>(nn::VisualFeatureEncoder::load(encoder_path(run_)));
+    return *encoder_;
+  }
+
   // obs/features of the store `frames` written to `path` (atomic), then `frames` removed.
   void add_features(const std::string& frames, const std::string& path) {
-    if (!encoder_) encoder_ = std::make_unique<nn::VisualFeatureEncoder>(nn::VisualFeatureEncoder::load(encoder_path(run_)));
-    nn::add_visual_features(*encoder_, frames, path, c_.observations.keep_images);
+    nn::add_visual_features(encoder(), frames, path, c_.observations.keep_images);
     fs::remove(frames);
   }
 
@@ -360,17 +365,17 @@ void Runner::film_evaluation(const std::string& label, const std::string& round_
       // The filmed evaluation was recorded without cameras (Record::kActions): the critic's
       // features of the few filmed episodes come from their pictures rendered on a replay,
       // the ones a recording would have stored (sim/replay.h).
-      if (!encoder_) encoder_ = std::make_unique<nn::VisualFeatureEncoder>(nn::VisualFeatureEncoder::load(encoder_path(run_)));
       settings.curve = [this, curve](const Episode& episode) {
         if (episode.float_obs.count(kObsFeatures)) return curve(episode);
-        const std::string key = encoder_->config().image_key;
+        const nn::VisualFeatureEncoder& features = encoder();
+        const std::string key = features.config().image_key;
         sim::EnvOptions cameras;
         cameras.agentview_rgb = key == kObsAgentviewRgb;
         cameras.eye_in_hand_rgb = key == kObsEyeInHandRgb;
-        cameras.image_size = static_cast<int>(encoder_->image_size());
+        cameras.image_size = static_cast<int>(features.image_size());
         Episode with = episode;
         with.float_obs[kObsFeatures] =
-            encoder_->encode(sim::replay_camera_observations(episode, cameras).at(key), {"", episode.info.name, "obs/" + key});
+            features.encode(sim::replay_camera_observations(episode, cameras).at(key), {"", episode.info.name, "obs/" + key});
         return curve(with);
       };
     } else {
