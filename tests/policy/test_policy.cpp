@@ -113,5 +113,16 @@ TEST_F(PolicyTraining, TheWeightAverageIsWhatTheRecurrenceGives) {
   EXPECT_TRUE(moved);  // the step changed something, so the average is not trivially equal
 }
 
+// [policy] demo_fraction reaches the batches: on a set of demonstrations and a rollout it
+// changes what is trained, on demonstrations alone (round 0) it changes nothing.
+TEST_F(PolicyTraining, TheDemoShareReachesTheBatches) {
+  PolicyConfig uniform = config(3), mixed = config(3);
+  mixed.demo_fraction = 0.5;
+  const auto demos_uniform = weights(uniform, "demos_uniform");
+  EXPECT_TRUE(same(demos_uniform, weights(mixed, "demos_mixed")));
+  data_.episodes[2].info.source = EpisodeSource::kRollout;
+  EXPECT_FALSE(same(weights(uniform, "set_uniform"), weights(mixed, "set_mixed")));
+}
+
 }  // namespace
 }  // namespace pace
