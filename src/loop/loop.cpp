@@ -41,6 +41,15 @@ namespace {
 bool exists(const std::string& p) { return fs::exists(p); }
 std::string join(const std::string& a, const std::string& b) { return (fs::path(a) / b).string(); }
 
+// A byte copy under a temporary name, renamed when complete.
+void copy_file_atomically(const std::string& from, const std::string& to) {
+  AtomicFile out(to);
+  std::error_code error;
+  fs::copy_file(from, out.temp_path(), fs::copy_options::overwrite_existing, error);
+  if (error) throw Error("cannot copy " + from + ": " + error.message(), {to, "", ""});
+  out.commit();
+}
+
 // Seeds of the steps, derived from the training seed and the round so that methods sharing
 // a seed share round 0 and differ only in what they do with it.
 uint64_t step_seed(int64_t seed, int round, uint64_t salt) {
@@ -403,15 +412,22 @@ void Runner::film_evaluation(const std::string& label, const std::string& round_
              std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), index);
 }
 
-// 1. Delta_R: the incoming policy on this round's training initial states.
+// 1. Delta_R: the incoming policy on this round's training initial states. Round 1's incoming
+// policy is the shared round-0 one and its seed does not name the method, so Delta_1 is the
+// same for every method: collected once per seed (shared_delta1_path) and copied.
 void Runner::collect_rollouts(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
   if (exists(p.rollouts)) return;
-  auto incoming = std::make_shared<const Policy>(Policy::load(p.incoming_policy));
-  const GuidanceRule rule = guidance_for(incoming->config().objective, incoming->config().guidance);
-  log().info("{} seed {} round {}: collecting Delta_R", method.name, seed, round);
-  collect_to(
-      p.rollouts, collect_options(c_.sim.rollouts_per_task, c_.rollout_first_state(round), step_seed(seed, round, 3)),
-      eval::make_policy_action_source_factory(incoming, rule, p.incoming_policy), round, "rollouts " + method.name);
+  const std::string target = round == 1 ? shared_delta1_path(run_, seed) : p.rollouts;
+  if (!exists(target)) {
+    auto incoming = std::make_shared<const Policy>(Policy::load(p.incoming_policy));
+    const GuidanceRule rule = guidance_for(incoming->config().objective, incoming->config().guidance);
+    log().info("{} seed {} round {}: collecting Delta_R", method.name, seed, round);
+    collect_to(target,
+               collect_options(c_.sim.rollouts_per_task, c_.rollout_first_state(round), step_seed(seed, round, 3)),
+               eval::make_policy_action_source_factory(incoming, rule, p.incoming_policy), round,
+               "rollouts " + method.name);
+  }
+  if (target != p.rollouts) copy_file_atomically(target, p.rollouts);
 }
 
 // 2. The distillation's training set from the buffer D_R = demos + Delta_1..Delta_R.
@@ -454,7 +470,7 @@ void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, con
 // Delta_R alone (task-wise quantiles over the rollouts), as `pace credit eval` does without
 // --labels: the loop's labels.h5 covers demos + Delta_R.
 void Runner::evaluate_credit(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
-  if (!c_.credit_eval.enabled || !method.critic || exists(p.credit_eval)) return;
+  if (!c_.credit_eval.checks(method.name) || !method.critic || exists(p.credit_eval)) return;
   eval::CreditEvalOptions o;
   o.frames_per_episode = c_.credit_eval.frames_per_episode;
   o.rollouts = c_.credit_eval.rollouts;
@@ -519,13 +535,17 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
       distill(p.train, objective_needs_labels(objective) ? p.labels : "", p.incoming_policy,
               policy_config(objective, seed, round), p.policy);
     }
+    // [eval] every_round = false: the intermediate rounds are not evaluated, unless the
+    // curriculum ablation compares both objectives at this round.
+    const bool ablates_curriculum = c_.run.curriculum_ablation && method.curriculum_ablated;
+    if (!c_.eval.every_round && round < c_.run.rounds && !ablates_curriculum) continue;
     // The filmed round keeps its evaluation episodes: the videos replay them.
     const bool film = films(seed, round);
     if (!exists(p.eval)) {
       evaluate_policy(p.policy, p.eval, method.name, seed, round, p.eval_rollouts, film ? Record::kActions : Record::kNone);
     }
     if (film) film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : "");
-    if (c_.run.curriculum_ablation && method.curriculum_ablated) curriculum_ablation(method, seed, round, objective, p);
+    if (ablates_curriculum) curriculum_ablation(method, seed, round, objective, p);
   }
 }
 

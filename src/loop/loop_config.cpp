@@ -124,6 +124,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     s.read("enabled", c.credit_eval.enabled);
     s.read_at_least("frames_per_episode", c.credit_eval.frames_per_episode, 0);
     s.read_at_least("rollouts", c.credit_eval.rollouts, 1);
+    s.read("methods", c.credit_eval.methods);
     s.finish();
   }
   {
@@ -191,6 +192,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     c.eval.seed = static_cast<uint64_t>(seed);
     s.read_at_least("boundary_radius", c.eval.boundary_radius, 0);
     s.read("videos", c.eval.videos);
+    s.read("every_round", c.eval.every_round);
     s.read_at_least("video_size", c.eval.video_size, 16);
     // H.264's 4:2:0 chroma needs even sizes; the renderer stops at 512.
     if (c.eval.video_size % 2 || c.eval.video_size > 512) {
@@ -206,6 +208,10 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     throw Error(e.message(), {doc.file(), "", e.context().key});
   }
   return c;
+}
+
+bool CreditEvalSettings::checks(const std::string& method) const {
+  return enabled && (methods.empty() || std::find(methods.begin(), methods.end(), method) != methods.end());
 }
 
 LoopConfig LoopConfig::from_file(const std::string& path) {
@@ -280,6 +286,7 @@ void LoopConfig::validate() const {
   if (observations.image_size > 128 || (critic_reads_features() && observations.image_size % 8 != 0))
     throw Error("must be at most 128 and, for features, a multiple of 8", {"", "", "observations.image_size"});
   for (const auto& m : run.methods) check_method(m, "run.methods");
+  for (const auto& m : credit_eval.methods) check_method(m, "credit_eval.methods");
   critic.validate();
   policy.validate();
 }

@@ -87,6 +87,10 @@ struct CreditEvalSettings {
   bool enabled = false;
   int64_t frames_per_episode = 2;  // K anchor frames per episode (0: two per phase)
   int64_t rollouts = 4;            // N continuations per value frame
+  // The methods whose critics are checked; empty: every method with a critic. A long
+  // protocol checks the compared methods (ReCAP, PACE) and leaves the ablations out.
+  std::vector<std::string> methods;
+  bool checks(const std::string& method) const;
 };
 
 struct EvalSettings {
@@ -99,6 +103,10 @@ struct EvalSettings {
   // evaluation (sim/rollout_video.h); the report links them. Off: no video work at all.
   bool videos = false;
   int video_size = 96;  // each camera's square picture, even, 16..512
+  // false: only round 0 and the last round are evaluated (the paper reports the final SR),
+  // except where the curriculum ablation compares both objectives every round. The router
+  // never needs an evaluation (it reads Delta_R's success rate).
+  bool every_round = true;
 };
 
 struct LoopConfig {

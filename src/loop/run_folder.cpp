@@ -55,6 +55,10 @@ std::string shared_round0_dir(const std::string& run_dir, int64_t seed) {
   return (fs::path(run_dir) / "shared" / seed_dir_name(seed) / "round_0").string();
 }
 
+std::string shared_delta1_path(const std::string& run_dir, int64_t seed) {
+  return round_file(shared_round0_dir(run_dir, seed), "delta_1.h5");
+}
+
 std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round) {
   if (round == 0) return shared_round0_dir(run_dir, seed);
   return (fs::path(run_dir) / method / seed_dir_name(seed) / ("round_" + std::to_string(round))).string();

@@ -29,6 +29,10 @@ std::string encoder_path(const std::string& run_dir);          // visual_encoder
 std::string encoder_summary_path(const std::string& run_dir);  // visual_encoder.json
 // RUN/shared/seed_<s>/round_0: demos, validation set, SFT policy and its evaluation.
 std::string shared_round0_dir(const std::string& run_dir, int64_t seed);
+// RUN/shared/seed_<s>/round_0/delta_1.h5: round 1's rollouts. Every method collects them
+// with the same round-0 policy, initial states and seed, so they are collected once per seed
+// and copied into each method's round 1.
+std::string shared_delta1_path(const std::string& run_dir, int64_t seed);
 // RUN/<method>/seed_<s>/round_<R>; round 0 is the shared one.
 std::string method_round_dir(const std::string& run_dir, const std::string& method, int64_t seed, int round);
 // ROUND/curriculum_<objective>: the curriculum ablation's policy of one objective.

@@ -142,18 +142,23 @@ const MethodResults* RunResults::find(const std::string& method) const {
 
 namespace {
 
-// The evaluated rounds 1..R of one method and seed: SR per round, router decisions, the
-// curriculum ablation, and the final round's evaluation and critic metrics.
+// Rounds 1..R of one method and seed: SR of each evaluated round, router decisions and
+// credit evaluations of every distilled round (`[eval] every_round = false` evaluates only
+// the last), the curriculum ablation, and the last evaluated round's evaluation and critic
+// metrics.
 bool load_method_seed(const std::string& run_dir, const std::string& method, int64_t seed, const SeedResult& round0,
                       MethodResults& m, RunResults& out) {
-  const auto rounds = loop::method_rounds_with(run_dir, method, seed, loop::kEvalFile);
-  if (rounds.empty()) return false;
+  const auto evaluated = loop::method_rounds_with(run_dir, method, seed, loop::kEvalFile);
+  if (evaluated.empty()) return false;
   SeedResult r;
   r.seed = seed;
   r.sr_per_round[0] = round0.avg_sr;
-  for (int round : rounds) {
+  for (int round : evaluated) {
     const std::string dir = loop::method_round_dir(run_dir, method, seed, round);
     r.sr_per_round[round] = eval::EvalResult::load(loop::round_file(dir, loop::kEvalFile)).success_rate;
+  }
+  for (int round : loop::method_rounds_with(run_dir, method, seed, loop::kPolicyFile)) {
+    const std::string dir = loop::method_round_dir(run_dir, method, seed, round);
     const std::string router = loop::round_file(dir, loop::kRouterFile);
     if (fs::exists(router)) {
       m.router.push_back(with_json(router, [&](const json& d) {
@@ -182,8 +187,8 @@ bool load_method_seed(const std::string& run_dir, const std::string& method, int
       m.curriculum.push_back(c);
     }
   }
-  r.round = rounds.back();
-  const std::string last = loop::method_round_dir(run_dir, method, seed, rounds.back());
+  r.round = evaluated.back();
+  const std::string last = loop::method_round_dir(run_dir, method, seed, evaluated.back());
   read_eval(eval::EvalResult::load(loop::round_file(last, loop::kEvalFile)), r, out.task_names);
   r.heldout_mae = r.boundary_mae = r.boundary_spearman = std::nan("");
   const std::string metrics = loop::round_file(last, loop::kCriticMetricsFile);

@@ -316,4 +316,54 @@ TEST(LoopCli, CurriculumAblationAndFilteredBc) {
   fs::remove_all(dir);
 }
 
+// [eval] every_round = false: the intermediate round is distilled and routed but not
+// evaluated, except for the method whose curriculum ablation compares both objectives at
+// every round; [credit_eval] methods checks the critics of the methods it names only.
+TEST(LoopCli, LastRoundOnlyEvaluationAndCreditEvalMethods) {
+  const fs::path dir = fs::temp_directory_path() / ("pace_loop_last_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string text = read(kQuick);
+  auto replace = [&text](const std::string& from, const std::string& to) {
+    ASSERT_NE(text.find(from), std::string::npos) << from;
+    text.replace(text.find(from), from.size(), to);
+  };
+  replace("rounds = 1", "rounds = 2");
+  replace("methods = [\"sft\", \"recap\", \"pace\"]", "methods = [\"recap\", \"pace\"]\ncurriculum_ablation = true");
+  replace("[eval]\n", "[eval]\nevery_round = false\n");
+  text += "\n[credit_eval]\nenabled = true\nframes_per_episode = 1\nrollouts = 1\nmethods = [\"pace\"]\n";
+  {
+    std::ofstream f(dir / "last.toml");
+    f << text;
+  }
+  auto r = run_command(kPace + " --log-level warn loop --config " + (dir / "last.toml").string() + " --out " +
+                       (dir / "run").string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path recap = dir / "run" / "recap" / "seed_0", pace = dir / "run" / "pace" / "seed_0";
+  EXPECT_TRUE(fs::exists(recap / "round_1" / "policy.pt"));
+  EXPECT_FALSE(fs::exists(recap / "round_1" / "eval.json"));
+  EXPECT_TRUE(fs::exists(recap / "round_2" / "eval.json"));
+  EXPECT_TRUE(fs::exists(pace / "round_1" / "eval.json"));  // the curriculum ablation compares at round 1
+  EXPECT_TRUE(fs::exists(pace / "round_1" / "curriculum_prcfg" / "eval.json"));
+  EXPECT_TRUE(fs::exists(pace / "round_2" / "eval.json"));
+  // Delta_1 is collected once per seed (same round-0 policy, states and seed) and copied.
+  EXPECT_TRUE(fs::exists(dir / "run" / "shared" / "seed_0" / "round_0" / "delta_1.h5"));
+  EXPECT_EQ(read(recap / "round_1" / "rollouts.h5"), read(pace / "round_1" / "rollouts.h5"));
+  for (const char* round : {"round_1", "round_2"}) {
+    EXPECT_TRUE(fs::exists(pace / round / "credit_eval.json")) << round;
+    EXPECT_FALSE(fs::exists(recap / round / "credit_eval.json")) << round;
+  }
+  const std::string report = read(dir / "run" / "report.md");
+  // ReCAP's unevaluated round 1 is a dash in the per-round table; its final row is round 2's.
+  const size_t per_round = report.find("## Avg SR (%) per round");
+  ASSERT_NE(per_round, std::string::npos);
+  const size_t recap_row = report.find("| ReCAP | 0 |", per_round);
+  ASSERT_NE(recap_row, std::string::npos);
+  const std::string row = report.substr(recap_row, report.find('\n', recap_row) - recap_row);
+  EXPECT_EQ(std::count(row.begin(), row.end(), '-'), 1) << row;
+  EXPECT_NE(report.find("| PACE | 0 | 1 |", report.find("## Router decisions")), std::string::npos);
+  EXPECT_NE(report.find("## Credit against Monte-Carlo"), std::string::npos);
+  fs::remove_all(dir);
+}
+
 }  // namespace

@@ -64,6 +64,10 @@ steps = 33
 boundary = 0.6
 [eval]
 states_per_task = 5
+every_round = false
+[credit_eval]
+enabled = true
+methods = ["pace-no-phase"]
 )",
                                          "x.toml");
   EXPECT_EQ(c.run.rounds, 2);
@@ -74,6 +78,15 @@ states_per_task = 5
   EXPECT_EQ(c.policy.steps, 33);
   EXPECT_DOUBLE_EQ(c.router.boundary, 0.6);
   EXPECT_EQ(c.eval.states_per_task, 5);
+  EXPECT_FALSE(c.eval.every_round);
+  EXPECT_TRUE(c.credit_eval.checks("pace-no-phase"));
+  EXPECT_FALSE(c.credit_eval.checks("recap"));
+  // Without a list, every method; disabled, none.
+  LoopConfig d = LoopConfig::from_string("[credit_eval]\nenabled = true\n", "y.toml");
+  EXPECT_TRUE(d.eval.every_round);
+  EXPECT_TRUE(d.credit_eval.checks("recap"));
+  d.credit_eval.enabled = false;
+  EXPECT_FALSE(d.credit_eval.checks("recap"));
   // Round R's rollouts start after the demos and the earlier rounds' rollouts.
   EXPECT_EQ(c.rollout_first_state(1), 3);
   EXPECT_EQ(c.rollout_first_state(2), 3 + c.sim.rollouts_per_task);
@@ -88,6 +101,8 @@ TEST(LoopConfig, BadInputIsOneErrorNamingTheKey) {
   EXPECT_NE(error_of("[critic]\nepochs_typo = 3\n").find("epochs_typo"), std::string::npos);
   EXPECT_NE(error_of("[policy]\nsteps = 0\n").find("steps"), std::string::npos);
   EXPECT_NE(error_of("[run]\nmethods = [\"magic\"]\n").find("magic"), std::string::npos);
+  EXPECT_NE(error_of("[credit_eval]\nmethods = [\"magic\"]\n").find("credit_eval.methods"), std::string::npos);
+  EXPECT_NE(error_of("[eval]\nevery_round = 2\n").find("eval.every_round"), std::string::npos);
   EXPECT_NE(error_of("[run]\nseeds = [1, 1]\n").find("run.seeds"), std::string::npos);
   EXPECT_NE(error_of("[sim]\ntasks = \"99\"\n").find("sim.tasks"), std::string::npos);
   // Training states would reach the validation / evaluation states.
