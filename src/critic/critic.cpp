@@ -458,6 +458,7 @@ std::vector<CriticEpisodeResult> critic_episode_results(const Critic& critic,
     const Episode& e = *episodes[i];
     CriticEpisodeResult r;
     r.task_id = e.info.task_id;
+    r.outcome = e.info.success ? 1 : 0;
     r.target = critic.cost_model().targets(e.info);
     r.cost_hat = predictions[i].cost_hat;
     r.cost_raw = predictions[i].cost_raw;

@@ -122,14 +122,16 @@ double spearman_correlation(const std::vector<double>& a, const std::vector<doub
 CriticMetrics compute_critic_metrics(const std::vector<CriticEpisodeResult>& episodes, int64_t boundary_radius) {
   Pool all;
   std::map<int64_t, Pool> tasks;
+  std::map<std::string, Pool> outcomes;
   for (const auto& e : episodes) {
     const size_t T = e.target.size();
     if (e.cost_hat.size() != T || e.cost_raw.size() != T || e.phase.size() != T) {
       throw Error("critic metrics: per-frame columns differ in length for task " + std::to_string(e.task_id));
     }
     std::vector<bool> boundary = boundary_mask(e.phase, boundary_radius);
-    Pool& task = tasks[e.task_id];
-    for (Pool* p : {&all, &task}) {
+    std::vector<Pool*> pools = {&all, &tasks[e.task_id]};
+    if (e.outcome == 0 || e.outcome == 1) pools.push_back(&outcomes[e.outcome == 1 ? "success" : "failure"]);
+    for (Pool* p : pools) {
       p->episodes += 1;
       p->target.insert(p->target.end(), e.target.begin(), e.target.end());
       p->hat.insert(p->hat.end(), e.cost_hat.begin(), e.cost_hat.end());
@@ -160,6 +162,7 @@ CriticMetrics compute_critic_metrics(const std::vector<CriticEpisodeResult>& epi
   m.boundary_radius = boundary_radius;
   m.overall = summarise(all);
   for (const auto& [task, pool] : tasks) m.per_task[task] = summarise(pool);
+  for (const auto& [outcome, pool] : outcomes) m.per_outcome[outcome] = summarise(pool);
   return m;
 }
 
@@ -169,6 +172,8 @@ std::string CriticMetrics::to_json() const {
   j["overall"] = group_json(overall);
   j["per_task"] = nlohmann::json::object();
   for (const auto& [task, g] : per_task) j["per_task"][std::to_string(task)] = group_json(g);
+  j["per_outcome"] = nlohmann::json::object();
+  for (const auto& [outcome, g] : per_outcome) j["per_outcome"][outcome] = group_json(g);
   return j.dump(2);
 }
 
@@ -177,6 +182,10 @@ std::string CriticMetrics::to_text() const {
                      " steps of a phase transition)\n";
   text += group_line("all", overall);
   for (const auto& [task, g] : per_task) text += group_line("task " + std::to_string(task), g);
+  for (const auto& [outcome, label] : {std::pair{"success", "successes"}, std::pair{"failure", "failures"}}) {
+    auto it = per_outcome.find(outcome);
+    if (it != per_outcome.end()) text += group_line(label, it->second);
+  }
   return text;
 }
 

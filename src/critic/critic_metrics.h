@@ -3,7 +3,11 @@
 // through the normaliser before they get here): Held-out MAE over all frames given,
 // Boundary MAE over frames within +-radius steps of a phase transition, and the boundary
 // ranking correlation (Spearman between predicted and target cost over boundary frames);
-// overall and per task, for the corrected cost C_hat and the raw expectation C_raw.
+// overall, per task and per outcome, for the corrected cost C_hat and the raw expectation
+// C_raw. The split by outcome separates the error a value cannot avoid (an expectation over
+// success and failure, scored against the one realised return) from the error within an
+// outcome, which is where a phase-progress correction can act (docs/experiments.md,
+// 2026-12-14 session 4).
 #include <cstdint>
 #include <map>
 #include <string>
@@ -13,6 +17,7 @@ namespace pace {
 
 struct CriticEpisodeResult {
   int64_t task_id = -1;
+  int outcome = -1;              // 1 success, 0 failure, -1 unknown (not in the per-outcome split)
   std::vector<double> target;    // eq (2) target, return units
   std::vector<double> cost_hat;  // corrected prediction, return units
   std::vector<double> cost_raw;  // base-critic expectation, return units
@@ -46,6 +51,7 @@ struct CriticMetrics {
   int64_t boundary_radius = 10;
   CriticMetricGroup overall;
   std::map<int64_t, CriticMetricGroup> per_task;
+  std::map<std::string, CriticMetricGroup> per_outcome;  // "success", "failure": those present
   std::string to_json() const;  // NaN written as null
   std::string to_text() const;
 };

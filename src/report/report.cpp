@@ -68,6 +68,11 @@ void read_metrics(const json& j, SeedResult& r) {
   for (const auto& [key, g] : j.at("per_task").items()) {
     r.task_boundary_mae[std::stoll(key)] = num(g.at("cost_hat").at("boundary_mae"));
   }
+  if (j.contains("per_outcome")) {
+    for (const auto& [key, g] : j.at("per_outcome").items()) {
+      r.outcome_mae[key] = {num(g.at("cost_hat").at("heldout_mae")), num(g.at("cost_hat").at("boundary_mae"))};
+    }
+  }
 }
 
 struct MeanStd {
@@ -405,6 +410,37 @@ void sr_per_round_md(const RunResults& r, int64_t max_round, std::ostream& md) {
   }
 }
 
+// The final critics' error split by the validation episode's outcome: a value scored against
+// the one realised return carries the other outcome's share on every frame, which no
+// correction removes; within an outcome is where phase and progress can help.
+void outcome_mae_md(const RunResults& r, std::ostream& md) {
+  bool any = false;
+  for (const auto& m : r.methods) {
+    for (const auto& s : m.seeds) any |= !s.outcome_mae.empty();
+  }
+  if (!any) return;
+  md << "\n## Critic error by outcome\n\nThe final round's C_hat on the shared validation episodes, split by the "
+        "episode's outcome (mean +- std over seeds; return units).\n\n"
+        "| Method | successes Held-out MAE | successes Boundary MAE | failures Held-out MAE | failures Boundary MAE |\n"
+        "|---|---|---|---|---|\n";
+  for (const auto& m : r.methods) {
+    std::map<std::string, std::vector<double>> held, boundary;
+    for (const auto& s : m.seeds) {
+      for (const auto& [outcome, mae] : s.outcome_mae) {
+        held[outcome].push_back(mae.first);
+        boundary[outcome].push_back(mae.second);
+      }
+    }
+    if (held.empty()) continue;
+    md << "| " << m.display_name << " |";
+    for (const char* outcome : {"success", "failure"}) {
+      md << ' ' << fmt_ms(mean_std(held[outcome]), 1.0, 2) << " | " << fmt_ms(mean_std(boundary[outcome]), 1.0, 2)
+         << " |";
+    }
+    md << "\n";
+  }
+}
+
 void router_md(const RunResults& r, std::ostream& md) {
   bool any = false;
   for (const auto& m : r.methods) any |= !m.router.empty();
@@ -658,6 +694,7 @@ std::string write_report(const std::string& run_dir) {
   task_table_md(r, all, tables.sr, 100.0, 1, md);
   md << "\n## Task-wise Boundary MAE\n\n";
   task_table_md(r, tables.critics, tables.boundary_mae, 1.0, 2, md);
+  outcome_mae_md(r, md);
   sr_per_round_md(r, tables.max_round, md);
   router_md(r, md);
   curriculum_md(r, md);

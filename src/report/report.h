@@ -27,6 +27,9 @@ struct SeedResult {
   double boundary_mae = 0.0;
   double boundary_spearman = 0.0;
   std::map<int64_t, double> task_boundary_mae;
+  // C_hat's Held-out and Boundary MAE on the successful and on the failed validation
+  // episodes ("success", "failure"; absent in metrics written before the split existed).
+  std::map<std::string, std::pair<double, double>> outcome_mae;
   std::map<int64_t, double> sr_per_round;  // round -> Avg SR (round 0 = the shared SFT policy)
 };
 

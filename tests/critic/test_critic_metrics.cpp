@@ -68,6 +68,39 @@ TEST(CriticMetrics, HandComputedEpisode) {
   EXPECT_NE(two.to_text().find("task 5"), std::string::npos);
 }
 
+TEST(CriticMetrics, PerOutcomeGroupsPoolOnlyTheirEpisodes) {
+  // A success with error 1 on every frame, a failure with error 5, an episode of unknown
+  // outcome with error 9: the outcome groups hold one episode each, the overall group all three.
+  auto episode = [](int outcome, double error) {
+    CriticEpisodeResult e;
+    e.task_id = 0;
+    e.outcome = outcome;
+    for (int t = 0; t < 20; ++t) {
+      e.target.push_back(20.0 - t);
+      e.cost_hat.push_back(20.0 - t + error);
+      e.cost_raw.push_back(20.0 - t - 2.0 * error);
+      e.phase.push_back(t < 10 ? 0 : 1);
+    }
+    return e;
+  };
+  CriticMetrics m = compute_critic_metrics({episode(1, 1.0), episode(0, 5.0), episode(-1, 9.0)}, 10);
+  ASSERT_EQ(m.per_outcome.size(), 2u);
+  EXPECT_EQ(m.per_outcome.at("success").episodes, 1);
+  EXPECT_DOUBLE_EQ(m.per_outcome.at("success").hat.heldout_mae, 1.0);
+  EXPECT_DOUBLE_EQ(m.per_outcome.at("success").raw.boundary_mae, 2.0);
+  EXPECT_EQ(m.per_outcome.at("failure").episodes, 1);
+  EXPECT_DOUBLE_EQ(m.per_outcome.at("failure").hat.heldout_mae, 5.0);
+  EXPECT_DOUBLE_EQ(m.per_outcome.at("failure").raw.heldout_mae, 10.0);
+  EXPECT_EQ(m.overall.episodes, 3);
+  EXPECT_DOUBLE_EQ(m.overall.hat.heldout_mae, 5.0);  // (1 + 5 + 9) / 3, equal frame counts
+  auto j = nlohmann::json::parse(m.to_json());
+  EXPECT_DOUBLE_EQ(j["per_outcome"]["failure"]["cost_hat"]["heldout_mae"].get<double>(), 5.0);
+  EXPECT_NE(m.to_text().find("successes"), std::string::npos);
+  EXPECT_NE(m.to_text().find("failures"), std::string::npos);
+  // Only failures: no success group.
+  EXPECT_EQ(compute_critic_metrics({episode(0, 1.0)}, 10).per_outcome.count("success"), 0u);
+}
+
 TEST(CriticMetrics, PhaseAccuracyAndProgressMaeOnLabelledFrames) {
   CriticEpisodeResult e;
   e.task_id = 0;

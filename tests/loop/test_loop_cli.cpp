@@ -144,6 +144,12 @@ TEST_F(QuickLoop, PrintsTheMainTableAndWritesTheReport) {
   EXPECT_NE(report.find("| ReCAP |"), std::string::npos);
   EXPECT_NE(report.find("## Task-wise SR"), std::string::npos);
   EXPECT_NE(report.find("## Router decisions"), std::string::npos);
+  // The final critics' error by outcome, from critic_metrics.json's per_outcome groups.
+  const size_t outcomes = report.find("## Critic error by outcome");
+  ASSERT_NE(outcomes, std::string::npos);
+  EXPECT_NE(report.find("| PACE |", outcomes), std::string::npos);
+  const std::string metrics = read(round1("pace") / "critic_metrics.json");
+  EXPECT_NE(metrics.find("\"per_outcome\""), std::string::npos);
   EXPECT_NE(report.find("PACE vs ReCAP"), std::string::npos);
   EXPECT_NE(report.find("PACE vs SFT"), std::string::npos);
   EXPECT_TRUE(fs::exists(run_ / "figures" / "task_sr.png"));
