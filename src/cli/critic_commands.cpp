@@ -11,8 +11,10 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "credit/credit_labelling.h"
+#include "credit/sharded_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
+#include "critic/sharded_critic_results.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
 #include "nn/torch_runtime.h"
@@ -120,16 +122,16 @@ void add_eval(CLI::App& critic) {
   cmd->callback([critic_path, data, json, split, threads] {
     set_torch_threads(*threads);
     Critic critic = Critic::load(*critic_path);
-    std::vector<CriticEpisodeResult> results;
+    std::vector<StoredEpisode> episodes;
     for (const auto& path : *data) {
       EpisodeReader reader(path);
       critic.check_compatible(reader);
-      for (const auto& name : eval_episode_names(reader, *split)) {
-        Episode e = reader.read(name, critic.read_options());
-        auto r = critic_episode_results(critic, {&e}, path);
-        results.push_back(std::move(r.at(0)));
-      }
+      for (const auto& name : eval_episode_names(reader, *split)) episodes.push_back({path, name});
     }
+    // Under pace launch each rank evaluates its block of the episodes; rank 0 prints.
+    const auto group = join_process_group();
+    const std::vector<CriticEpisodeResult> results = critic_stored_results(group.get(), critic, episodes);
+    if (!speaks(group)) return;
     CriticMetrics metrics = compute_critic_metrics(results, 10);
     std::cout << (*json ? metrics.to_json() + "\n" : metrics.to_text());
   });
@@ -173,7 +175,10 @@ void add_label(CLI::App& credit) {
     if (rho_fail->count()) config.rho_fail = a->flags.rho_fail;
     validate_credit_config(config);
     set_torch_threads(a->threads);
-    CreditLabelling result = label_episodes(Critic::load(a->critic), a->critic, a->data, config);
+    // Under pace launch each rank labels its block of episodes; rank 0 writes the whole file.
+    const auto group = join_process_group();
+    CreditLabelling result = label_episodes_sharded(group.get(), Critic::load(a->critic), a->critic, a->data, config);
+    if (!speaks(group)) return;
     write_labels(a->out, result.labels);
     int64_t positives = 0, negatives = 0, frames = 0;
     for (const auto& [task, t] : result.conditions.thresholds) {

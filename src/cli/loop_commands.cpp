@@ -6,9 +6,9 @@
 #include <iostream>
 
 #include "cli/commands.h"
+#include "cli/dist_group.h"
 #include "core/error.h"
 #include "core/progress.h"
-#include "dist/environment.h"
 #include "loop/loop.h"
 #include "loop/loop_config.h"
 #include "loop/methods.h"
@@ -53,18 +53,6 @@ void print_table(const std::string& run_dir) {
 
 }  // namespace
 
-namespace {
-// The loop does not split its steps over ranks: started as N processes, each would run the
-// whole loop into the same run folder. Its steps run data-parallel one by one instead
-// (`pace launch -- sim collect | critic train | policy train | policy eval`).
-void refuse_ranks(const std::string& verb) {
-  if (dist::read_dist_environment()) {
-    throw Error(verb + " runs as one process (WORLD_SIZE is set): start it without pace launch / RANK / WORLD_SIZE",
-                {"", "", "WORLD_SIZE"});
-  }
-}
-}  // namespace
-
 void add_loop_commands(CLI::App& app) {
   {
     auto* cmd =
@@ -84,10 +72,13 @@ void add_loop_commands(CLI::App& app) {
                   "continue a run folder made from the same config from its last completed step");
     cmd->add_flag("--no-report", *no_report, "do not write report.md at the end");
     cmd->callback([o, methods, no_report] {
-      refuse_ranks("pace loop");
       if (!methods->empty()) o->methods = loop::parse_method_list(*methods);
       const auto start = std::chrono::steady_clock::now();
+      // Under pace launch every rank runs the loop with its share of each step (loop.h);
+      // rank 0 wrote the run folder and reports it.
+      o->group = join_process_group();
       loop::run_loop(*o);
+      if (!speaks(o->group)) return;
       if (!*no_report) {
         std::string path = report::write_report(o->out_dir);
         std::printf("wrote %s\n", path.c_str());
@@ -111,7 +102,6 @@ void add_loop_commands(CLI::App& app) {
     cmd->add_option("--config", *config, "config (default: configs/default.toml of the source tree)");
     cmd->add_flag("--resume", *resume, "continue an existing demo folder (implied when it holds this config's run)");
     cmd->callback([out, config, resume] {
-      refuse_ranks("pace demo");
       loop::LoopOptions o;
       o.config_path = config->empty() ? find_config("default.toml", binary_dir().c_str()) : *config;
       o.out_dir = *out;
@@ -119,7 +109,9 @@ void add_loop_commands(CLI::App& app) {
       // its table); run_loop still refuses a folder made from another config.
       o.resume = *resume || fs::exists(fs::path(o.out_dir) / "config.hash");
       const auto start = std::chrono::steady_clock::now();
+      o.group = join_process_group();
       loop::run_loop(o);
+      if (!speaks(o.group)) return;
       std::string path = report::write_report(o.out_dir);
       std::printf("\nPACE demo (%s): main table, mean +- std over training seeds\n\n", o.config_path.c_str());
       print_table(o.out_dir);

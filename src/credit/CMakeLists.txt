@@ -1,3 +1,6 @@
 target_sources(pace_base PRIVATE
   credit_labels.cpp
   credit_labelling.cpp)
+# Labelling split over the ranks of a data-parallel group: the group runs on LibTorch's c10d.
+target_sources(pace_learning PRIVATE
+  sharded_labelling.cpp)

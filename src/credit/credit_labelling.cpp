@@ -5,30 +5,37 @@
 
 namespace pace {
 
-CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,
+EpisodeLabelling label_episode(const Critic& critic, const Episode& e, const std::string& data_path,
                                const CreditConfig& config) {
-  validate_credit_config(config);
-  EpisodeReader reader(data_path);
-  critic.check_compatible(reader);
+  const RemainingCostModel& costs = critic.cost_model();
+  CriticPrediction p = critic.predict({&e}, data_path).at(0);
+  std::vector<double> target = costs.targets(e.info);
+  // eq (10) in return units, with the critic's gamma and this task's C_fail.
+  std::vector<double> credit =
+      credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(), config.horizon);
+  EpisodeLabelling out;
+  EpisodeLabels& l = out.labels;
+  l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
+  l.floats["cost_raw"] = std::vector<float>(p.cost_raw.begin(), p.cost_raw.end());
+  l.floats["cost_hat"] = std::vector<float>(p.cost_hat.begin(), p.cost_hat.end());
+  l.floats["progress_pred"] = p.progress_pred;
+  l.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
+  l.ints["phase_pred"] = p.phase_pred;
+  out.credit = {e.info.name, e.info, std::move(credit)};
+  return out;
+}
+
+CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const Critic& critic,
+                                   const std::string& critic_path, const std::string& data_path,
+                                   const CreditConfig& config) {
   const RemainingCostModel& costs = critic.cost_model();
   CreditLabelling out;
   LabelsFile& labels = out.labels;
   std::vector<EpisodeCredit> credits;
-  for (const auto& info : reader.episodes()) {
-    Episode e = reader.read(info.name, critic.read_options());
-    CriticPrediction p = critic.predict({&e}, data_path).at(0);
-    std::vector<double> target = costs.targets(e.info);
-    // eq (10) in return units, with the critic's gamma and this task's C_fail.
-    std::vector<double> credit =
-        credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(), config.horizon);
-    EpisodeLabels& l = labels.episodes[info.name];
-    l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
-    l.floats["cost_raw"] = std::vector<float>(p.cost_raw.begin(), p.cost_raw.end());
-    l.floats["cost_hat"] = std::vector<float>(p.cost_hat.begin(), p.cost_hat.end());
-    l.floats["progress_pred"] = p.progress_pred;
-    l.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
-    l.ints["phase_pred"] = p.phase_pred;
-    credits.push_back({info.name, e.info, std::move(credit)});
+  credits.reserve(episodes.size());
+  for (EpisodeLabelling& e : episodes) {
+    labels.episodes[e.credit.name] = std::move(e.labels);
+    credits.push_back(std::move(e.credit));
   }
   out.conditions = assign_conditions(credits, config);
   for (auto& [name, l] : labels.episodes) l.ints["condition"] = out.conditions.condition.at(name);
@@ -43,6 +50,19 @@ CreditLabelling label_episodes(const Critic& critic, const std::string& critic_p
   labels.string_attrs["critic_variant"] = variant_name(critic.config().variant);
   labels.string_attrs["source_data"] = data_path;
   return out;
+}
+
+CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,
+                               const CreditConfig& config) {
+  validate_credit_config(config);
+  EpisodeReader reader(data_path);
+  critic.check_compatible(reader);
+  std::vector<EpisodeLabelling> episodes;
+  for (const auto& info : reader.episodes()) {
+    Episode e = reader.read(info.name, critic.read_options());
+    episodes.push_back(label_episode(critic, e, data_path, config));
+  }
+  return assemble_labelling(std::move(episodes), critic, critic_path, data_path, config);
 }
 
 }  // namespace pace

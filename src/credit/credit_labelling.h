@@ -9,6 +9,7 @@
 //   CreditLabelling l = label_episodes(critic, "critic.pt", "rollouts.h5", CreditConfig{});
 //   write_labels("labels.h5", l.labels);
 #include <string>
+#include <vector>
 
 #include "credit/credit_labels.h"
 #include "critic/critic.h"
@@ -26,5 +27,19 @@ struct CreditLabelling {
 // bad config, is a pace::Error before anything is written.
 CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,
                                const CreditConfig& config);
+
+// The two halves of label_episodes, for labelling split over processes (credit/sharded_labelling.h):
+// the per-frame columns and the credit of one episode, which depend on that episode alone,
+// and the conditions, which need every episode's credit (task-wise quantiles).
+struct EpisodeLabelling {
+  EpisodeLabels labels;  // every column but "condition"
+  EpisodeCredit credit;
+};
+EpisodeLabelling label_episode(const Critic& critic, const Episode& episode, const std::string& data_path,
+                               const CreditConfig& config);
+// The labelling of a store from its episodes' halves, in the store's order (as one process has them).
+CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const Critic& critic,
+                                   const std::string& critic_path, const std::string& data_path,
+                                   const CreditConfig& config);
 
 }  // namespace pace

@@ -7,4 +7,5 @@ target_sources(pace_learning PRIVATE
   critic.cpp
   critic_frames.cpp
   critic_trainer.cpp
-  glc_critic.cpp)
+  glc_critic.cpp
+  sharded_critic_results.cpp)

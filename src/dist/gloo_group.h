@@ -9,7 +9,12 @@
 #define USE_C10D_GLOO 1
 #endif
 #include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
 #include <string>
+#include <thread>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 #include <vector>
@@ -24,12 +29,26 @@ struct ProcessGroup::Impl {
   c10::intrusive_ptr<c10d::TCPStore> store;
   c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
   bool broken = false;  // a collective failed: see the destructor
+  int64_t waits = 0;    // wait_for_all calls so far: every rank makes them in the same order
+
+  // The heartbeat: a thread that bumps this rank's counter in the store, so that a rank busy
+  // outside any collective is told apart from a dead one (wait_for_all). The thread holds its
+  // own reference to the store and to this state, so it may outlive a broken group.
+  struct Heartbeat {
+    std::mutex mutex;
+    std::condition_variable wake;
+    bool stop = false;
+  };
+  std::shared_ptr<Heartbeat> heartbeat;
+  std::thread heartbeat_thread;
 
   ~Impl();
   std::string key(const std::string& name) const { return "pace/" + name; }
   void open_store();
   void join();
   void open_gloo();
+  void start_heartbeat();
+  std::string heartbeat_key(int rank) const { return key("heartbeat/" + std::to_string(rank)); }
   // The ranks other than this one that do not check in under `name` within the grace time.
   std::vector<int> silent_ranks(const std::string& name);
   // The error every survivor of a failed collective throws: which ranks went silent.

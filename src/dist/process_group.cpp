@@ -70,9 +70,30 @@ void check_port_free(int port) {
   }
 }
 
+// The error of a survivor whose store calls failed: rank 0 hosts the store.
+Error rendezvous_lost(const DistEnvironment& env, const std::string& what) {
+  return Error("rank 0 (host of the rendezvous at " + env.master_addr + ":" + std::to_string(env.master_port) +
+               ") stopped answering during " + what + " (it died or hung); rank " + std::to_string(env.rank) +
+               " gives up");
+}
+
 }  // namespace
 
 ProcessGroup::Impl::~Impl() {
+  if (heartbeat_thread.joinable()) {
+    {
+      std::lock_guard<std::mutex> lock(heartbeat->mutex);
+      heartbeat->stop = true;
+    }
+    heartbeat->wake.notify_all();
+    // A broken group's store may be a dead rank 0's: the thread's last post could block for
+    // the store's timeout, so it is left to end with the process.
+    if (broken) {
+      heartbeat_thread.detach();
+    } else {
+      heartbeat_thread.join();
+    }
+  }
   // After a failed collective Gloo's threads may still wait on the dead peer's socket, and
   // joining them would turn the clear error into a hang at exit: a broken group is left to
   // the operating system instead of being torn down.
@@ -105,9 +126,7 @@ Error ProcessGroup::Impl::failure(const std::string& what, const std::string& ca
   try {
     silent = silent_ranks("alive");
   } catch (const std::exception&) {
-    return Error("rank 0 (host of the rendezvous at " + env.master_addr + ":" + std::to_string(env.master_port) +
-                 ") stopped answering during " + what + " (it died or hung); rank " + std::to_string(env.rank) +
-                 " gives up");
+    return rendezvous_lost(env, what);
   }
   if (silent.empty()) {
     return Error(what + " failed on rank " + std::to_string(env.rank) + ": " + first_line(cause));
@@ -212,6 +231,26 @@ void ProcessGroup::Impl::open_gloo() {
   }
 }
 
+// Every heartbeat_period_s the counter heartbeat/<rank> goes up by one. The period is a tenth
+// of the timeout (at most 1 s), so a rank alive but busy is never mistaken for a dead one.
+void ProcessGroup::Impl::start_heartbeat() {
+  heartbeat = std::make_shared<Heartbeat>();
+  const Millis period = to_millis(std::clamp(env.timeout_s / 10.0, 0.01, 1.0));
+  heartbeat_thread = std::thread([state = heartbeat, store = store, name = heartbeat_key(env.rank), period] {
+    try {
+      std::unique_lock<std::mutex> lock(state->mutex);
+      while (!state->stop) {
+        lock.unlock();
+        store->add(name, 1);
+        lock.lock();
+        state->wake.wait_for(lock, period, [&] { return state->stop; });
+      }
+    } catch (const std::exception&) {
+      // The store is gone (rank 0 ended): the waits of this rank report that themselves.
+    }
+  });
+}
+
 std::shared_ptr<ProcessGroup> ProcessGroup::connect(const DistEnvironment& env) {
   // Gloo writes to its peers' sockets without MSG_NOSIGNAL: a write to a rank that died would
   // end this one by SIGPIPE, silently, instead of the error that names the dead rank (Python,
@@ -222,6 +261,7 @@ std::shared_ptr<ProcessGroup> ProcessGroup::connect(const DistEnvironment& env) 
   impl->open_store();
   impl->join();
   impl->open_gloo();
+  impl->start_heartbeat();
   if (env.rank == 0) {
     log().info("data-parallel: {} ranks, rendezvous at {}:{}, timeout {}", env.world_size, env.master_addr,
                env.master_port, seconds_text(env.timeout_s));
@@ -241,6 +281,56 @@ double ProcessGroup::timeout_s() const { return impl_->env.timeout_s; }
 
 void ProcessGroup::barrier(const std::string& what) {
   impl_->run(what, [&] { return impl_->gloo->barrier(); });
+}
+
+void ProcessGroup::wait_for_all(const std::string& what) {
+  Impl& im = *impl_;
+  const DistEnvironment& env = im.env;
+  const std::string base = "wait/" + std::to_string(im.waits++) + "/";
+  const Millis timeout = to_millis(env.timeout_s);
+  // Returns once every rank has posted base + phase + <rank>; a rank whose heartbeat stands
+  // still for the timeout meanwhile is the error.
+  auto await_all = [&](const std::string& phase) {
+    std::vector<int64_t> beats(static_cast<size_t>(env.world_size), -1);
+    std::vector<Clock::time_point> alive_at(static_cast<size_t>(env.world_size), Clock::now());
+    const auto start = Clock::now();
+    while (true) {
+      std::vector<int> missing, silent;
+      for (int r = 0; r < env.world_size; ++r) {
+        if (r != env.rank && !im.store->check({im.key(base + phase + std::to_string(r))})) missing.push_back(r);
+      }
+      if (missing.empty()) return;
+      const auto now = Clock::now();
+      for (int r : missing) {
+        const int64_t beat = im.store->add(im.heartbeat_key(r), 0);
+        if (beat != beats[static_cast<size_t>(r)]) {
+          beats[static_cast<size_t>(r)] = beat;
+          alive_at[static_cast<size_t>(r)] = now;
+        }
+        if (now - alive_at[static_cast<size_t>(r)] > timeout) silent.push_back(r);
+      }
+      if (!silent.empty()) {
+        throw Error(std::string(silent.size() == 1 ? "rank " : "ranks ") + join_ranks(silent) +
+                    " stopped answering during " + what + " (died or hung: no sign of life for " +
+                    seconds_text(env.timeout_s) + "); rank " + std::to_string(env.rank) + " gives up");
+      }
+      // Quick polls for ranks that arrive together, slower ones for a long wait.
+      std::this_thread::sleep_for(now - start < std::chrono::seconds(1) ? Millis(5) : Millis(50));
+    }
+  };
+  try {
+    im.store->set(im.key(base + "in/" + std::to_string(env.rank)), bytes_of("1"));
+    await_all("in/");
+    // Rank 0 hosts the store, so it leaves last: a rank still polling must not find it gone.
+    im.store->set(im.key(base + "out/" + std::to_string(env.rank)), bytes_of("1"));
+    if (env.rank == 0) await_all("out/");
+  } catch (const Error&) {
+    im.broken = true;
+    throw;
+  } catch (const std::exception&) {
+    im.broken = true;
+    throw rendezvous_lost(env, what);
+  }
 }
 
 std::vector<double> ProcessGroup::all_reduce_sum(const std::vector<double>& values, const std::string& what) {

@@ -31,7 +31,14 @@ class ProcessGroup {
   double timeout_s() const;
 
   // Returns when every rank has called it; `what` names the step in a failure's message.
+  // Waits at most the timeout: for ranks that reach it together (steps of training).
   void barrier(const std::string& what);
+  // Returns when every rank has called it, however long the slowest rank takes: the barrier
+  // after work that ranks share unevenly (rank 0 writing a file the others then read, a
+  // shard of rollouts larger than another). A rank is given up on only when it stops showing
+  // signs of life (every rank's heartbeat thread posts to the rendezvous store, so a rank busy
+  // computing still does; a dead or stopped one does not) for the timeout; the error names it.
+  void wait_for_all(const std::string& what);
   // Element-wise sums of `values` over ranks (every rank passes the same length).
   std::vector<double> all_reduce_sum(const std::vector<double>& values, const std::string& what);
   // Rank `root`'s bytes on every rank (the others' `data` is replaced).

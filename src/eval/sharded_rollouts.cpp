@@ -55,7 +55,9 @@ sim::CollectSummary collect_to_store_sharded(dist::ProcessGroup* group, const st
   counts[2] = static_cast<double>(local.frames);
   for (size_t i = 0; i < local.task_successes.size(); ++i)
     counts[3 + static_cast<size_t>(first) + i] = static_cast<double>(local.task_successes[i]);
-  // Also the barrier before the merge: every shard is complete once every rank got here.
+  // Every shard is complete once every rank got here; the blocks of tasks take the ranks
+  // unequal times, so the wait is not bounded by the timeout (only a silent rank is).
+  group->wait_for_all("the rollout collection");
   counts = group->all_reduce_sum(counts, "the rollout collection");
   sim::CollectSummary total;
   total.episodes = static_cast<int64_t>(counts[0]);
@@ -66,7 +68,7 @@ sim::CollectSummary collect_to_store_sharded(dist::ProcessGroup* group, const st
 
   merge_shards(*group, path, static_cast<int64_t>(options.task_ids.size()), sim::sim_env_args(options.env));
   // The others return once the merged store exists, so whatever runs next can read it.
-  group->barrier("merging the rollout shards");
+  group->wait_for_all("merging the rollout shards");
   return total;
 }
 
@@ -86,6 +88,7 @@ EvalResult evaluate_rollouts_sharded(dist::ProcessGroup* group, const RolloutEva
     local_json = evaluate_rollouts(mine, factory, progress, shard).to_json();
   }
   // Every rank scores all trials the way one process does, from the trials of every rank.
+  group->wait_for_all("the rollout evaluation");
   std::vector<EpisodeInfo> trials;
   for (const std::string& json : group->all_gather_bytes(local_json, "the rollout evaluation")) {
     if (json.empty()) continue;
@@ -105,7 +108,7 @@ EvalResult evaluate_rollouts_sharded(dist::ProcessGroup* group, const RolloutEva
   result.seed = options.seed;
   result.first_init_state = options.first_init_state;
   if (!record_path.empty()) merge_shards(*group, record_path, num_tasks, sim::sim_env_args(options.env));
-  group->barrier("merging the rollout shards");
+  group->wait_for_all("merging the rollout shards");
   return result;
 }
 

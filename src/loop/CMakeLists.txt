@@ -6,4 +6,5 @@ target_sources(pace_base PRIVATE
   run_folder.cpp)
 target_sources(pace_learning PRIVATE
   loop.cpp
-  pretrain.cpp)
+  pretrain.cpp
+  rank_sync.cpp)

@@ -14,16 +14,21 @@
 #include "core/log.h"
 #include "core/progress.h"
 #include "credit/credit_labelling.h"
+#include "credit/sharded_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
+#include "critic/sharded_critic_results.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
+#include "dist/process_group.h"
 #include "eval/credit_eval.h"
 #include "eval/policy_action_source.h"
 #include "eval/rollout_evaluation.h"
 #include "eval/rollout_videos.h"
+#include "eval/sharded_rollouts.h"
 #include "loop/methods.h"
 #include "loop/pretrain.h"
+#include "loop/rank_sync.h"
 #include "nn/torch_runtime.h"
 #include "policy/policy.h"
 #include "policy/router.h"
@@ -38,7 +43,6 @@ namespace pace::loop {
 
 namespace {
 
-bool exists(const std::string& p) { return fs::exists(p); }
 std::string join(const std::string& a, const std::string& b) { return (fs::path(a) / b).string(); }
 
 // A byte copy under a temporary name, renamed when complete.
@@ -89,10 +93,17 @@ std::map<int64_t, double> task_success_rates(const std::string& store) {
   return out;
 }
 
+// Every rank of a multi-process loop runs the same Runner: the decisions (what exists, what
+// the router chose) are rank 0's, shared; collections and evaluations are sharded over the
+// ranks and training is data-parallel; rank 0 alone writes (RankSync::on_root) and the
+// others wait for it. In one process each of those is the plain step.
 class Runner {
  public:
-  Runner(LoopConfig config, std::string run_dir, bool progress)
-      : c_(std::move(config)), run_(std::move(run_dir)), progress_(progress) {
+  Runner(LoopConfig config, std::string run_dir, bool progress, RankSync sync)
+      : c_(std::move(config)),
+        run_(std::move(run_dir)),
+        progress_(progress && sync.writes()),
+        sync_(std::move(sync)) {
     // obs/state is always recorded: the policy reads it (a documented deviation) and the
     // privileged phase / progress targets come from the simulator with it. Cameras only
     // where the critic's (or the policy's) keys need them ([observations]).
@@ -104,6 +115,7 @@ class Runner {
 
   // The frozen visual encoder of obs/features, once per run folder.
   void train_feature_encoder();
+  void train_feature_encoder_on(const std::string& corpus, const std::string& model, const std::string& summary_path);
 
   void pretrain();
   void round0(int64_t seed);
@@ -113,6 +125,7 @@ class Runner {
   // Steps of a round, in order.
   void collect_rollouts(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p);
   void build_training_set(const MethodSpec& method, const std::vector<std::string>& buffer, const RoundPaths& p);
+  void write_training_set(const MethodSpec& method, const std::vector<std::string>& buffer, const RoundPaths& p);
   void train_critic(const MethodSpec& method, int64_t seed, int round, const std::vector<std::string>& buffer,
                     const RoundPaths& p);
   void evaluate_credit(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p);
@@ -146,15 +159,18 @@ class Runner {
                   int round, const std::string& label) {
     ProgressBar bar(label, static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress_);
     if (!c_.critic_reads_features()) {
-      sim::collect_to_store(path, o, factory, round, &bar);
+      eval::collect_to_store_sharded(sync_.group().get(), path, o, factory, round, &bar);
       bar.finish();
       return;
     }
     const std::string raw = frames_path(path);
-    sim::collect_to_store(raw, o, factory, round, &bar);
+    eval::collect_to_store_sharded(sync_.group().get(), raw, o, factory, round, &bar);
     bar.finish();
-    add_features(raw, path);
+    sync_.on_root("adding features to " + path, [&] { add_features(raw, path); });
   }
+
+  // Whether a step's artefact exists, as rank 0 sees it (every rank asks alike).
+  bool done(const std::string& path) const { return sync_.exists(path); }
 
   // Where a store's camera frames wait for their features: `path` appears only complete, with
   // features; a kill in between leaves the frames file, which the next run collects again.
@@ -215,39 +231,52 @@ class Runner {
     o.round = round;
     ProgressBar bar("eval " + method + " r" + std::to_string(round),
                     static_cast<int64_t>(o.task_ids.size()) * o.trials_per_task, progress_);
-    eval::EvalResult r = eval::evaluate_rollouts(o, eval::make_policy_action_source_factory(policy, rule, policy_path),
-                                                 &bar, with_features ? frames_path(record_path)
-                                                       : record == Record::kNone ? ""
-                                                                                 : record_path);
+    eval::EvalResult r = eval::evaluate_rollouts_sharded(
+        sync_.group().get(), o, eval::make_policy_action_source_factory(policy, rule, policy_path), &bar,
+        with_features                ? frames_path(record_path)
+        : record == Record::kNone ? ""
+                                  : record_path);
     bar.finish();
-    if (with_features) add_features(frames_path(record_path), record_path);
-    r.method = method;
-    r.training_seed = seed;
-    r.round = round;
-    r.objective = objective_name(policy->config().objective);
-    r.guidance = guidance_name(rule.kind);
-    write_text_file_atomically(eval_path, json::parse(r.to_json()).dump(2) + "\n");
-    log().info("{} seed {} round {}: SR {:.3f}, AvgT {:.1f} ({})", method, seed, round, r.success_rate, r.avg_t_steps,
-               eval_path);
+    sync_.on_root("writing " + eval_path, [&] {
+      if (with_features) add_features(frames_path(record_path), record_path);
+      r.method = method;
+      r.training_seed = seed;
+      r.round = round;
+      r.objective = objective_name(policy->config().objective);
+      r.guidance = guidance_name(rule.kind);
+      write_text_file_atomically(eval_path, json::parse(r.to_json()).dump(2) + "\n");
+      log().info("{} seed {} round {}: SR {:.3f}, AvgT {:.1f} ({})", method, seed, round, r.success_rate,
+                 r.avg_t_steps, eval_path);
+    });
   }
 
   // Held-out MAE, Boundary MAE (+ Fig. 1 curves) of a critic on the shared validation set.
+  // Across ranks each evaluates its block of the episodes (critic/sharded_critic_results.h);
+  // rank 0 writes.
   void critic_metrics(const std::string& critic_path, int64_t seed, const std::string& metrics_path,
                       const std::string& curves_path) {
-    Critic critic = Critic::load(critic_path);
+    const Critic critic = Critic::load(critic_path);
     const std::string r0 = shared_round0_dir(run_, seed);
-    std::vector<CriticEpisodeResult> results;
-    json curves = json::object();
+    std::vector<StoredEpisode> episodes;
+    std::vector<EpisodeInfo> infos;
     for (const std::string& file : {join(r0, "valid.h5"), join(r0, "eval_rollouts.h5")}) {
       EpisodeReader reader(file);
       critic.check_compatible(reader);
       for (const auto& info : reader.episodes()) {
-        Episode e = reader.read(info.name, critic.read_options());
-        auto r = critic_episode_results(critic, {&e}, file).at(0);
+        episodes.push_back({file, info.name});
+        infos.push_back(info);
+      }
+    }
+    std::vector<CriticEpisodeResult> results = critic_stored_results(sync_.group().get(), critic, episodes);
+    sync_.on_root("writing " + metrics_path, [&] {
+      json curves = json::object();
+      for (size_t i = 0; i < results.size(); ++i) {
         // The first successful and the first failed validation episode: the paper's Figure 1.
-        const char* kind = e.info.success ? "success" : "failure";
+        const CriticEpisodeResult& r = results[i];
+        const EpisodeInfo& info = infos[i];
+        const char* kind = info.success ? "success" : "failure";
         if (!curves.contains(kind)) {
-          curves[kind] = {{"file", fs::path(file).filename().string()},
+          curves[kind] = {{"file", fs::path(episodes[i].file).filename().string()},
                           {"demo", info.name},
                           {"task_id", info.task_id},
                           {"task_name", info.task_name},
@@ -256,17 +285,18 @@ class Runner {
                           {"cost_hat", r.cost_hat},
                           {"phase", r.phase}};
         }
-        results.push_back(std::move(r));
       }
-    }
-    CriticMetrics metrics = compute_critic_metrics(results, c_.eval.boundary_radius);
-    write_text_file_atomically(curves_path, curves.dump() + "\n");
-    write_text_file_atomically(metrics_path, metrics.to_json() + "\n");
+      CriticMetrics metrics = compute_critic_metrics(results, c_.eval.boundary_radius);
+      write_text_file_atomically(curves_path, curves.dump() + "\n");
+      write_text_file_atomically(metrics_path, metrics.to_json() + "\n");
+    });
   }
 
-  // Costs, credit (eq 10) and conditions of every episode of `train_path`.
+  // Across ranks each labels its block of episodes (credit/sharded_labelling.h); rank 0 writes.
   void label(const std::string& critic_path, const std::string& train_path, const std::string& labels_path) {
-    write_labels(labels_path, label_episodes(Critic::load(critic_path), critic_path, train_path, c_.credit).labels);
+    const Critic critic = Critic::load(critic_path);
+    const CreditLabelling l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
+    sync_.on_root("writing " + labels_path, [&] { write_labels(labels_path, l.labels); });
   }
 
   void distill(const std::string& train_path, const std::string& labels_path, const std::string& init_path,
@@ -277,12 +307,15 @@ class Runner {
     request.init_path = init_path;
     request.config = config;
     request.progress_bar = progress_;
-    Policy::train_files(request).save(out_path);
+    request.group = sync_.group();
+    Policy policy = Policy::train_files(request);
+    sync_.on_root("saving " + out_path, [&] { policy.save(out_path); });
   }
 
   LoopConfig c_;
   std::string run_;
-  bool progress_;
+  bool progress_;  // drawn by the writing rank only
+  RankSync sync_;
   sim::EnvOptions env_;
   std::unique_ptr<nn::VisualFeatureEncoder> encoder_;  // loaded on first use
 };
@@ -293,20 +326,27 @@ class Runner {
 void Runner::train_feature_encoder() {
   if (!c_.critic_reads_features()) return;
   const std::string model = encoder_path(run_), summary_path = encoder_summary_path(run_);
-  if (exists(model) && exists(summary_path)) return;
+  if (done(model) && done(summary_path)) return;
   fs::create_directories(pretrain_dir(run_));
   const std::string corpus = encoder_corpus_path(run_);
   sim::CollectOptions o = collect_options(c_.features.episodes_per_task, c_.pretrain.first_state, c_.pretrain.seed ^ 0xfea7);
   o.task_ids = c_.pretrain.task_ids;
   o.env.agentview_rgb = true;  // the encoder's camera
-  if (!exists(corpus)) {
+  if (!done(corpus)) {
     log().info("visual encoder: corpus of {} noisy-expert episodes per task", c_.features.episodes_per_task);
     ProgressBar bar("encoder corpus", static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress_);
     sim::ExpertSettings expert_settings;
     expert_settings.noise = c_.pretrain.noise;
-    sim::collect_to_store(corpus, o, sim::expert_factory(expert_settings), 0, &bar);
+    eval::collect_to_store_sharded(sync_.group().get(), corpus, o, sim::expert_factory(expert_settings), 0, &bar);
     bar.finish();
   }
+  // Not data-parallel (nn::VisualFeatureEncoder trains in one process): rank 0 trains it, the
+  // others wait for the file.
+  sync_.on_root("training the visual encoder", [&] { train_feature_encoder_on(corpus, model, summary_path); });
+}
+
+void Runner::train_feature_encoder_on(const std::string& corpus, const std::string& model,
+                                      const std::string& summary_path) {
   nn::VisualFeatureConfig config = c_.features.encoder;
   config.threads = c_.run.threads;
   nn::VisualFeatureTrainSummary s;
@@ -326,8 +366,8 @@ void Runner::pretrain() {
   const std::string dir = pretrain_dir(run_);
   fs::create_directories(dir);
   PretrainPaths paths{pretrain_corpus_path(run_), pretrain_policy_path(run_), pretrain_summary_path(run_)};
-  if (exists(paths.policy) && exists(paths.summary)) return;
-  PretrainResult r = pretrain_policy(c_, paths, progress_);
+  if (done(paths.policy) && done(paths.summary)) return;
+  PretrainResult r = pretrain_policy(c_, paths, progress_, sync_);
   log().info("pretraining: {} episodes ({} successes), loss {:.4f}, {:.0f} s + {:.0f} s", r.episodes, r.successes,
              r.final_loss, r.collect_s, r.train_s);
 }
@@ -338,24 +378,24 @@ void Runner::round0(int64_t seed) {
   const std::string demos = join(dir, "demos.h5"), valid = join(dir, "valid.h5");
   const std::string policy = round_file(dir, kPolicyFile);
   const std::string eval_path = round_file(dir, kEvalFile), eval_rollouts = round_file(dir, kEvalRolloutsFile);
-  if (!exists(demos)) {
+  if (!done(demos)) {
     log().info("seed {} round 0: {} noisy-expert demos per task", seed, c_.sim.demos_per_task);
     collect_to(demos, collect_options(c_.sim.demos_per_task, 0, step_seed(seed, 0, 1)), expert(c_.sim.demo_noise), 0,
                "demos");
   }
-  if (!exists(valid)) {
+  if (!done(valid)) {
     collect_to(valid, collect_options(c_.sim.valid_demos_per_task, LoopConfig::kValidFirstState, step_seed(seed, 0, 2)),
                expert(c_.sim.valid_noise), 0, "validation");
   }
-  if (!exists(policy)) {
+  if (!done(policy)) {
     // The paper's SFT row: the pretrained policy fine-tuned on the demonstrations.
     const std::string init = c_.pretrain.enabled ? pretrain_policy_path(run_) : "";
     log().info("seed {} round 0: SFT policy on the demonstrations{}", seed, init.empty() ? "" : " from " + init);
     distill(demos, "", init, policy_config(PolicyObjective::kSft, seed, 0), policy);
   }
   // The round-0 evaluation episodes are kept: they join the critics' validation set.
-  if (!exists(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts, Record::kCriticFrames);
-  if (films(seed, 0)) film_evaluation("sft", dir, eval_rollouts, "");
+  if (!done(eval_path)) evaluate_policy(policy, eval_path, "sft", seed, 0, eval_rollouts, Record::kCriticFrames);
+  if (films(seed, 0)) sync_.on_root("filming sft", [&] { film_evaluation("sft", dir, eval_rollouts, ""); });
 }
 
 // Videos of one success and one failure per task of an evaluation (its kept episodes),
@@ -363,7 +403,7 @@ void Runner::round0(int64_t seed) {
 void Runner::film_evaluation(const std::string& label, const std::string& round_dir, const std::string& episodes,
                              const std::string& critic_path) {
   const std::string index = videos_index_path(round_dir);
-  if (exists(index)) return;
+  if (fs::exists(index)) return;  // on the writing rank only (RankSync::on_root)
   sim::VideoSettings settings;
   settings.dir = videos_dir(round_dir);
   settings.which = sim::VideoSelection::kOutcomes;
@@ -416,9 +456,9 @@ void Runner::film_evaluation(const std::string& label, const std::string& round_
 // policy is the shared round-0 one and its seed does not name the method, so Delta_1 is the
 // same for every method: collected once per seed (shared_delta1_path) and copied.
 void Runner::collect_rollouts(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
-  if (exists(p.rollouts)) return;
+  if (done(p.rollouts)) return;
   const std::string target = round == 1 ? shared_delta1_path(run_, seed) : p.rollouts;
-  if (!exists(target)) {
+  if (!done(target)) {
     auto incoming = std::make_shared<const Policy>(Policy::load(p.incoming_policy));
     const GuidanceRule rule = guidance_for(incoming->config().objective, incoming->config().guidance);
     log().info("{} seed {} round {}: collecting Delta_R", method.name, seed, round);
@@ -427,13 +467,18 @@ void Runner::collect_rollouts(const MethodSpec& method, int64_t seed, int round,
                eval::make_policy_action_source_factory(incoming, rule, p.incoming_policy), round,
                "rollouts " + method.name);
   }
-  if (target != p.rollouts) copy_file_atomically(target, p.rollouts);
+  if (target != p.rollouts) sync_.on_root("copying " + target, [&] { copy_file_atomically(target, p.rollouts); });
 }
 
 // 2. The distillation's training set from the buffer D_R = demos + Delta_1..Delta_R.
 void Runner::build_training_set(const MethodSpec& method, const std::vector<std::string>& buffer,
                                 const RoundPaths& p) {
-  if (exists(p.train)) return;
+  if (done(p.train)) return;
+  sync_.on_root("building " + p.train, [&] { write_training_set(method, buffer, p); });
+}
+
+void Runner::write_training_set(const MethodSpec& method, const std::vector<std::string>& buffer,
+                                const RoundPaths& p) {
   const bool successes_only = method.training_set == TrainingSet::kSuccessfulSoFar;
   Dataset out = load_dataset(buffer.front());
   out.info.masks.clear();
@@ -452,17 +497,18 @@ void Runner::build_training_set(const MethodSpec& method, const std::vector<std:
 // labels of the training set.
 void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, const std::vector<std::string>& buffer,
                           const RoundPaths& p) {
-  if (!exists(p.critic)) {
+  if (!done(p.critic)) {
     CriticConfig cc = c_.critic;
     cc.variant = *method.critic;
     cc.seed = static_cast<int64_t>(step_seed(seed, round, 5) & 0x7fffffffffffll);
     cc.threads = c_.run.threads;
     log().info("{} seed {} round {}: critic ({}) on {} stores", method.name, seed, round, variant_name(cc.variant),
                buffer.size());
-    Critic::train_files(buffer, cc, progress_).save(p.critic);
+    const Critic critic = Critic::train_files(buffer, cc, progress_, sync_.group().get());
+    sync_.on_root("saving " + p.critic, [&] { critic.save(p.critic); });
   }
-  if (!exists(p.critic_metrics)) critic_metrics(p.critic, seed, p.critic_metrics, p.curves);
-  if (!exists(p.labels)) label(p.critic, p.train, p.labels);
+  if (!done(p.critic_metrics)) critic_metrics(p.critic, seed, p.critic_metrics, p.curves);
+  if (!done(p.labels)) label(p.critic, p.train, p.labels);
 }
 
 // 4b. `pace credit eval` on this round: the critic's credit on Delta_R against Monte-Carlo
@@ -470,7 +516,7 @@ void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, con
 // Delta_R alone (task-wise quantiles over the rollouts), as `pace credit eval` does without
 // --labels: the loop's labels.h5 covers demos + Delta_R.
 void Runner::evaluate_credit(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
-  if (!c_.credit_eval.checks(method.name) || !method.critic || exists(p.credit_eval)) return;
+  if (!c_.credit_eval.checks(method.name) || !method.critic || done(p.credit_eval)) return;
   eval::CreditEvalOptions o;
   o.frames_per_episode = c_.credit_eval.frames_per_episode;
   o.rollouts = c_.credit_eval.rollouts;
@@ -479,17 +525,22 @@ void Runner::evaluate_credit(const MethodSpec& method, int64_t seed, int round, 
   o.credit = c_.credit;
   log().info("{} seed {} round {}: credit eval (K {}, N {})", method.name, seed, round, o.frames_per_episode,
              o.rollouts);
-  eval::CreditEvalResult r = eval::evaluate_credit_files({p.critic, p.incoming_policy, p.rollouts, ""}, o, progress_);
-  write_text_file_atomically(p.credit_eval, r.to_json() + "\n");
+  // Not sharded: rank 0 rolls the continuations out, the others wait for its file.
+  sync_.on_root("the credit evaluation", [&] {
+    eval::CreditEvalResult r = eval::evaluate_credit_files({p.critic, p.incoming_policy, p.rollouts, ""}, o, progress_);
+    write_text_file_atomically(p.credit_eval, r.to_json() + "\n");
+  });
 }
 
 // 5. The objective: the method's own, or the router's choice from the incoming success rate.
 PolicyObjective Runner::choose_objective(const MethodSpec& method, int64_t seed, int round, const RoundPaths& p) {
   if (!method.uses_router()) return method.objective;
-  if (!exists(p.router)) {
-    RouterDecision d = route_objective(task_success_rates(p.rollouts), c_.router, round);
-    write_text_file_atomically(p.router, d.to_json() + "\n");
-    log().info("{} seed {} round {}: router {}", method.name, seed, round, d.reason);
+  if (!done(p.router)) {
+    sync_.on_root("the router", [&] {
+      RouterDecision d = route_objective(task_success_rates(p.rollouts), c_.router, round);
+      write_text_file_atomically(p.router, d.to_json() + "\n");
+      log().info("{} seed {} round {}: router {}", method.name, seed, round, d.reason);
+    });
   }
   try {
     return RouterDecision::from_json(read_text_file(p.router)).choice;
@@ -509,11 +560,11 @@ void Runner::curriculum_ablation(const MethodSpec& method, int64_t seed, int rou
     const std::string ap = round_file(adir, kPolicyFile), ae = round_file(adir, kEvalFile);
     if (alt == chosen) {
       // The router's choice is the loop's own policy: same inputs, same result.
-      if (!exists(ae)) write_text_file_atomically(ae, read_text_file(p.eval));
+      if (!done(ae)) sync_.on_root("copying " + p.eval, [&] { write_text_file_atomically(ae, read_text_file(p.eval)); });
       continue;
     }
-    if (!exists(ap)) distill(p.train, p.labels, p.incoming_policy, policy_config(alt, seed, round), ap);
-    if (!exists(ae)) evaluate_policy(ap, ae, method.name + "/" + objective_name(alt), seed, round, "", Record::kNone);
+    if (!done(ap)) distill(p.train, p.labels, p.incoming_policy, policy_config(alt, seed, round), ap);
+    if (!done(ae)) evaluate_policy(ap, ae, method.name + "/" + objective_name(alt), seed, round, "", Record::kNone);
   }
 }
 
@@ -530,7 +581,7 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
     evaluate_credit(method, seed, round, p);
     const PolicyObjective objective = choose_objective(method, seed, round, p);
     // 6. Distillation from the incoming checkpoint; 7. evaluation on the fixed states.
-    if (!exists(p.policy)) {
+    if (!done(p.policy)) {
       log().info("{} seed {} round {}: distilling ({})", method.name, seed, round, objective_name(objective));
       distill(p.train, objective_needs_labels(objective) ? p.labels : "", p.incoming_policy,
               policy_config(objective, seed, round), p.policy);
@@ -541,27 +592,27 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
     if (!c_.eval.every_round && round < c_.run.rounds && !ablates_curriculum) continue;
     // The filmed round keeps its evaluation episodes: the videos replay them.
     const bool film = films(seed, round);
-    if (!exists(p.eval)) {
+    if (!done(p.eval)) {
       evaluate_policy(p.policy, p.eval, method.name, seed, round, p.eval_rollouts, film ? Record::kActions : Record::kNone);
     }
-    if (film) film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : "");
+    if (film) {
+      sync_.on_root("filming " + method.name,
+                    [&] { film_evaluation(method.name, p.dir, p.eval_rollouts, method.critic ? p.critic : ""); });
+    }
     if (ablates_curriculum) curriculum_ablation(method, seed, round, objective, p);
   }
 }
 
 }  // namespace
 
-void run_loop(const LoopOptions& options) {
-  const std::string text = read_text_file(options.config_path);
-  LoopConfig config = LoopConfig::from_string(text, options.config_path);
-  std::vector<std::string> methods = options.methods.empty() ? config.run.methods : options.methods;
-  for (const auto& m : methods) check_method(m, "--methods");
-  if (options.out_dir.empty()) throw Error("an output folder is needed", {"", "", "--out"});
+namespace {
 
+// A fresh run folder gets the config and its hash; --resume checks that the folder was made
+// from this config. Bad input is one pace::Error before anything is written.
+void prepare_run_folder(const LoopOptions& options, const std::string& text, const std::string& hash) {
   const std::string stored_config = join(options.out_dir, "config.toml");
   const std::string stored_hash = join(options.out_dir, "config.hash");
-  const std::string hash = config_hash(text);
-  if (exists(stored_hash)) {
+  if (fs::exists(stored_hash)) {
     std::string old = read_text_file(stored_hash);
     while (!old.empty() && (old.back() == '\n' || old.back() == ' ')) old.pop_back();
     if (!options.resume) {
@@ -581,13 +632,45 @@ void run_loop(const LoopOptions& options) {
     write_text_file_atomically(stored_config, text);
     write_text_file_atomically(stored_hash, hash + "\n");  // written last: the folder is a run now
   }
-  add_log_file(join(options.out_dir, "pace.log"));
+}
+
+// The ranks must run one loop: the same config text, methods, folder and --resume on each.
+void check_ranks_agree(dist::ProcessGroup& group, const LoopOptions& options, const std::string& hash,
+                       const std::vector<std::string>& methods) {
+  std::string mine = "config " + hash + ", --out " + options.out_dir + ", methods";
+  for (const auto& m : methods) mine += " " + m;
+  mine += options.resume ? ", --resume" : "";
+  const std::vector<std::string> all = group.all_gather_bytes(mine, "comparing the ranks' loop options");
+  for (size_t r = 1; r < all.size(); ++r) {
+    if (all[r] != all[0]) {
+      throw Error("the ranks were started with different loop options: rank 0 has " + all[0] + "; rank " +
+                      std::to_string(r) + " has " + all[r],
+                  {options.config_path, "", ""});
+    }
+  }
+}
+
+}  // namespace
+
+void run_loop(const LoopOptions& options) {
+  const std::string text = read_text_file(options.config_path);
+  LoopConfig config = LoopConfig::from_string(text, options.config_path);
+  std::vector<std::string> methods = options.methods.empty() ? config.run.methods : options.methods;
+  for (const auto& m : methods) check_method(m, "--methods");
+  if (options.out_dir.empty()) throw Error("an output folder is needed", {"", "", "--out"});
+
+  const std::string hash = config_hash(text);
+  const RankSync sync(options.group);
+  if (options.group) check_ranks_agree(*options.group, options, hash, methods);
+  sync.on_root("preparing the run folder", [&] { prepare_run_folder(options, text, hash); });
+  if (sync.writes()) add_log_file(join(options.out_dir, "pace.log"));
   set_torch_threads(config.run.threads);
-  log().info("pace loop: {} -> {} (methods {}, {} tasks, {} rounds, {} seeds, config {}){}", options.config_path,
+  log().info("pace loop: {} -> {} (methods {}, {} tasks, {} rounds, {} seeds, config {}){}{}", options.config_path,
              options.out_dir, methods.size(), config.sim.task_ids.size(), config.run.rounds, config.run.seeds.size(),
-             hash, options.resume ? ", resuming" : "");
+             hash, options.resume ? ", resuming" : "",
+             options.group ? ", " + std::to_string(options.group->world_size()) + " ranks" : "");
   const auto start = std::chrono::steady_clock::now();
-  Runner runner(config, options.out_dir, options.progress);
+  Runner runner(config, options.out_dir, options.progress, sync);
   runner.pretrain();
   runner.train_feature_encoder();
   for (int64_t seed : config.run.seeds) {
@@ -597,7 +680,8 @@ void run_loop(const LoopOptions& options) {
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   // The methods run, for `pace report`.
   json done = {{"methods", methods}, {"seconds", seconds}};
-  write_text_file_atomically(join(options.out_dir, "loop_done.json"), done.dump(2) + "\n");
+  sync.on_root("finishing the run folder",
+               [&] { write_text_file_atomically(join(options.out_dir, "loop_done.json"), done.dump(2) + "\n"); });
   log().info("pace loop finished in {}", format_duration(seconds));
 }
 

@@ -25,11 +25,16 @@
 // The methods are registered in loop/methods.h; the paths are spelled in loop/run_folder.h.
 // The sft method is the round-0 policy (the paper's SFT rows). Each step is complete when
 // its artefact exists under its real name (all writes are atomic), so --resume skips it.
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "loop/loop_config.h"
 #include "loop/run_folder.h"  // the run folder's paths
+
+namespace pace::dist {
+class ProcessGroup;
+}
 
 namespace pace::loop {
 
@@ -39,11 +44,17 @@ struct LoopOptions {
   std::vector<std::string> methods;  // empty: the config's run.methods
   bool resume = false;
   bool progress = true;
+  // Started as N processes (pace launch, torchrun-style variables): every rank calls run_loop
+  // with the same options and its group. Collections and evaluations are sharded over the
+  // ranks, training is data-parallel, rank 0 alone writes the run folder and the others read
+  // what it wrote; --resume decides on rank 0 what is done. Null: one process.
+  std::shared_ptr<dist::ProcessGroup> group;
 };
 
 // Runs (or resumes) the loop. Bad input: one pace::Error before anything is written.
 // A fresh run refuses a folder that already holds a run; --resume refuses a folder made from
-// another config (by the stored config text's hash).
+// another config (by the stored config text's hash). Across ranks, ranks started with other
+// options than rank 0's are refused, and an error of rank 0's writing is every rank's.
 void run_loop(const LoopOptions& options);
 
 }  // namespace pace::loop

@@ -2,7 +2,6 @@
 #include "loop/pretrain.h"
 
 #include <chrono>
-#include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
 
@@ -11,11 +10,11 @@
 #include "core/log.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
+#include "eval/sharded_rollouts.h"
 #include "policy/policy.h"
 #include "sim/collect.h"
 #include "sim/tasks/tasks.h"
 
-namespace fs = std::filesystem;
 
 namespace pace::loop {
 
@@ -32,7 +31,8 @@ std::string PretrainResult::to_json() const {
   return j.dump(2);
 }
 
-PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& paths, bool progress) {
+PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& paths, bool progress,
+                               const RankSync& sync) {
   const PretrainSettings& p = config.pretrain;
   if (!p.enabled) throw Error("pretraining is disabled in this config", {"", "", "pretrain.enabled"});
   if (paths.corpus.empty() || paths.policy.empty()) throw Error("pretraining needs a corpus and a policy path");
@@ -40,7 +40,8 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
 
   PretrainResult result;
   auto start = std::chrono::steady_clock::now();
-  if (fs::exists(paths.corpus)) {
+  progress = progress && sync.writes();
+  if (sync.exists(paths.corpus)) {
     result.reused_corpus = true;
   } else {
     sim::CollectOptions o;
@@ -56,7 +57,8 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
     log().info("pretraining corpus: {} noisy-expert episodes per task (noise {}), {} tasks, init states from {}",
                p.episodes_per_task, p.noise, o.task_ids.size(), p.first_state);
     ProgressBar bar("pretrain corpus", static_cast<int64_t>(o.task_ids.size()) * o.episodes_per_task, progress);
-    const sim::CollectSummary collected = sim::collect_to_store(paths.corpus, o, sim::expert_factory(expert), 0, &bar);
+    const sim::CollectSummary collected =
+        eval::collect_to_store_sharded(sync.group().get(), paths.corpus, o, sim::expert_factory(expert), 0, &bar);
     bar.finish();
     result.episodes = collected.episodes;
     result.successes = collected.successes;
@@ -73,7 +75,7 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
   result.collect_s = seconds_since(start);
 
   start = std::chrono::steady_clock::now();
-  if (fs::exists(paths.policy)) {
+  if (sync.exists(paths.policy)) {
     result.reused_policy = true;
   } else {
     PolicyTrainRequest request;
@@ -85,15 +87,17 @@ PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& pa
     request.config.seed = static_cast<int64_t>(p.seed);
     request.config.threads = config.run.threads;
     request.progress_bar = progress;
+    request.group = sync.group();
     log().info("pretraining: multi-task SFT policy, {} steps on {} episodes", p.steps, result.episodes);
     PolicyTrainSummary summary;
     Policy policy = Policy::train_files(request, &summary);
-    policy.save(paths.policy);
+    sync.on_root("saving the pretrained policy", [&] { policy.save(paths.policy); });
     result.final_loss = summary.log.empty() ? 0.0 : summary.log.back().loss;
   }
   result.train_s = seconds_since(start);
-  if (!paths.summary.empty() && !fs::exists(paths.summary)) {
-    write_text_file_atomically(paths.summary, result.to_json() + "\n");
+  if (!paths.summary.empty() && !sync.exists(paths.summary)) {
+    sync.on_root("writing " + paths.summary,
+                 [&] { write_text_file_atomically(paths.summary, result.to_json() + "\n"); });
   }
   return result;
 }

@@ -17,6 +17,7 @@
 #include <string>
 
 #include "loop/loop_config.h"
+#include "loop/rank_sync.h"
 
 namespace pace::loop {
 
@@ -39,6 +40,9 @@ struct PretrainResult {
 // architecture and batch, objective sft, pretrain.steps optimiser steps and seed
 // pretrain.seed. Bad settings (pretraining disabled, no episodes) are a pace::Error naming
 // the key before anything is written.
-PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& paths, bool progress);
+// Across the ranks of `sync` (every rank calls it alike): the corpus is collected sharded, the
+// policy trained data-parallel, and rank 0 writes the files; every rank returns the result.
+PretrainResult pretrain_policy(const LoopConfig& config, const PretrainPaths& paths, bool progress,
+                               const RankSync& sync = RankSync());
 
 }  // namespace pace::loop

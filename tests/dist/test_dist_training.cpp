@@ -24,6 +24,7 @@
 #include "core/atomic_file.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
+#include "support/rank_processes.h"
 #include "support/run_command.h"
 #include "support/synthetic_episode.h"
 
@@ -31,26 +32,15 @@ namespace pace {
 namespace {
 
 namespace fs = std::filesystem;
+using testing_support::free_port;
+using testing_support::read_file;
 using testing_support::run_command;
+using testing_support::wait_for;
 using Clock = std::chrono::steady_clock;
 const fs::path dir = testing_support::scratch_dir("dist_training");
 const std::string pace_bin = PACE_BINARY;
 
 std::string path_of(const std::string& name) { return (dir / name).string(); }
-
-// A port no one listens on now (the kernel's pick for port 0).
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  addr.sin_port = 0;
-  ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr);
-  socklen_t len = sizeof addr;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
-  ::close(fd);
-  return ntohs(addr.sin_port);
-}
 
 // Two tasks, six episodes of different lengths, with labels cycling none / positive /
 // negative, so that PR-CFG's task-wise weights and FACD's dropout see every case.
@@ -141,43 +131,8 @@ std::string launch(int nproc, const std::string& command) {
          " -- --log-level warn " + command;
 }
 
-// A pace process started with `env` added, output to `log`; returns its pid.
 pid_t spawn(const std::map<std::string, std::string>& env, const std::string& args, const std::string& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    for (const auto& [k, v] : env) ::setenv(k.c_str(), v.c_str(), 1);
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1);
-    ::dup2(fd, 2);
-    ::execl("/bin/sh", "sh", "-c", ("exec " + pace_bin + " " + args).c_str(), static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  return pid;
-}
-
-// Waits for `pid` up to `limit_s`; returns its exit code (-1: killed or still running, then killed).
-int wait_for(pid_t pid, double limit_s, double* elapsed_s = nullptr) {
-  const auto start = Clock::now();
-  int status = 0;
-  while (true) {
-    if (::waitpid(pid, &status, WNOHANG) == pid) break;
-    if (std::chrono::duration<double>(Clock::now() - start).count() > limit_s) {
-      ::kill(pid, SIGKILL);
-      ::waitpid(pid, &status, 0);
-      if (elapsed_s) *elapsed_s = limit_s;
-      return -1;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  if (elapsed_s) *elapsed_s = std::chrono::duration<double>(Clock::now() - start).count();
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string read_file(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
+  return testing_support::spawn(pace_bin, env, args, log);
 }
 
 std::map<std::string, std::string> rank_env(int rank, int world, int port, double timeout_s) {
@@ -367,8 +322,7 @@ TEST_F(DistTraining, LauncherNamesTheRankThatDied) {
   }
   std::this_thread::sleep_for(std::chrono::seconds(2));
   // Rank 1 is the launcher's child whose environment says RANK=1.
-  run_command("for p in $(pgrep -P " + std::to_string(launcher) +
-              "); do if tr '\\0' '\\n' < /proc/$p/environ | grep -qx RANK=1; then kill -9 $p; fi; done");
+  testing_support::kill_launched_rank(launcher, 1);
   double elapsed_s = 0.0;
   const int code = wait_for(launcher, 60.0, &elapsed_s);
   const std::string log = read_file(path_of("launch.log"));
