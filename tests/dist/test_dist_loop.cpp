@@ -145,12 +145,17 @@ TEST_F(DistLoop, TwoRanksGiveTheTableOfOneProcess) {
                             "shared/seed_0/round_0/demos.h5", "shared/seed_0/round_0/valid.h5"}) {
     EXPECT_EQ(listing(dir / "two" / store), listing(dir / "one" / store)) << store;
   }
+  // The policies' collections: the same trials with the same outcomes and lengths.
+  for (const char* store : {"shared/seed_0/round_0/eval_rollouts.h5", "pace/seed_0/round_1/rollouts.h5"}) {
+    EXPECT_EQ(listing(dir / "two" / store), listing(dir / "one" / store)) << store;
+  }
   const auto one = table_rows(one_.output), two = table_rows(two_.output);
   ASSERT_EQ(one.size(), 2u) << one_.output;
   ASSERT_EQ(two.size(), one.size()) << two_.output;
   for (size_t r = 0; r < one.size(); ++r) {
     ASSERT_EQ(two[r].size(), 5u) << two_.output;
-    // Method, SR and AvgT: the same episodes succeed in the same number of steps.
+    // Method, SR and AvgT: the same trials succeed in the same number of steps (the policies
+    // differ by float summation order, too little to flip an outcome here).
     for (size_t c = 0; c < 3; ++c) EXPECT_EQ(two[r][c], one[r][c]) << "row " << r << " column " << c;
     // The critic's MAEs (return units, 2 decimals) up to float summation order in training.
     for (size_t c = 3; c < 5; ++c) {
@@ -158,7 +163,10 @@ TEST_F(DistLoop, TwoRanksGiveTheTableOfOneProcess) {
         EXPECT_EQ(two[r][c], one[r][c]) << "row " << r << " column " << c;
         continue;
       }
-      EXPECT_NEAR(std::stod(two[r][c]), std::stod(one[r][c]), 0.02) << "row " << r << " column " << c;
+      // The episodes the SFT policy recorded differ by that order's rounding too: ~1e-4 of the
+      // MAE measured; 0.5% leaves room and still catches a critic trained on other data.
+      const double expected = std::stod(one[r][c]);
+      EXPECT_NEAR(std::stod(two[r][c]), expected, 5e-3 * std::abs(expected) + 0.01) << "row " << r << " column " << c;
     }
   }
   // Only rank 0 wrote: no shard is left, and one log.

@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -210,6 +211,59 @@ TEST_F(DistTraining, CriticWeightsMatchOneProcess) {
   EXPECT_LT(max_abs_difference(one, two, &worst, &key_bias), 1e-5) << worst;
   // Noise-driven (see without_key_bias): bounded by the steps' lr, far from a real divergence.
   EXPECT_LT(key_bias, 1e-3);
+}
+
+TEST_F(DistTraining, LabellingAndCriticEvaluationAcrossRanksAreTheOneProcessResult) {
+  // Each rank labels a block of the six episodes (3 and 3 over two ranks, 2, 2 and 2 over
+  // three); the conditions come from every episode's credit, and the files are equal to the bit.
+  const std::string critic = path_of("label_critic.pt");
+  if (!fs::exists(critic)) {
+    auto r = run_command(pace_bin + " --log-level warn critic train --data " + path_of("demos.h5") + " --config " +
+                         path_of("critic.toml") + " --variant full --out " + critic);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  const std::string label = "credit label --critic " + critic + " --data " + path_of("demos.h5") +
+                            " --q-pos 0.3 --q-neg 0.3 --out ";
+  const std::string one = path_of("labels_1.h5");
+  fs::remove(one);
+  auto r = run_command(pace_bin + " --log-level warn " + label + one);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const LabelsFile a = read_labels(one);
+  ASSERT_EQ(a.episodes.size(), 6u);
+  int64_t positives = 0;  // the conditions are not all "none"
+  for (const auto& [name, l] : a.episodes) {
+    for (int16_t c : l.ints.at("condition")) positives += c == 1 ? 1 : 0;
+  }
+  EXPECT_GT(positives, 0);
+  for (int nproc : {2, 3}) {
+    const std::string many = path_of("labels_" + std::to_string(nproc) + ".h5");
+    fs::remove(many);
+    r = run_command(launch(nproc, label + many));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const LabelsFile b = read_labels(many);
+    EXPECT_EQ(b.number_attrs, a.number_attrs) << nproc;
+    EXPECT_EQ(b.string_attrs, a.string_attrs) << nproc;
+    ASSERT_EQ(b.episodes.size(), a.episodes.size()) << nproc;
+    for (const auto& [name, la] : a.episodes) {
+      const EpisodeLabels& lb = b.episodes.at(name);
+      for (const auto& [key, column] : la.floats) {
+        // Bitwise (NaN progress included): compare the bytes.
+        const auto& other = lb.floats.at(key);
+        ASSERT_EQ(other.size(), column.size()) << name << " " << key;
+        EXPECT_EQ(std::memcmp(other.data(), column.data(), column.size() * sizeof(float)), 0) << name << " " << key;
+      }
+      EXPECT_EQ(lb.ints, la.ints) << name;
+    }
+    for (int rank = 0; rank < nproc; ++rank) EXPECT_FALSE(fs::exists(many + ".rank" + std::to_string(rank)));
+  }
+
+  const std::string eval = "critic eval --critic " + critic + " --data " + path_of("demos.h5") + " --split all --json";
+  r = run_command(pace_bin + " --log-level warn " + eval);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string json_one = r.output;
+  r = run_command(launch(2, eval));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output, json_one);
 }
 
 // The last line of a command's output (a progress bar may precede it on stderr).
