@@ -76,9 +76,9 @@ CreditLabelling label_episodes_sharded(dist::ProcessGroup* group, const Critic& 
     while (!in.done()) episodes.push_back(unpack(in, infos));
   }
   if (episodes.size() != all.size()) {
-    throw Error("the ranks labelled " + std::to_string(episodes.size()) + " of " + std::to_string(all.size()) +
-                    " episodes",
-                {data_path, "", ""});
+    throw Error(
+        "the ranks labelled " + std::to_string(episodes.size()) + " of " + std::to_string(all.size()) + " episodes",
+        {data_path, "", ""});
   }
   return assemble_labelling(std::move(episodes), critic, critic_path, data_path, config);
 }

@@ -231,11 +231,11 @@ class Runner {
     o.round = round;
     ProgressBar bar("eval " + method + " r" + std::to_string(round),
                     static_cast<int64_t>(o.task_ids.size()) * o.trials_per_task, progress_);
+    const std::string recorded = with_features ? frames_path(record_path)
+                                 : record == Record::kNone ? ""
+                                                           : record_path;
     eval::EvalResult r = eval::evaluate_rollouts_sharded(
-        sync_.group().get(), o, eval::make_policy_action_source_factory(policy, rule, policy_path), &bar,
-        with_features                ? frames_path(record_path)
-        : record == Record::kNone ? ""
-                                  : record_path);
+        sync_.group().get(), o, eval::make_policy_action_source_factory(policy, rule, policy_path), &bar, recorded);
     bar.finish();
     sync_.on_root("writing " + eval_path, [&] {
       if (with_features) add_features(frames_path(record_path), record_path);

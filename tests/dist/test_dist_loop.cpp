@@ -209,8 +209,8 @@ TEST_F(DistLoop, ARankKilledMidLoopStopsTheOtherWithinTheTimeout) {
   const fs::path run = dir / "rank_killed";
   const double timeout_s = 5.0;
   const std::string log = (dir / "rank_killed.log").string();
-  const pid_t launcher = testing_support::spawn(pace_bin, {{"OMP_NUM_THREADS", "1"}},
-                                                launch(2, loop_args(run), timeout_s), log);
+  const pid_t launcher =
+      testing_support::spawn(pace_bin, {{"OMP_NUM_THREADS", "1"}}, launch(2, loop_args(run), timeout_s), log);
   // Mid-loop: once the pretraining corpus is merged, the ranks train together.
   const auto start = Clock::now();
   while (!fs::exists(run / "shared" / "pretrain" / "corpus.h5") &&

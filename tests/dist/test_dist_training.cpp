@@ -213,6 +213,24 @@ TEST_F(DistTraining, CriticWeightsMatchOneProcess) {
   EXPECT_LT(key_bias, 1e-3);
 }
 
+TEST_F(DistTraining, ARankWithMoreWorkIsWaitedForBeyondTheTimeout) {
+  // Three tasks over two ranks: rank 1 waits while rank 0 collects its second task, 50 expert
+  // episodes, longer than the 3 s timeout (about 5 s here). A busy rank keeps its heartbeat, so
+  // the wait is not a failure; before the heartbeat this run ended with "rank 0 stopped
+  // answering during the rollout collection".
+  const std::string out = path_of("busy.h5");
+  fs::remove(out);
+  const auto start = Clock::now();
+  auto r = run_command(pace_bin + " launch --nproc 2 --timeout 3 --master-port " + std::to_string(free_port()) +
+                       " -- --log-level warn sim collect --tasks 0,1,2 --episodes 50 --policy expert --obs state "
+                       "--out " +
+                       out);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EpisodeReader reader(out);
+  EXPECT_EQ(reader.episodes().size(), 150u);
+  EXPECT_GT(std::chrono::duration<double>(Clock::now() - start).count(), 3.0);
+}
+
 TEST_F(DistTraining, LabellingAndCriticEvaluationAcrossRanksAreTheOneProcessResult) {
   // Each rank labels a block of the six episodes (3 and 3 over two ranks, 2, 2 and 2 over
   // three); the conditions come from every episode's credit, and the files are equal to the bit.

@@ -79,7 +79,8 @@ inline std::string read_file(const std::string& path) {
 // SIGKILL to the children of the launcher `launcher` whose environment says RANK=<rank>
 // (rank < 0: every child).
 inline void kill_launched_rank(pid_t launcher, int rank) {
-  const std::string match = rank < 0 ? "true" : "tr '\\0' '\\n' < /proc/$p/environ | grep -qx RANK=" + std::to_string(rank);
+  const std::string match =
+      rank < 0 ? "true" : "tr '\\0' '\\n' < /proc/$p/environ | grep -qx RANK=" + std::to_string(rank);
   run_command("for p in $(pgrep -P " + std::to_string(launcher) + "); do if " + match + "; then kill -9 $p; fi; done");
 }
 
