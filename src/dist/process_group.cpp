@@ -319,8 +319,18 @@ void ProcessGroup::wait_for_all(const std::string& what) {
     }
   };
   try {
-    im.store->set(im.key(base + "in/" + std::to_string(env.rank)), bytes_of("1"));
+    im.store->set(im.key(base + "in/" + std::to_string(env.rank)), bytes_of(what));
     await_all("in/");
+    // Every rank makes the same waits in the same order; one that waits for another step has
+    // left the common path (a bug, not a fault of the machine): said, rather than a silent mismatch.
+    for (int r = 0; r < env.world_size; ++r) {
+      if (r == env.rank) continue;
+      const std::string theirs = string_of(im.store->get(im.key(base + "in/" + std::to_string(r))));
+      if (theirs != what) {
+        throw Error("the ranks left the common path: rank " + std::to_string(env.rank) + " waits for " + what +
+                    ", rank " + std::to_string(r) + " for " + theirs);
+      }
+    }
     // Rank 0 hosts the store, so it leaves last: a rank still polling must not find it gone.
     im.store->set(im.key(base + "out/" + std::to_string(env.rank)), bytes_of("1"));
     if (env.rank == 0) await_all("out/");
