@@ -133,6 +133,7 @@ class DistLoop : public ::testing::Test {
     one_ = run_command(pace_bin + " " + loop_args(dir / "one"));
     two_ = run_command(pace_bin + " " + launch(2, loop_args(dir / "two")));
   }
+  static void TearDownTestSuite() { fs::remove_all(dir); }
   static testing_support::CommandResult one_, two_;
 };
 testing_support::CommandResult DistLoop::one_, DistLoop::two_;
