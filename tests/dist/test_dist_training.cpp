@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -24,6 +25,7 @@
 #include "core/atomic_file.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
+#include "support/rank_processes.h"
 #include "support/run_command.h"
 #include "support/synthetic_episode.h"
 
@@ -31,26 +33,15 @@ namespace pace {
 namespace {
 
 namespace fs = std::filesystem;
+using testing_support::free_port;
+using testing_support::read_file;
 using testing_support::run_command;
+using testing_support::wait_for;
 using Clock = std::chrono::steady_clock;
 const fs::path dir = testing_support::scratch_dir("dist_training");
 const std::string pace_bin = PACE_BINARY;
 
 std::string path_of(const std::string& name) { return (dir / name).string(); }
-
-// A port no one listens on now (the kernel's pick for port 0).
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  addr.sin_port = 0;
-  ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr);
-  socklen_t len = sizeof addr;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
-  ::close(fd);
-  return ntohs(addr.sin_port);
-}
 
 // Two tasks, six episodes of different lengths, with labels cycling none / positive /
 // negative, so that PR-CFG's task-wise weights and FACD's dropout see every case.
@@ -141,43 +132,8 @@ std::string launch(int nproc, const std::string& command) {
          " -- --log-level warn " + command;
 }
 
-// A pace process started with `env` added, output to `log`; returns its pid.
 pid_t spawn(const std::map<std::string, std::string>& env, const std::string& args, const std::string& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    for (const auto& [k, v] : env) ::setenv(k.c_str(), v.c_str(), 1);
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1);
-    ::dup2(fd, 2);
-    ::execl("/bin/sh", "sh", "-c", ("exec " + pace_bin + " " + args).c_str(), static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  return pid;
-}
-
-// Waits for `pid` up to `limit_s`; returns its exit code (-1: killed or still running, then killed).
-int wait_for(pid_t pid, double limit_s, double* elapsed_s = nullptr) {
-  const auto start = Clock::now();
-  int status = 0;
-  while (true) {
-    if (::waitpid(pid, &status, WNOHANG) == pid) break;
-    if (std::chrono::duration<double>(Clock::now() - start).count() > limit_s) {
-      ::kill(pid, SIGKILL);
-      ::waitpid(pid, &status, 0);
-      if (elapsed_s) *elapsed_s = limit_s;
-      return -1;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  if (elapsed_s) *elapsed_s = std::chrono::duration<double>(Clock::now() - start).count();
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string read_file(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
+  return testing_support::spawn(pace_bin, env, args, log);
 }
 
 std::map<std::string, std::string> rank_env(int rank, int world, int port, double timeout_s) {
@@ -255,6 +211,77 @@ TEST_F(DistTraining, CriticWeightsMatchOneProcess) {
   EXPECT_LT(max_abs_difference(one, two, &worst, &key_bias), 1e-5) << worst;
   // Noise-driven (see without_key_bias): bounded by the steps' lr, far from a real divergence.
   EXPECT_LT(key_bias, 1e-3);
+}
+
+TEST_F(DistTraining, ARankWithMoreWorkIsWaitedForBeyondTheTimeout) {
+  // Three tasks over two ranks: rank 1 waits while rank 0 collects its second task, 50 expert
+  // episodes, longer than the 3 s timeout (about 5 s here). A busy rank keeps its heartbeat, so
+  // the wait is not a failure; before the heartbeat this run ended with "rank 0 stopped
+  // answering during the rollout collection".
+  const std::string out = path_of("busy.h5");
+  fs::remove(out);
+  const auto start = Clock::now();
+  auto r = run_command(pace_bin + " launch --nproc 2 --timeout 3 --master-port " + std::to_string(free_port()) +
+                       " -- --log-level warn sim collect --tasks 0,1,2 --episodes 50 --policy expert --obs state "
+                       "--out " +
+                       out);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EpisodeReader reader(out);
+  EXPECT_EQ(reader.episodes().size(), 150u);
+  EXPECT_GT(std::chrono::duration<double>(Clock::now() - start).count(), 3.0);
+}
+
+TEST_F(DistTraining, LabellingAndCriticEvaluationAcrossRanksAreTheOneProcessResult) {
+  // Each rank labels a block of the six episodes (3 and 3 over two ranks, 2, 2 and 2 over
+  // three); the conditions come from every episode's credit, and the files are equal to the bit.
+  const std::string critic = path_of("label_critic.pt");
+  if (!fs::exists(critic)) {
+    auto r = run_command(pace_bin + " --log-level warn critic train --data " + path_of("demos.h5") + " --config " +
+                         path_of("critic.toml") + " --variant full --out " + critic);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  const std::string label = "credit label --critic " + critic + " --data " + path_of("demos.h5") +
+                            " --q-pos 0.3 --q-neg 0.3 --out ";
+  const std::string one = path_of("labels_1.h5");
+  fs::remove(one);
+  auto r = run_command(pace_bin + " --log-level warn " + label + one);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const LabelsFile a = read_labels(one);
+  ASSERT_EQ(a.episodes.size(), 6u);
+  int64_t positives = 0;  // the conditions are not all "none"
+  for (const auto& [name, l] : a.episodes) {
+    for (int16_t c : l.ints.at("condition")) positives += c == 1 ? 1 : 0;
+  }
+  EXPECT_GT(positives, 0);
+  for (int nproc : {2, 3}) {
+    const std::string many = path_of("labels_" + std::to_string(nproc) + ".h5");
+    fs::remove(many);
+    r = run_command(launch(nproc, label + many));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const LabelsFile b = read_labels(many);
+    EXPECT_EQ(b.number_attrs, a.number_attrs) << nproc;
+    EXPECT_EQ(b.string_attrs, a.string_attrs) << nproc;
+    ASSERT_EQ(b.episodes.size(), a.episodes.size()) << nproc;
+    for (const auto& [name, la] : a.episodes) {
+      const EpisodeLabels& lb = b.episodes.at(name);
+      for (const auto& [key, column] : la.floats) {
+        // Bitwise (NaN progress included): compare the bytes.
+        const auto& other = lb.floats.at(key);
+        ASSERT_EQ(other.size(), column.size()) << name << " " << key;
+        EXPECT_EQ(std::memcmp(other.data(), column.data(), column.size() * sizeof(float)), 0) << name << " " << key;
+      }
+      EXPECT_EQ(lb.ints, la.ints) << name;
+    }
+    for (int rank = 0; rank < nproc; ++rank) EXPECT_FALSE(fs::exists(many + ".rank" + std::to_string(rank)));
+  }
+
+  const std::string eval = "critic eval --critic " + critic + " --data " + path_of("demos.h5") + " --split all --json";
+  r = run_command(pace_bin + " --log-level warn " + eval);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string json_one = r.output;
+  r = run_command(launch(2, eval));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output, json_one);
 }
 
 // The last line of a command's output (a progress bar may precede it on stderr).
@@ -367,8 +394,7 @@ TEST_F(DistTraining, LauncherNamesTheRankThatDied) {
   }
   std::this_thread::sleep_for(std::chrono::seconds(2));
   // Rank 1 is the launcher's child whose environment says RANK=1.
-  run_command("for p in $(pgrep -P " + std::to_string(launcher) +
-              "); do if tr '\\0' '\\n' < /proc/$p/environ | grep -qx RANK=1; then kill -9 $p; fi; done");
+  testing_support::kill_launched_rank(launcher, 1);
   double elapsed_s = 0.0;
   const int code = wait_for(launcher, 60.0, &elapsed_s);
   const std::string log = read_file(path_of("launch.log"));
