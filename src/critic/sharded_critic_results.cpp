@@ -31,6 +31,7 @@ std::vector<CriticEpisodeResult> results_of(const Critic& critic, const std::vec
 
 void pack(dist::PackedBytes& out, const CriticEpisodeResult& r) {
   out.number(r.task_id);
+  out.number(r.outcome);
   out.values(r.target);
   out.values(r.cost_hat);
   out.values(r.cost_raw);
@@ -43,6 +44,7 @@ void pack(dist::PackedBytes& out, const CriticEpisodeResult& r) {
 CriticEpisodeResult unpack(dist::UnpackedBytes& in) {
   CriticEpisodeResult r;
   r.task_id = in.number();
+  r.outcome = static_cast<int>(in.number());
   r.target = in.values<double>();
   r.cost_hat = in.values<double>();
   r.cost_raw = in.values<double>();
