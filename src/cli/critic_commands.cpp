@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "credit/credit_labelling.h"
+#include "credit/privileged_credit.h"
 #include "credit/sharded_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
@@ -146,6 +147,7 @@ void add_label(CLI::App& credit) {
   struct Args {
     std::string critic, data, out, config_path;
     CreditConfig flags;  // the values of the flags given (defaults for the help text)
+    std::string credit_from = "critic";
     int threads = 1;
   };
   auto a = std::make_shared<Args>();
@@ -160,6 +162,11 @@ void add_label(CLI::App& credit) {
   auto* rho_fail = cmd->add_option("--rho-fail", a->flags.rho_fail,
                                    "cap on failed-episode positives as a fraction of a task's positives")
                        ->capture_default_str();
+  cmd->add_option("--credit-from", a->credit_from,
+                  "critic (the method), or privileged-progress: a diagnostic upper bound, eq (10) on the\n"
+                  "simulator's phase and progress_external instead of C_hat (credit/privileged_credit.h)")
+      ->check(CLI::IsMember({"critic", "privileged-progress"}))
+      ->capture_default_str();
   cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->callback([a, horizon, q_pos, q_neg, rho_fail] {
     CreditConfig config;
@@ -177,8 +184,10 @@ void add_label(CLI::App& credit) {
     set_torch_threads(a->threads);
     // Under pace launch each rank labels its block of episodes; rank 0 writes the whole file.
     const auto group = join_process_group();
-    CreditLabelling result = label_episodes_sharded(group.get(), Critic::load(a->critic), a->critic, a->data, config);
+    const Critic critic = Critic::load(a->critic);
+    CreditLabelling result = label_episodes_sharded(group.get(), critic, a->critic, a->data, config);
     if (!speaks(group)) return;
+    if (a->credit_from == "privileged-progress") use_privileged_progress_credit(result, a->data, config, critic.cost_model());
     write_labels(a->out, result.labels);
     int64_t positives = 0, negatives = 0, frames = 0;
     for (const auto& [task, t] : result.conditions.thresholds) {

@@ -159,6 +159,21 @@ TEST_F(CriticCli, CreditLabelReadsTheCreditSectionOfAConfig) {
   EXPECT_FALSE(std::filesystem::exists(path("labels_typo.h5")));
 }
 
+TEST_F(CriticCli, PrivilegedProgressCreditNeedsTheStoresPrivilegedProgress) {
+  ASSERT_EQ(train_exit_, 0) << train_output_;
+  // The synthetic store has phases but no progress_external: one line naming it, nothing written.
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --out " + path("labels_priv.h5") + " --credit-from privileged-progress");
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  EXPECT_NE(r.output.find("progress_external"), std::string::npos) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(path("labels_priv.h5")));
+  auto bad = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                         " --out " + path("labels_priv.h5") + " --credit-from oracle");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("credit-from"), std::string::npos) << bad.output;
+}
+
 TEST_F(CriticCli, MismatchedDataIsOneClearError) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
   auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("wide.h5") +
