@@ -11,7 +11,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "credit/credit_labelling.h"
-#include "credit/privileged_credit.h"
+#include "credit/phase_progress_credit.h"
 #include "credit/sharded_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
@@ -147,7 +147,7 @@ void add_label(CLI::App& credit) {
   struct Args {
     std::string critic, data, out, config_path;
     CreditConfig flags;  // the values of the flags given (defaults for the help text)
-    std::string credit_from = "critic";
+    std::string source;  // empty: the config's [credit] source
     int threads = 1;
   };
   auto a = std::make_shared<Args>();
@@ -162,11 +162,11 @@ void add_label(CLI::App& credit) {
   auto* rho_fail = cmd->add_option("--rho-fail", a->flags.rho_fail,
                                    "cap on failed-episode positives as a fraction of a task's positives")
                        ->capture_default_str();
-  cmd->add_option("--credit-from", a->credit_from,
-                  "critic (the method), or privileged-progress: a diagnostic upper bound, eq (10) on the\n"
-                  "simulator's phase and progress_external instead of C_hat (credit/privileged_credit.h)")
-      ->check(CLI::IsMember({"critic", "privileged-progress"}))
-      ->capture_default_str();
+  cmd->add_option("--source", a->source,
+                  "what eq (10) is computed on: cost (C_hat, the paper), phase_progress (the critic's phase\n"
+                  "and progress heads), or privileged_progress (the simulator's, a diagnostic upper bound)\n"
+                  "(default: [credit] source of --config, else cost; credit/phase_progress_credit.h)")
+      ->check(CLI::IsMember({"cost", "phase_progress", "privileged_progress"}));
   cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->callback([a, horizon, q_pos, q_neg, rho_fail] {
     CreditConfig config;
@@ -180,6 +180,8 @@ void add_label(CLI::App& credit) {
     if (q_pos->count()) config.q_pos = a->flags.q_pos;
     if (q_neg->count()) config.q_neg = a->flags.q_neg;
     if (rho_fail->count()) config.rho_fail = a->flags.rho_fail;
+    const bool privileged = a->source == "privileged_progress";
+    if (!a->source.empty() && !privileged) config.source = parse_credit_source(a->source);
     validate_credit_config(config);
     set_torch_threads(a->threads);
     // Under pace launch each rank labels its block of episodes; rank 0 writes the whole file.
@@ -187,7 +189,7 @@ void add_label(CLI::App& credit) {
     const Critic critic = Critic::load(a->critic);
     CreditLabelling result = label_episodes_sharded(group.get(), critic, a->critic, a->data, config);
     if (!speaks(group)) return;
-    if (a->credit_from == "privileged-progress") use_privileged_progress_credit(result, a->data, config, critic.cost_model());
+    if (privileged) use_privileged_progress_credit(result, a->data, config, critic.cost_model());
     write_labels(a->out, result.labels);
     int64_t positives = 0, negatives = 0, frames = 0;
     for (const auto& [task, t] : result.conditions.thresholds) {
@@ -196,9 +198,11 @@ void add_label(CLI::App& credit) {
       frames += t.frames;
     }
     std::printf(
-        "wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (H %d, q_pos %g, q_neg %g, rho_fail %g)\n",
+        "wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (credit from %s, H %d, q_pos %g, q_neg %g, "
+        "rho_fail %g)\n",
         a->out.c_str(), result.labels.episodes.size(), static_cast<long long>(frames),
-        static_cast<long long>(positives), static_cast<long long>(negatives), config.horizon, config.q_pos,
+        static_cast<long long>(positives), static_cast<long long>(negatives),
+        result.labels.string_attrs.at("credit_source").c_str(), config.horizon, config.q_pos,
         config.q_neg, config.rho_fail);
   });
 }

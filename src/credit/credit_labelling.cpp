@@ -1,6 +1,7 @@
 // Labelling a store with a critic: see credit_labelling.h.
 #include "credit/credit_labelling.h"
 
+#include "credit/phase_progress_credit.h"
 #include "data/episode_store.h"
 
 namespace pace {
@@ -31,6 +32,27 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
   const RemainingCostModel& costs = critic.cost_model();
   CreditLabelling out;
   LabelsFile& labels = out.labels;
+  // [credit] source = "phase_progress" on a critic with both heads: eq (10) on the cost its
+  // predicted phase and progress imply (phase_progress_credit.h), which needs every episode's
+  // length for L_task; other critics keep the C_hat credit of label_episode.
+  const bool phase_progress = config.source == CreditSource::kPhaseProgress && critic.config().uses_phase() &&
+                              critic.config().uses_progress();
+  if (phase_progress) {
+    std::vector<EpisodeInfo> infos;
+    for (const EpisodeLabelling& e : episodes) infos.push_back(e.credit.info);
+    const std::map<int64_t, double> typical = typical_success_lengths(infos);
+    std::map<int64_t, int64_t> phases;
+    for (const CriticTask& task : critic.tasks()) phases[task.task_id] = task.num_phases;
+    for (EpisodeLabelling& e : episodes) {
+      const EpisodeInfo& info = e.credit.info;
+      const std::vector<double> cost =
+          potential_cost(e.labels.ints.at("phase_pred"), e.labels.floats.at("progress_pred"), phases.at(info.task_id),
+                         typical.at(info.task_id), info.name, "progress_pred");
+      e.credit.credit = credit_scores(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config.horizon);
+      e.labels.floats["cost_phase_progress"] = std::vector<float>(cost.begin(), cost.end());
+      e.labels.floats["credit"] = std::vector<float>(e.credit.credit.begin(), e.credit.credit.end());
+    }
+  }
   std::vector<EpisodeCredit> credits;
   credits.reserve(episodes.size());
   for (EpisodeLabelling& e : episodes) {
@@ -48,6 +70,7 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
   labels.string_attrs["cost_model"] = costs.to_json();
   labels.string_attrs["critic"] = critic_path;
   labels.string_attrs["critic_variant"] = variant_name(critic.config().variant);
+  labels.string_attrs["credit_source"] = credit_source_name(phase_progress ? CreditSource::kPhaseProgress : CreditSource::kCost);
   labels.string_attrs["source_data"] = data_path;
   return out;
 }

@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/enum_names.h"
 #include "core/error.h"
 #include "targets/remaining_cost.h"
 
@@ -38,6 +39,17 @@ int64_t failed_positive_cap(int64_t non_failed_positives, int64_t candidates, do
 }
 
 }  // namespace
+
+namespace {
+const EnumNames<CreditSource> kCreditSourceNames = {{CreditSource::kCost, "cost"},
+                                                    {CreditSource::kPhaseProgress, "phase_progress"}};
+}  // namespace
+
+std::string credit_source_name(CreditSource source) { return enum_name(kCreditSourceNames, source); }
+
+CreditSource parse_credit_source(const std::string& name) {
+  return parse_enum_name(kCreditSourceNames, name, "credit source", "source");
+}
 
 void CreditConfig::overlay(ConfigSection& section) {
   config_fields::TomlOverlay overlay(section);

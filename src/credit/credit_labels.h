@@ -26,12 +26,24 @@ namespace pace {
 
 enum class Condition : int16_t { kNone = 0, kPositive = 1, kNegative = 2 };
 
+// What the cost in eq (10) is (credit/phase_progress_credit.h).
+enum class CreditSource {
+  kCost,           // the critic's corrected remaining cost C_hat: the paper's eq (10)
+  kPhaseProgress,  // the remaining cost implied by the critic's own phase and progress heads (our deviation)
+};
+std::string credit_source_name(CreditSource source);           // "cost", "phase_progress"
+CreditSource parse_credit_source(const std::string& name);     // pace::Error listing the valid names
+
 struct CreditConfig {
   int horizon = 10;          // H in eq (10); RLinf's RECAP lookahead is also 10
   double q_pos = 0.3;        // top fraction of a task's frames that is positive, in (0, 1)
   double q_neg = 0.3;        // bottom fraction that is negative, in (0, 1)
   double rho_fail = 0.3;     // cap: failed-episode positives <= rho_fail * task positives, in [0, 1]
   bool demos_positive = true;  // expert demonstrations always positive (protection)
+  // kPhaseProgress applies to critics with both heads (full, no_temporal, no_motion); a critic
+  // without them (raw: the ReCAP critic, no_phase, no_progress) is labelled from C_hat, and the
+  // labels file says which source each labelling used.
+  CreditSource source = CreditSource::kCost;
 
   // Every field once (core/config_fields.h), with the range a config file must respect.
   template <class V>
@@ -42,6 +54,7 @@ struct CreditConfig {
     v("q_neg", q_neg, InRange{0.0, 1.0, true, true});
     v("rho_fail", rho_fail, InRange{0.0, 1.0});
     v("demos_positive", demos_positive);
+    v("source", named(source, credit_source_name, parse_credit_source));
   }
   // Reads [credit] (`pace loop`, `pace credit label --config`); unknown keys and values out of
   // range are pace::Errors naming the file and the key.

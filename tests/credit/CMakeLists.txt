@@ -1,3 +1,3 @@
 pace_add_test(test_credit_labels test_credit_labels.cpp)
-pace_add_test(test_privileged_credit test_privileged_credit.cpp)
-target_include_directories(test_privileged_credit PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_phase_progress_credit test_phase_progress_credit.cpp)
+target_include_directories(test_phase_progress_credit PRIVATE ${CMAKE_SOURCE_DIR}/tests)

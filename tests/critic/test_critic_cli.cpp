@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <map>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -103,6 +105,7 @@ TEST_F(CriticCli, CreditLabelWritesEveryColumn) {
   EXPECT_DOUBLE_EQ(labels.number_attrs.at("horizon"), 5.0);
   EXPECT_DOUBLE_EQ(labels.number_attrs.at("q_pos"), 0.25);
   EXPECT_DOUBLE_EQ(labels.number_attrs.at("gamma"), 1.0);
+  EXPECT_EQ(labels.string_attrs.at("credit_source"), "cost");  // the paper's eq (10) on C_hat by default
   EXPECT_TRUE(nlohmann::json::parse(labels.string_attrs.at("thresholds")).contains("tasks"));
   int positives = 0, negatives = 0;
   for (const auto& [name, l] : labels.episodes) {
@@ -159,19 +162,55 @@ TEST_F(CriticCli, CreditLabelReadsTheCreditSectionOfAConfig) {
   EXPECT_FALSE(std::filesystem::exists(path("labels_typo.h5")));
 }
 
+TEST_F(CriticCli, PhaseProgressSourceTakesCreditFromTheCriticsHeads) {
+  ASSERT_EQ(train_exit_, 0) << train_output_;
+  auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
+                       " --out " + path("labels_pp.h5") + " --source phase_progress --horizon 5");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("credit from phase_progress"), std::string::npos) << r.output;
+  LabelsFile labels = read_labels(path("labels_pp.h5"));
+  EXPECT_EQ(labels.string_attrs.at("credit_source"), "phase_progress");
+  EpisodeReader reader(path("data.h5"));
+  // L_task: the mean length of the task's successes; 3 phases per task (critic_test_data.h).
+  std::map<int64_t, std::pair<double, int>> lengths;
+  for (const auto& e : reader.episodes()) {
+    if (!e.success) continue;
+    lengths[e.task_id].first += static_cast<double>(e.num_samples);
+    lengths[e.task_id].second += 1;
+  }
+  bool some_credit_differs_from_c_hat = false;
+  for (const auto& e : reader.episodes()) {
+    const auto& l = labels.episodes.at(e.name);
+    const double typical = lengths.at(e.task_id).first / lengths.at(e.task_id).second;
+    const auto& phase = l.ints.at("phase_pred");
+    const auto& progress = l.floats.at("progress_pred");
+    std::vector<double> cost(phase.size());
+    for (size_t t = 0; t < cost.size(); ++t) cost[t] = typical * (1.0 - (phase[t] + progress[t]) / 3.0);
+    const std::vector<double> want = credit_scores(cost, e.success, 80.0, 1.0, 5);
+    std::vector<double> hat(l.floats.at("cost_hat").begin(), l.floats.at("cost_hat").end());
+    const std::vector<double> from_hat = credit_scores(hat, e.success, 80.0, 1.0, 5);
+    for (size_t t = 0; t < want.size(); ++t) {
+      ASSERT_NEAR(l.floats.at("cost_phase_progress")[t], cost[t], 1e-3) << e.name << " t " << t;
+      ASSERT_NEAR(l.floats.at("credit")[t], want[t], 1e-3) << e.name << " t " << t;
+      some_credit_differs_from_c_hat |= std::abs(from_hat[t] - want[t]) > 1.0;
+    }
+  }
+  EXPECT_TRUE(some_credit_differs_from_c_hat);
+}
+
 TEST_F(CriticCli, PrivilegedProgressCreditNeedsTheStoresPrivilegedProgress) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
   // The synthetic store has phases but no progress_external: one line naming it, nothing written.
   auto r = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
-                       " --out " + path("labels_priv.h5") + " --credit-from privileged-progress");
+                       " --out " + path("labels_priv.h5") + " --source privileged_progress");
   EXPECT_EQ(r.exit_code, 1) << r.output;
   EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
   EXPECT_NE(r.output.find("progress_external"), std::string::npos) << r.output;
   EXPECT_FALSE(std::filesystem::exists(path("labels_priv.h5")));
   auto bad = run_command(bin() + " credit label --critic " + path("critic.pt") + " --data " + path("data.h5") +
-                         " --out " + path("labels_priv.h5") + " --credit-from oracle");
+                         " --out " + path("labels_priv.h5") + " --source oracle");
   EXPECT_NE(bad.exit_code, 0);
-  EXPECT_NE(bad.output.find("credit-from"), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("--source"), std::string::npos) << bad.output;
 }
 
 TEST_F(CriticCli, MismatchedDataIsOneClearError) {

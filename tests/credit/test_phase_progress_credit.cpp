@@ -1,13 +1,14 @@
 // Credit from the simulator's privileged progress (the diagnostic upper bound of
-// credit/privileged_credit.h): the cost is the potential's complement, the credit is eq (10)
+// credit/phase_progress_credit.h): the cost is the potential's complement, the credit is eq (10)
 // of that cost, the conditions follow from it, and the critic's own columns are kept.
-#include "credit/privileged_credit.h"
+#include "credit/phase_progress_credit.h"
 
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <filesystem>
 
+#include "core/config.h"
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "support/synthetic_episode.h"
@@ -125,6 +126,50 @@ TEST(PrivilegedProgressCredit, ReplacesCreditAndConditionsAndKeepsTheCriticsColu
     EXPECT_EQ(stall.ints.at("condition")[t], static_cast<int16_t>(Condition::kNegative)) << "t " << t;
   }
   std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace pace
+
+namespace pace {
+namespace {
+
+TEST(CreditConfigSource, ReadsCostOrPhaseProgressAndRefusesAnythingElse) {
+  {
+    ConfigDocument doc = ConfigDocument::from_string("[credit]\nsource = \"phase_progress\"\n", "a.toml");
+    ConfigSection section = doc.section("credit");
+    CreditConfig config;
+    EXPECT_EQ(config.source, CreditSource::kCost);  // the paper's eq (10) unless a config says otherwise
+    config.overlay(section);
+    EXPECT_EQ(config.source, CreditSource::kPhaseProgress);
+  }
+  ConfigDocument doc = ConfigDocument::from_string("[credit]\nsource = \"oracle\"\n", "b.toml");
+  ConfigSection section = doc.section("credit");
+  CreditConfig config;
+  try {
+    config.overlay(section);
+    FAIL() << "an unknown source was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("phase_progress"), std::string::npos) << e.what();  // lists the valid ones
+    EXPECT_NE(std::string(e.what()).find("source"), std::string::npos) << e.what();
+  }
+}
+
+TEST(TypicalSuccessLengths, MeanOfSuccessesElseTheStepLimitElseTheLongestEpisode) {
+  auto info = [](int64_t task, int64_t length, bool success, int64_t limit) {
+    EpisodeInfo i;
+    i.task_id = task;
+    i.num_samples = length;
+    i.success = success;
+    i.step_limit = limit;
+    return i;
+  };
+  const auto typical = typical_success_lengths(
+      {info(0, 30, true, 100), info(0, 50, true, 100), info(0, 100, false, 100), info(1, 100, false, 100),
+       info(2, 70, false, 0), info(2, 90, false, 0)});
+  EXPECT_DOUBLE_EQ(typical.at(0), 40.0);
+  EXPECT_DOUBLE_EQ(typical.at(1), 100.0);
+  EXPECT_DOUBLE_EQ(typical.at(2), 90.0);
 }
 
 }  // namespace
