@@ -67,7 +67,7 @@ void run(benchmark::State& state, bool with_policy) {
   const RemainingCostModel* model = &f.model;
   sources.costs = [model](const Episode& e) {
     std::vector<double> y = model->targets(e.info);
-    return FrameCosts{y, y};
+    return FrameCosts{y, y, {}};
   };
   sources.cost_model = model;
   sources.policy =

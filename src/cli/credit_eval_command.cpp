@@ -27,6 +27,7 @@ void add_credit_eval_command(CLI::App& app) {
       "--rollouts 8 --json");
   struct Args {
     std::string critic, policy, data, labels, out;
+    std::string source = "cost";
     eval::CreditEvalOptions options;
     bool json = false;
   };
@@ -52,9 +53,15 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_option("--q-pos", a->options.credit.q_pos, "top fraction of a task's frames that is positive")
       ->capture_default_str();
   cmd->add_option("--q-neg", a->options.credit.q_neg, "bottom fraction that is negative")->capture_default_str();
+  cmd->add_option("--source", a->source,
+                  "what the critic's credit is computed on: cost (C_hat, eq (10)) or phase_progress (its phase and\n"
+                  "progress heads; credit/phase_progress_credit.h) (with --labels: the labels' own)")
+      ->check(CLI::IsMember({"cost", "phase_progress"}))
+      ->capture_default_str();
   cmd->add_option("--out", a->out, "also write the JSON result to this file, atomically");
   cmd->add_flag("--json", a->json, "print JSON (per-frame values included) instead of text");
   cmd->callback([a] {
+    a->options.credit.source = parse_credit_source(a->source);
     eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels};
     eval::CreditEvalResult result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
     nlohmann::json j = nlohmann::json::parse(result.to_json());

@@ -14,6 +14,7 @@
 #include "core/progress.h"
 #include "core/rng.h"
 #include "critic/critic.h"
+#include "credit/phase_progress_credit.h"
 #include "critic/critic_metrics.h"
 #include "eval/policy_action_source.h"
 #include "policy/policy.h"
@@ -284,8 +285,14 @@ CreditEvalResult evaluate_credit(const EpisodeReader& data, const CreditEvalSour
     w.cost_raw = std::move(c.cost_raw);
     w.target = costs.targets(e.info);  // eq (2) of the recorded episode: the realised return
     const double c_fail = costs.c_fail(e.info.task_id);
-    // eq (10) from the critic's C_hat over the whole episode.
-    w.credit = credit_scores(w.cost_hat, e.info.success, c_fail, gamma, horizon);
+    // eq (10) from the critic's C_hat (or the cost its source names) over the whole episode.
+    if (!c.credit_cost.empty() && static_cast<int64_t>(c.credit_cost.size()) != T) {
+      throw Error("the critic returned " + std::to_string(c.credit_cost.size()) + " credit costs for " +
+                      std::to_string(T) + " frames",
+                  where);
+    }
+    w.credit = credit_scores(c.credit_cost.empty() ? w.cost_hat : c.credit_cost, e.info.success, c_fail, gamma,
+                             horizon);
     const int64_t k = options.frames_per_episode > 0
                           ? options.frames_per_episode
                           : 2 * std::max<int64_t>(1, sim::make_task(info.task_id)->num_phases());
@@ -457,6 +464,10 @@ CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const Credi
     opts.credit.q_pos = attr("q_pos", opts.credit.q_pos);
     opts.credit.q_neg = attr("q_neg", opts.credit.q_neg);
     opts.credit.rho_fail = attr("rho_fail", opts.credit.rho_fail);
+    const auto source = labels->string_attrs.find("credit_source");
+    if (source != labels->string_attrs.end() && source->second != "privileged_progress") {
+      opts.credit.source = parse_credit_source(source->second);
+    }
     validate_credit_config(opts.credit);
   }
   auto critic = std::make_shared<const Critic>(Critic::load(paths.critic));
@@ -468,9 +479,24 @@ CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const Credi
   check_policy_runs_on(*policy, sources.env, paths.policy);
   sources.policy = make_policy_action_source_factory(policy, policy->config().guidance, paths.policy);
   sources.cost_model = &critic->cost_model();
-  sources.costs = [critic, file = paths.data](const Episode& e) {
+  const bool phase_progress = opts.credit.source == CreditSource::kPhaseProgress && critic->config().uses_phase() &&
+                              critic->config().uses_progress();
+  std::map<int64_t, double> typical;
+  std::map<int64_t, int64_t> phases;
+  if (phase_progress) {
+    typical = typical_success_lengths(reader.episodes());
+    for (const CriticTask& task : critic->tasks()) phases[task.task_id] = task.num_phases;
+  } else {
+    opts.credit.source = CreditSource::kCost;  // a critic without both heads: its C_hat credit, as labelling does
+  }
+  sources.costs = [critic, file = paths.data, phase_progress, typical, phases](const Episode& e) {
     CriticPrediction p = critic->predict({&e}, file).at(0);
-    return FrameCosts{std::move(p.cost_hat), std::move(p.cost_raw)};
+    FrameCosts out{std::move(p.cost_hat), std::move(p.cost_raw), {}};
+    if (phase_progress) {
+      out.credit_cost = potential_cost(p.phase_pred, p.progress_pred, phases.at(e.info.task_id),
+                                       typical.at(e.info.task_id), e.info.name, "progress_pred");
+    }
+    return out;
   };
   sources.read = critic->read_options();
   sources.labels = labels.get();
@@ -488,6 +514,7 @@ std::string CreditEvalResult::to_json() const {
                   {"q_pos", options.credit.q_pos},
                   {"q_neg", options.credit.q_neg},
                   {"rho_fail", options.credit.rho_fail},
+                  {"source", credit_source_name(options.credit.source)},
                   {"demos_positive", options.credit.demos_positive}};
   j["gamma"] = gamma;
   j["labels_source"] = labels_source;

@@ -51,6 +51,9 @@ struct CreditEvalOptions {
 struct FrameCosts {
   std::vector<double> cost_hat;
   std::vector<double> cost_raw;
+  // The cost eq (10) runs on when it is not C_hat ([credit] source = "phase_progress": the
+  // critic's phase-progress cost, credit/phase_progress_credit.h); empty: C_hat.
+  std::vector<double> credit_cost;
 };
 using FrameCostFn = std::function<FrameCosts(const Episode&)>;
 
@@ -68,7 +71,7 @@ struct CreditEvalFrame {
   double realised = 0.0;          // y_t, eq (2) of the recorded episode
   double cost_hat = 0.0;
   double cost_raw = 0.0;
-  double credit_critic = 0.0;  // eq (10) from C_hat
+  double credit_critic = 0.0;  // eq (10) from C_hat (or the credit source's cost, FrameCosts::credit_cost)
   double credit_mc = 0.0;      // eq (10) from V
   double bootstrap_mc = 0.0;   // the B of that eq (10): V(t + k), or the terminal cost when t + k = T
   int16_t label = 0;           // Condition of the evaluated labels
@@ -147,8 +150,11 @@ struct CreditEvalPaths {
 
 // The critic, the policy and the files: checks everything (compatibility of the critic with
 // the data, of the policy with the benchmark's observations, labels matching the data, the
-// options) before any rollout, then evaluate_credit. With labels, their horizon, q_pos and
-// q_neg (file attributes) replace options.credit's, so V credit is computed like theirs.
+// options) before any rollout, then evaluate_credit. With labels, their horizon, q_pos,
+// q_neg and credit source (file attributes) replace options.credit's, so V credit is computed
+// like theirs. With the phase_progress source (and a critic with both heads) the critic's
+// credit is eq (10) on its phase-progress cost, L_task taken from the evaluated store's
+// successes (the loop labels demos + rollouts, so its L_task can differ slightly).
 CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const CreditEvalOptions& options,
                                        bool progress_bar = false);
 

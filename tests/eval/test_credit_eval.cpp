@@ -64,7 +64,7 @@ struct TableCosts {
   eval::FrameCosts operator()(const Episode& e) const {
     auto it = by_episode.find(e.info.name);
     std::vector<double> c = it != by_episode.end() ? it->second : model->targets(e.info);
-    return {c, c};
+    return {c, c, {}};
   }
 };
 
@@ -245,6 +245,51 @@ TEST(CreditEval, CriticThatReturnsVGetsMaeZeroAndPrecisionOne) {
   // The realised-return "critic" is not exact: outcome noise shows up against V.
   EXPECT_GT(r1.overall.mae_hat_mc, 0.0);
   EXPECT_DOUBLE_EQ(r1.overall.mae_hat_mc, r1.overall.mae_realised_mc);
+}
+
+// A cost function whose C_hat is the realised return but whose credit cost is V: the MAEs are
+// the realised return's, the credit (eq (10) on credit_cost) is exact.
+TEST(CreditEval, CreditCostReplacesCHatInTheCreditOnly) {
+  NoisyStore s;
+  s.path = path_of("credit_cost.h5");
+  collect_store(s.path, {kRolloutTask}, 1, 1.0, 7);
+  s.reader = std::make_unique<EpisodeReader>(s.path);
+  s.model = cost_model_of(*s.reader);
+  eval::CreditEvalOptions options;
+  options.frames_per_episode = 20;  // V is known at each anchor t and at t + H, all eq (10) needs there
+  options.rollouts = 1;
+  options.seed = 9;
+  options.credit.demos_positive = false;
+  options.credit.rho_fail = 1.0;
+  TableCosts realised;
+  realised.model = &s.model;
+  const eval::CreditEvalResult r1 = eval::evaluate_credit(*s.reader, expert_sources(s.model, realised, 1.0), options);
+  std::map<std::string, std::vector<double>> v;
+  for (const eval::CreditEvalFrame& f : r1.frames) {
+    auto& column = v[f.episode];
+    column.resize(static_cast<size_t>(f.length));
+    column[static_cast<size_t>(f.frame)] = f.value_mc;
+    if (f.frame + options.credit.horizon < f.length) {
+      column[static_cast<size_t>(f.frame + options.credit.horizon)] = f.bootstrap_mc;
+    }
+  }
+  eval::CreditEvalSources sources = expert_sources(s.model, realised, 1.0);
+  const RemainingCostModel* model = &s.model;
+  sources.costs = [v, model](const Episode& e) {
+    std::vector<double> y = model->targets(e.info);
+    return eval::FrameCosts{y, y, v.at(e.info.name)};
+  };
+  const eval::CreditEvalResult r2 = eval::evaluate_credit(*s.reader, sources, options);
+  EXPECT_DOUBLE_EQ(r2.overall.mae_hat_mc, r1.overall.mae_hat_mc);  // C_hat still the realised return
+  EXPECT_GT(r2.overall.mae_hat_mc, 0.0);
+  EXPECT_NEAR(r2.overall.credit_spearman, 1.0, 1e-12);
+  EXPECT_TRUE(std::isnan(r1.overall.credit_spearman));  // eq (10) on the realised return is 0 everywhere
+  // A credit cost of the wrong length is one clear error.
+  sources.costs = [model](const Episode& e) {
+    std::vector<double> y = model->targets(e.info);
+    return eval::FrameCosts{y, y, std::vector<double>(3, 0.0)};
+  };
+  EXPECT_THROW(eval::evaluate_credit(*s.reader, sources, options), Error);
 }
 
 TEST(CreditEval, FiguresMatchTheIndependentReference) {
