@@ -43,11 +43,13 @@ class ConfigSection {
   ConfigSection subsection(const std::string& key);
   void finish();  // throws on keys that were never read
   std::string path() const { return path_; }
+  // A pace::Error naming this section's file and `key` (for checks made outside this class,
+  // e.g. an enum read by name).
+  [[noreturn]] void fail(const std::string& key, const std::string& message) const;
 
  private:
   friend class ConfigDocument;
   ConfigSection(std::shared_ptr<void> table, std::string file, std::string path);
-  [[noreturn]] void fail(const std::string& key, const std::string& message) const;
   std::shared_ptr<void> table_;  // toml::table, kept opaque so toml++ stays out of headers
   std::string file_;
   std::string path_;

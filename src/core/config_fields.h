@@ -15,6 +15,7 @@
 #include <string>
 
 #include "core/config.h"
+#include "core/error.h"
 
 namespace pace::config_fields {
 
@@ -59,7 +60,11 @@ class TomlOverlay {
   void operator()(const char* key, Named<E> field, const Check& = Check{}, unsigned = kNoFlags) {
     std::string text = field.to_name(field.value);
     s_.read(key, text);
-    field.value = field.parse(text);
+    try {
+      field.value = field.parse(text);
+    } catch (const Error& e) {
+      s_.fail(key, e.message());  // the file and section.key, as every other bad value names them
+    }
   }
 
  private:

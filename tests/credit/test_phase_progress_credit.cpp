@@ -151,7 +151,8 @@ TEST(CreditConfigSource, ReadsCostOrPhaseProgressAndRefusesAnythingElse) {
     FAIL() << "an unknown source was accepted";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("phase_progress"), std::string::npos) << e.what();  // lists the valid ones
-    EXPECT_NE(std::string(e.what()).find("source"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("b.toml"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("credit.source"), std::string::npos) << e.what();
   }
 }
 
