@@ -27,8 +27,11 @@ test: build
 demo: build-cli
 	$(BUILD_DIR)/pace demo
 
+# Every bench/*/bench_* program, each benchmark measured for BENCH_MIN_TIME seconds: under 5
+# minutes in all on the 2-core machine (README "Benchmarks" has the measured total).
+BENCH_MIN_TIME ?= 0.2
 bench: build
-	@for b in $(BUILD_DIR)/bench/*/bench_*; do echo "== $$b"; $$b --benchmark_min_time=0.5; done
+	@for b in $(BUILD_DIR)/bench/*/bench_*; do echo "== $$b"; $$b --benchmark_min_time=$(BENCH_MIN_TIME) --benchmark_counters_tabular=true; done
 
 # libFuzzer harnesses (clang; build-fuzz/): `make fuzz-ci` is CI's bounded campaign (300 inputs
 # per harness, under 2 minutes), `make fuzz FUZZ_SECONDS=3600` a long one.

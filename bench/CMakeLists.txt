@@ -2,6 +2,7 @@
 function(pace_add_bench name source)
   add_executable(${name} ${source})
   target_link_libraries(${name} PRIVATE pace benchmark::benchmark)
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/bench)
   target_compile_options(${name} PRIVATE ${PACE_WARNINGS})
 endfunction()
 

@@ -2,7 +2,9 @@
 // the instruction), 1 and 2 LibTorch threads:
 //   BM_Sgemm: the machine's measured sgemm peak (512^3, through LibTorch's BLAS), GFLOP/s;
 //   BM_CriticTrainStage1 / BM_CriticTrainStage2: frames per second through one optimiser step
-//     (stage 1: every part of the model; stage 2: forward of all, backward of G_psi only);
+//     (stage 1: every part of the model; stage 2: forward of all, backward of G_psi only); at
+//     2 threads in-process shards (critic_trainer.h); stage 1's gemm_frac counts the TempEnc's
+//     nominal FLOPs (below) three times (forward and a backward of two GEMMs per GEMM);
 //   BM_CriticLabel: frames per second of Critic::predict over whole episodes (labelling), at
 //     the default pass size (512 centres) and two others, and `gemm_frac`: the fraction of
 //     the sgemm peak (measured in this run, at the same thread count) that the TempEnc's
@@ -24,6 +26,7 @@
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
 #include "nn/torch_runtime.h"
+#include "support/sgemm_peak.h"
 #include "targets/phase_progress.h"
 
 namespace {
@@ -76,27 +79,7 @@ struct TrainSetup {
   }
 };
 
-// sgemm GFLOP/s at `threads` threads: the median of a few 512^3 products (after a warm-up).
-double sgemm_gflops(int threads) {
-  static std::map<int, double> measured;
-  auto it = measured.find(threads);
-  if (it != measured.end()) return it->second;
-  set_torch_threads(threads);
-  torch::NoGradGuard no_grad;
-  const int64_t n = 512;
-  torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n}), c = torch::empty({n, n});
-  for (int i = 0; i < 3; ++i) torch::mm_out(c, a, b);
-  std::vector<double> rates;
-  for (int rep = 0; rep < 7; ++rep) {
-    const int reps = 8;
-    auto t0 = std::chrono::steady_clock::now();
-    for (int i = 0; i < reps; ++i) torch::mm_out(c, a, b);
-    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    rates.push_back(2.0 * n * n * n * reps / s / 1e9);
-  }
-  std::sort(rates.begin(), rates.end());
-  return measured[threads] = rates[rates.size() / 2];
-}
+using bench::sgemm_gflops;
 
 // TempEnc's nominal FLOPs per centre: every window token through every layer (in-projection,
 // attention scores and context, out-projection, feed-forward), multiply-adds counted as 2.
@@ -115,6 +98,7 @@ void BM_Sgemm(benchmark::State& state) {
 void run_train(benchmark::State& state, int stage) {
   set_torch_threads(static_cast<int>(state.range(0)));
   TrainSetup s;
+  s.config.threads = static_cast<int>(state.range(0));  // > 1: in-process shards (critic_trainer.h)
   torch::manual_seed(0);
   GlcCritic model(s.config, s.layout, s.tasks);
   CriticFrames frames(s.episodes, s.layout, s.costs, s.heads, s.config);
@@ -122,6 +106,7 @@ void run_train(benchmark::State& state, int stage) {
   for (int64_t i = 0; i < frames.num_episodes(); ++i) train.push_back(i);
   CriticTrainer trainer(model, frames, train, {}, s.config);
   if (stage == 2) trainer.begin_stage2();
+  sgemm_gflops(static_cast<int>(state.range(0)));  // measured before, not inside, the timed loop
   auto batches = trainer.epoch_batches();
   size_t next = 0;
   int64_t processed = 0;
@@ -133,6 +118,13 @@ void run_train(benchmark::State& state, int stage) {
   }
   state.SetItemsProcessed(processed);
   state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(processed), benchmark::Counter::kIsRate);
+  if (stage == 1) {
+    // Forward and backward of the TempEnc's nominal FLOPs (backward = 2 forwards' GEMMs).
+    const int threads = static_cast<int>(state.range(0));
+    state.counters["gemm_frac"] = benchmark::Counter(
+        static_cast<double>(processed) * 3.0 * temporal_flops_per_centre(s.config) / (sgemm_gflops(threads) * 1e9),
+        benchmark::Counter::kIsRate);
+  }
 }
 
 void BM_CriticTrainStage1(benchmark::State& state) { run_train(state, 1); }

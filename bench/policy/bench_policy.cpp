@@ -1,12 +1,19 @@
 // Flow-matching policy throughput at the default model size on state observations:
-//   training (chunks per second, one AdamW step per iteration, batch 256), 1 and 2 threads;
+//   training (chunks per second, one AdamW step per iteration, batch 256, FACD), 1 and 2
+//   threads (2: in-process shards, nn/data_parallel_shards.h), and `gemm_frac`: the share of
+//   the sgemm rate measured here at the same thread count (support/sgemm_peak.h) that the
+//   nominal FLOPs make up: 6 x the weights of every Linear for each velocity term (forward,
+//   and a backward of two GEMMs per GEMM; FACD evaluates 1 + (1 - p_drop) x 2/3 terms per
+//   chunk on these labels) plus 6 x the encoder's Linear weights per chunk;
 //   sampling one action chunk per observation (K = 10 Euler steps) for a batch of 16
 //   observations, without guidance, with PR-CFG (2 branches) and FACD (3 branches) in one
 //   batched pass per step. Run: build/bench/policy/bench_policy --benchmark_min_time=1
 #include <benchmark/benchmark.h>
 
 #include "nn/torch_runtime.h"
+#include "policy/flow_policy.h"
 #include "policy/policy.h"
+#include "support/sgemm_peak.h"
 #include "support/synthetic_episode.h"
 
 namespace {
@@ -31,6 +38,20 @@ pace::LabelsFile make_labels(const pace::Dataset& data) {
   return labels;
 }
 
+// Nominal training FLOPs per chunk (see the top of the file).
+double train_flops_per_chunk(const pace::PolicyConfig& config, const pace::Policy& policy) {
+  pace::FlowPolicy model(config, policy.layout());
+  double head = 0.0, encoder = 0.0;
+  for (const auto& p : model->named_parameters()) {
+    // Linear weights only: embeddings (condition, instruction words) are lookups, not GEMMs.
+    const bool lookup = p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
+    if (p.value().dim() != 2 || lookup) continue;
+    (p.key().rfind("head.", 0) == 0 ? head : encoder) += static_cast<double>(p.value().numel());
+  }
+  const double terms = 1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0;  // labels cycle none / positive / negative
+  return 6.0 * (terms * head + encoder);
+}
+
 void BM_TrainStep(benchmark::State& state) {
   pace::set_torch_threads(static_cast<int>(state.range(0)));
   static const pace::Dataset data = make_data();
@@ -39,14 +60,23 @@ void BM_TrainStep(benchmark::State& state) {
   config.objective = pace::PolicyObjective::kFacd;
   config.threads = static_cast<int>(state.range(0));
   config.steps = 20;
+  const int threads = static_cast<int>(state.range(0));
+  const double gemm_peak = pace::bench::sgemm_gflops(threads) * 1e9;  // before the timed loop
+  double flops_per_chunk = 0.0;
   int64_t chunks = 0;
   for (auto _ : state) {
     pace::Policy policy =
         pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
     benchmark::DoNotOptimize(&policy);
     chunks += static_cast<int64_t>(config.steps) * config.batch_size;
+    state.PauseTiming();
+    if (flops_per_chunk == 0.0) flops_per_chunk = train_flops_per_chunk(config, policy);
+    state.ResumeTiming();
   }
+  state.SetItemsProcessed(chunks);
   state.counters["chunks/s"] = benchmark::Counter(static_cast<double>(chunks), benchmark::Counter::kIsRate);
+  state.counters["gemm_frac"] = benchmark::Counter(static_cast<double>(chunks) * flops_per_chunk / gemm_peak,
+                                                   benchmark::Counter::kIsRate);
 }
 
 void BM_Sample(benchmark::State& state) {
@@ -68,6 +98,7 @@ void BM_Sample(benchmark::State& state) {
     auto chunks = policy.act(data.episodes[0], frames, rule, seed++);
     benchmark::DoNotOptimize(chunks.data());
   }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * frames.size()));
   state.counters["chunks/s"] =
       benchmark::Counter(static_cast<double>(state.iterations() * frames.size()), benchmark::Counter::kIsRate);
 }

@@ -157,6 +157,25 @@ CriticBatch CriticFrames::batch(const std::vector<FrameChunk>& chunks, int64_t c
   return b;
 }
 
+CriticBatch slice_chunks(const CriticBatch& batch, int64_t begin, int64_t end) {
+  const int64_t n = end - begin, L = batch.input.chunk_len, S = L + 2 * batch.input.context;
+  CriticBatch b;
+  b.input.chunks = n;
+  b.input.chunk_len = L;
+  b.input.context = batch.input.context;
+  b.input.outside = batch.input.outside.narrow(0, begin, n);
+  for (const auto& [key, rows] : batch.input.frames.obs) b.input.frames.obs[key] = rows.narrow(0, begin * S, n * S);
+  if (batch.input.frames.instruction_words.defined())
+    b.input.frames.instruction_words = batch.input.frames.instruction_words.narrow(0, begin * S, n * S);
+  b.input.head = batch.input.head.narrow(0, begin * L, n * L);
+  b.valid = batch.valid.narrow(0, begin * L, n * L);
+  b.frame = batch.frame.narrow(0, begin * L, n * L);
+  b.cost_norm = batch.cost_norm.narrow(0, begin * L, n * L);
+  b.phase = batch.phase.narrow(0, begin * L, n * L);
+  b.progress = batch.progress.narrow(0, begin * L, n * L);
+  return b;
+}
+
 std::map<std::string, torch::Tensor> CriticFrames::vector_obs(const std::vector<int64_t>& episodes) const {
   std::vector<torch::Tensor> index_parts;
   for (int64_t e : episodes) index_parts.push_back(torch::arange(offset(e), offset(e) + length(e), torch::kInt64));

@@ -31,6 +31,9 @@ struct CriticBatch {
   torch::Tensor progress;   // [N] float, NaN unknown
 };
 
+// Chunks [begin, end) of `batch`: views of its tensors, no copies.
+CriticBatch slice_chunks(const CriticBatch& batch, int64_t begin, int64_t end);
+
 class CriticFrames {
  public:
   // head_of_task maps task_id to the critic's head index; every episode's task must be there.

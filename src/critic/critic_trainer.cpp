@@ -1,5 +1,6 @@
 #include "critic/critic_trainer.h"
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -118,6 +119,38 @@ CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::v
   }
   optimizer_ = std::make_unique<torch::optim::AdamW>(
       model_->stage1_parameters(), torch::optim::AdamWOptions(config_.lr).weight_decay(config_.weight_decay));
+  if (!group_ && config_.threads > 1) {
+    shard_threads_ = std::make_unique<nn::ShardThreads>(config_.threads);
+    const CriticConfig model_config = model_->config();
+    const nn::ObservationLayout layout = model_->encoder()->options().layout;
+    const std::vector<CriticTask> tasks = model_->tasks();
+    replicas_ = std::make_unique<nn::ShardReplicas<GlcCritic>>(
+        model_, config_.threads, [&] { return GlcCritic(model_config, layout, tasks); });
+  }
+}
+
+double CriticTrainer::sharded_gradient(int stage, const CriticBatch& batch) {
+  replicas_->link();
+  const int shards = shard_threads_->shards();
+  // Each shard's loss is its share of the whole batch's means, so the shares' gradients sum
+  // to the batch's gradient.
+  const GlobalFrameCounts global = local_frame_counts(batch);
+  std::vector<double> losses(static_cast<size_t>(shards), 0.0);
+  shard_threads_->run([&](int s) {
+    const auto [begin, end] = nn::shard_bounds(batch.input.chunks, s, shards);
+    if (begin == end) return;
+    const CriticBatch part = slice_chunks(batch, begin, end);
+    GlcCritic& model = replicas_->module(s);
+    const CriticOutput out = model->forward(part.input);
+    torch::Tensor loss =
+        stage == 1 ? stage1_losses(out, part, config_, &global).total : stage2_loss(out, part, &global);
+    loss.backward();
+    losses[static_cast<size_t>(s)] = loss.item<double>();
+  });
+  replicas_->reduce_gradients();
+  double total = 0.0;
+  for (double l : losses) total += l;
+  return total;
 }
 
 void CriticTrainer::check_finite(double loss, int stage, const char* where) const {
@@ -132,7 +165,8 @@ double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
   const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
   const double loss =
-      step([&] { return stage1_losses(model_->forward(batch.input), batch, config_, shard_counts_).total; });
+      sharded(1) ? step.with_gradient([&] { return sharded_gradient(1, batch); })
+                 : step([&] { return stage1_losses(model_->forward(batch.input), batch, config_, shard_counts_).total; });
   if (!shard_counts_) check_finite(loss, 1, "training step");
   return loss;
 }
@@ -163,7 +197,8 @@ double CriticTrainer::stage2_step(const CriticBatch& batch) {
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
   const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
-  const double loss = step([&] { return stage2_loss(model_->forward(batch.input), batch, shard_counts_); });
+  const double loss = sharded(2) ? step.with_gradient([&] { return sharded_gradient(2, batch); })
+                                 : step([&] { return stage2_loss(model_->forward(batch.input), batch, shard_counts_); });
   if (!shard_counts_) check_finite(loss, 2, "training step");
   return loss;
 }
@@ -242,28 +277,49 @@ std::pair<double, double> CriticTrainer::evaluate(int stage, const std::vector<i
     chunks.insert(chunks.end(), c.begin(), c.end());
   }
   torch::Tensor max_cost = frames_.max_cost_by_head();
-  double loss_sum = 0.0, abs_sum = 0.0;
-  int64_t frames = 0;
+  // Sums over the passes [first, end) on `model`: loss x frames, |error| in return units, frames.
+  auto accumulate = [&](GlcCritic& model, int64_t first, int64_t end) {
+    std::array<double, 3> sums{0.0, 0.0, 0.0};
+    for (size_t i = static_cast<size_t>(first) * chunks_per_pass;
+         i < std::min(chunks.size(), static_cast<size_t>(end) * chunks_per_pass); i += chunks_per_pass) {
+      std::vector<FrameChunk> part(
+          chunks.begin() + static_cast<std::ptrdiff_t>(i),
+          chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
+      CriticBatch b = frames_.batch(part, L, config_.context_radius());
+      CriticOutput out = model->forward(b.input);
+      const int64_t n = b.valid.sum().item<int64_t>();
+      torch::Tensor loss = stage == 1 ? stage1_losses(out, b, config_).total : stage2_loss(out, b);
+      sums[0] += loss.item<double>() * static_cast<double>(n);
+      torch::Tensor valid = b.valid.nonzero().squeeze(1);
+      torch::Tensor pred = (stage == 1 ? out.cost_raw : out.cost_hat).index_select(0, valid);
+      torch::Tensor scale = max_cost.index_select(0, b.input.head.index_select(0, valid));
+      sums[1] += ((pred - b.cost_norm.index_select(0, valid)).abs() * scale).sum().item<double>();
+      sums[2] += static_cast<double>(n);
+    }
+    return sums;
+  };
   // With a group each rank evaluates its contiguous share of the passes; the sums are added.
   const int64_t passes = static_cast<int64_t>((chunks.size() + chunks_per_pass - 1) / chunks_per_pass);
   const auto [first_pass, end_pass] =
       group_ ? dist::shard_range(passes, group_->rank(), group_->world_size()) : std::pair<int64_t, int64_t>{0, passes};
-  for (size_t i = static_cast<size_t>(first_pass) * chunks_per_pass;
-       i < std::min(chunks.size(), static_cast<size_t>(end_pass) * chunks_per_pass); i += chunks_per_pass) {
-    std::vector<FrameChunk> part(
-        chunks.begin() + static_cast<std::ptrdiff_t>(i),
-        chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
-    CriticBatch b = frames_.batch(part, L, config_.context_radius());
-    CriticOutput out = model_->forward(b.input);
-    const int64_t n = b.valid.sum().item<int64_t>();
-    torch::Tensor loss = stage == 1 ? stage1_losses(out, b, config_).total : stage2_loss(out, b);
-    loss_sum += loss.item<double>() * static_cast<double>(n);
-    torch::Tensor valid = b.valid.nonzero().squeeze(1);
-    torch::Tensor pred = (stage == 1 ? out.cost_raw : out.cost_hat).index_select(0, valid);
-    torch::Tensor scale = max_cost.index_select(0, b.input.head.index_select(0, valid));
-    abs_sum += ((pred - b.cost_norm.index_select(0, valid)).abs() * scale).sum().item<double>();
-    frames += n;
+  std::array<double, 3> sums{0.0, 0.0, 0.0};
+  if (shard_threads_) {
+    // In-process shards take contiguous parts of the passes; their sums are added in shard order.
+    replicas_->link();
+    const int shards = shard_threads_->shards();
+    std::vector<std::array<double, 3>> parts(static_cast<size_t>(shards), {0.0, 0.0, 0.0});
+    shard_threads_->run([&](int s) {
+      torch::NoGradGuard shard_no_grad;  // grad mode is per thread
+      const auto [begin, end] = nn::shard_bounds(end_pass - first_pass, s, shards);
+      parts[static_cast<size_t>(s)] = accumulate(replicas_->module(s), first_pass + begin, first_pass + end);
+    });
+    for (const auto& p : parts)
+      for (size_t k = 0; k < 3; ++k) sums[k] += p[k];
+  } else {
+    sums = accumulate(model_, first_pass, end_pass);
   }
+  double loss_sum = sums[0], abs_sum = sums[1];
+  int64_t frames = static_cast<int64_t>(sums[2]);
   if (group_) {
     const std::vector<double> totals =
         group_->all_reduce_sum({loss_sum, abs_sum, static_cast<double>(frames)}, "the critic's validation");

@@ -17,6 +17,7 @@
 #include "critic/glc_critic.h"
 #include "dist/process_group.h"
 #include "dist/tensor_collectives.h"
+#include "nn/data_parallel_shards.h"
 #include "nn/train_step.h"
 
 namespace pace {
@@ -46,6 +47,11 @@ class CriticTrainer {
   // and episodes; each evaluates its contiguous share of every batch's chunks (and of the
   // validation passes), the gradients are summed, and run() returns on every rank the
   // weights and log of one process, up to float summation order.
+  // Without a group and with config.threads = N > 1, the same sharing runs in-process: N
+  // contiguous shards of every batch's chunks (and of the validation passes) on N threads and
+  // N replicas of the model (nn/data_parallel_shards.h), LibTorch's own pool held at 1 thread
+  // while the trainer lives. Stage 1 with dropout > 0 stays on one thread: dropout draws from
+  // LibTorch's global generator, which shards would share in thread order.
   CriticTrainer(GlcCritic model, const CriticFrames& frames, std::vector<int64_t> train_episodes,
                 std::vector<int64_t> valid_episodes, const CriticConfig& config, dist::ProcessGroup* group = nullptr);
 
@@ -67,12 +73,18 @@ class CriticTrainer {
   // Time spent in the gradient all-reduce so far (0 in one process).
   double all_reduce_s() const { return all_reduce_ ? all_reduce_->total_seconds() : 0.0; }
   int64_t all_reduce_steps() const { return all_reduce_ ? all_reduce_->calls() : 0; }
+  // In-process shards per step (1: unsharded).
+  int shards() const { return shard_threads_ ? shard_threads_->shards() : 1; }
 
  private:
   // One optimiser step of `stage` on the global batch `chunks` (this rank's share with a group).
   double train_step(int stage, const std::vector<FrameChunk>& chunks);
   std::vector<CriticEpochLog> run_stage(int stage, int epochs, bool progress_bar);
   void check_finite(double loss, int stage, const char* where) const;
+  // Forward and backward of `batch` in in-process shards; the master's gradients end up the
+  // batch's; returns the loss.
+  double sharded_gradient(int stage, const CriticBatch& batch);
+  bool sharded(int stage) const { return shard_threads_ && (stage == 2 || config_.dropout == 0.0); }
 
   GlcCritic model_;
   const CriticFrames& frames_;
@@ -84,6 +96,8 @@ class CriticTrainer {
   dist::ProcessGroup* group_ = nullptr;
   std::unique_ptr<dist::GradientAllReduce> all_reduce_;
   const GlobalFrameCounts* shard_counts_ = nullptr;  // set during a data-parallel step
+  std::unique_ptr<nn::ShardThreads> shard_threads_;       // in-process shards, threads > 1
+  std::unique_ptr<nn::ShardReplicas<GlcCritic>> replicas_;
   int stage_ = 1;
   int epoch_ = 0;
 };

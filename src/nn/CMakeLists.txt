@@ -3,6 +3,7 @@ target_sources(pace_base PRIVATE
   observation_layout.cpp)
 target_sources(pace_learning PRIVATE
   checkpoint.cpp
+  data_parallel_shards.cpp
   mlp.cpp
   observation_encoder.cpp
   torch_runtime.cpp

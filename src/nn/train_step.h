@@ -23,13 +23,21 @@ struct TrainStep {
 
   // One update; returns the loss's value (the caller decides what a non-finite one means).
   double operator()(const std::function<torch::Tensor()>& compute_loss) const {
+    return with_gradient([&] {
+      torch::Tensor loss = compute_loss();
+      loss.backward();
+      return loss.item<double>();
+    });
+  }
+  // The same update where `compute_gradient` fills the parameters' gradients itself (in-process
+  // shards, nn/data_parallel_shards.h) and returns the loss's value.
+  double with_gradient(const std::function<double()>& compute_gradient) const {
     optimizer->zero_grad();
-    torch::Tensor loss = compute_loss();
-    loss.backward();
+    const double loss = compute_gradient();
     if (after_backward) after_backward(parameters);
     if (grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(parameters, grad_clip);
     optimizer->step();
-    return loss.item<double>();
+    return loss;
   }
 };
 

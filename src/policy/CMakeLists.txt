@@ -7,4 +7,5 @@ target_sources(pace_learning PRIVATE
   flow_policy.cpp
   objectives.cpp
   policy.cpp
-  policy_chunks.cpp)
+  policy_chunks.cpp
+  sharded_objective.cpp)

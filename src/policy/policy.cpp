@@ -17,6 +17,7 @@
 #include "dist/process_group.h"
 #include "dist/tensor_collectives.h"
 #include "nn/checkpoint.h"
+#include "nn/data_parallel_shards.h"
 #include "nn/torch_runtime.h"
 #include "nn/lr_schedule.h"
 #include "nn/train_step.h"
@@ -24,6 +25,7 @@
 #include "policy/flow_policy.h"
 #include "policy/objectives.h"
 #include "policy/policy_chunks.h"
+#include "policy/sharded_objective.h"
 
 namespace pace {
 
@@ -210,6 +212,15 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip,
                                  all_reduce ? all_reduce->hook() : nn::GradientHook()};
   nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
+  // Several threads in one process: in-process shards of every batch (nn/data_parallel_shards.h),
+  // LibTorch's own pool at one thread until training ends.
+  std::unique_ptr<nn::ShardThreads> shard_threads;
+  std::unique_ptr<nn::ShardReplicas<FlowPolicy>> replicas;
+  if (!group && config.threads > 1) {
+    shard_threads = std::make_unique<nn::ShardThreads>(config.threads);
+    replicas = std::make_unique<nn::ShardReplicas<FlowPolicy>>(impl->model, config.threads,
+                                                               [&] { return FlowPolicy(config, impl->layout); });
+  }
   impl->model->train();
   const auto train_start = std::chrono::steady_clock::now();
   ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
@@ -221,7 +232,13 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     const torch::Tensor frames = sampler.next();
     ObjectiveLoss loss;
     double value = 0.0;
-    if (!group) {
+    if (replicas) {
+      value = train_step.with_gradient([&] {
+        loss = sharded_objective_gradient(*shard_threads, *replicas, chunks, frames, config.objective, config,
+                                          generator);
+        return loss.loss.item<double>();
+      });
+    } else if (!group) {
       PolicyBatch batch = chunks.batch(frames);
       batch.actions = impl->model->normalize_actions(batch.actions);
       value = train_step([&] {

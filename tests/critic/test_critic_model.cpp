@@ -286,6 +286,62 @@ TEST(CriticTrainer, StageOneLossesAreMasked) {
   EXPECT_NEAR(l.total.item<float>(), (l.cost + cfg.alpha_z * l.phase + cfg.alpha_p * l.progress).item<float>(), 1e-5);
 }
 
+// In-process shards (threads > 1, issue 14): a stage-1 and a stage-2 step of a trainer with 2
+// and 3 shards leave the master with the one-thread gradient up to float summation order, and
+// the same loss; validation figures over shards are the one-thread ones. Two runs at one
+// shard count give the same bits.
+TEST(CriticTrainer, InProcessShardsGiveTheWholeBatchGradient) {
+  Fixture fx;
+  struct Step {
+    double loss = 0.0;
+    std::pair<double, double> valid;
+    std::vector<torch::Tensor> grads;
+  };
+  auto step = [&](int threads, int stage) {
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.threads = threads;
+    torch::manual_seed(0);
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+    std::vector<int64_t> train, valid;
+    for (int64_t i = 0; i < frames.num_episodes(); ++i) (i % 4 == 3 ? valid : train).push_back(i);
+    CriticTrainer trainer(model, frames, train, valid, cfg);
+    EXPECT_EQ(trainer.shards(), threads);
+    const auto batches = trainer.epoch_batches();
+    if (stage == 2) trainer.begin_stage2();
+    Step out;
+    out.valid = trainer.evaluate(stage, valid);  // before the step: the same weights everywhere
+    out.loss = stage == 1 ? trainer.stage1_step(frames.batch(batches[0], cfg.chunk_len, cfg.context_radius()))
+                          : trainer.stage2_step(frames.batch(batches[0], cfg.chunk_len, cfg.context_radius()));
+    for (auto& p : stage == 1 ? model->stage1_parameters() : model->correction_parameters()) {
+      EXPECT_TRUE(p.grad().defined());
+      out.grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+    }
+    return out;
+  };
+  for (int stage : {1, 2}) {
+    const Step one = step(1, stage);
+    for (int threads : {2, 3}) {
+      const std::string what = "stage " + std::to_string(stage) + ", " + std::to_string(threads) + " shards";
+      const Step sharded = step(threads, stage);
+      EXPECT_NEAR(sharded.loss, one.loss, 1e-5 * std::max(1.0, std::abs(one.loss))) << what;
+      EXPECT_NEAR(sharded.valid.first, one.valid.first, 1e-6 * std::max(1.0, std::abs(one.valid.first))) << what;
+      EXPECT_NEAR(sharded.valid.second, one.valid.second, 1e-6 * std::max(1.0, one.valid.second)) << what;
+      ASSERT_EQ(sharded.grads.size(), one.grads.size());
+      double worst = 0.0;
+      for (size_t i = 0; i < one.grads.size(); ++i) {
+        if (!one.grads[i].defined() || !sharded.grads[i].defined()) continue;
+        const double scale = std::max(1e-3, one.grads[i].abs().max().item<double>());
+        worst = std::max(worst, (sharded.grads[i] - one.grads[i]).abs().max().item<double>() / scale);
+      }
+      EXPECT_LT(worst, 1e-5) << what;
+      const Step again = step(threads, stage);
+      EXPECT_EQ(again.loss, sharded.loss) << what;
+      for (size_t i = 0; i < again.grads.size(); ++i) EXPECT_TRUE(torch::equal(again.grads[i], sharded.grads[i]));
+    }
+  }
+}
+
 // Labelling runs its passes concurrently on LibTorch's threads: the predictions are the same
 // bits at 1 and 2 threads, and the same as one pass over everything up to summation order.
 TEST(Critic, PredictionsDoNotDependOnThreadsOrPassSize) {

@@ -11,6 +11,7 @@
 #include "policy/flow_policy.h"
 #include "policy/objectives.h"
 #include "policy/policy_chunks.h"
+#include "policy/sharded_objective.h"
 
 namespace pace {
 namespace {
@@ -307,6 +308,85 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
         EXPECT_LT((p.grad() - whole_grads[i++]).abs().max().item<double>(), 1e-5)
             << objective_name(objective) << " over " << world;
       }
+    }
+  }
+}
+
+// In-process shards (threads > 1, issue 14): the master's gradient after
+// sharded_objective_gradient is the whole batch's gradient, the loss the whole batch's loss,
+// and the generator ends where one unsharded step leaves it; for every objective, an uneven
+// split, and more shards than some objectives' conditional terms.
+TEST(PolicyObjectives, InProcessShardsGiveTheWholeBatchGradient) {
+  std::vector<Episode> episodes;
+  std::map<std::string, std::vector<int16_t>> conditions;
+  for (int64_t i = 0; i < 3; ++i) {
+    Episode e;
+    e.info.name = "demo_" + std::to_string(i);
+    e.info.num_samples = 9 + i;
+    e.info.task_id = i % 2;
+    e.info.source = i == 0 ? EpisodeSource::kDemo : EpisodeSource::kRollout;
+    e.actions = NdArray<float>({e.length(), kActionDim});
+    e.float_obs["state"] = NdArray<float>({e.length(), 1});
+    std::vector<int16_t> c;
+    for (int64_t t = 0; t < e.length(); ++t) {
+      for (int64_t j = 0; j < kActionDim; ++j) e.actions.at(t, j) = static_cast<float>(std::sin(0.3 * t + j + i));
+      e.float_obs["state"].at(t, 0) = static_cast<float>(0.1 * t - i);
+      c.push_back(static_cast<int16_t>((t + i) % 3));
+    }
+    conditions[e.info.name] = c;
+    episodes.push_back(e);
+  }
+  std::vector<const Episode*> pointers;
+  for (const auto& e : episodes) pointers.push_back(&e);
+  const int64_t chunk_len = 3;
+  PolicyChunks chunks(pointers, constant_layout(), chunk_len, 1024, 16, conditions);
+  const torch::Tensor frames = torch::tensor(std::vector<int64_t>{0, 4, 8, 9, 12, 15, 17, 20, 22, 29, 1});
+  for (PolicyObjective objective :
+       {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+    PolicyConfig config = small_config(objective);
+    config.action_dim = kActionDim;
+    config.chunk_len = chunk_len;
+    config.hidden = {32};
+    torch::manual_seed(5);
+    FlowPolicy policy(config, constant_layout());
+    policy->fit_action_normalization(chunks.actions());
+    policy->encoder()->fit_normalization(chunks.vector_obs());
+    at::Generator whole_gen = at::detail::createCPUGenerator(11);
+    policy->zero_grad();
+    PolicyBatch whole_batch = chunks.batch(frames);
+    whole_batch.actions = policy->normalize_actions(whole_batch.actions);
+    const ObjectiveLoss whole = objective_loss(policy, objective, whole_batch, config, whole_gen);
+    whole.loss.backward();
+    std::vector<torch::Tensor> whole_grads;
+    for (auto& p : policy->parameters()) whole_grads.push_back(p.grad().clone());
+    const double next_draw = torch::rand({1}, whole_gen).item<double>();
+    for (int shards : {2, 3}) {
+      nn::ShardThreads threads(shards);
+      nn::ShardReplicas<FlowPolicy> replicas(policy, shards, [&] { return FlowPolicy(config, constant_layout()); });
+      std::vector<std::vector<torch::Tensor>> runs;
+      for (int run = 0; run < 2; ++run) {
+        policy->zero_grad();
+        at::Generator gen = at::detail::createCPUGenerator(11);
+        const ObjectiveLoss sharded =
+            sharded_objective_gradient(threads, replicas, chunks, frames, objective, config, gen);
+        const std::string what = objective_name(objective) + " in " + std::to_string(shards) + " shards";
+        EXPECT_NEAR(sharded.loss.item<double>(), whole.loss.item<double>(), 1e-5) << what;
+        EXPECT_EQ(sharded.conditional_terms, whole.conditional_terms) << what;
+        EXPECT_EQ(sharded.unconditional_terms, whole.unconditional_terms) << what;
+        EXPECT_EQ(torch::rand({1}, gen).item<double>(), next_draw) << what;
+        std::vector<torch::Tensor> grads;
+        size_t i = 0;
+        for (auto& p : policy->parameters()) {
+          ASSERT_TRUE(p.grad().defined()) << what;
+          const double scale = std::max(1e-3, whole_grads[i].abs().max().item<double>());
+          EXPECT_LT((p.grad() - whole_grads[i]).abs().max().item<double>(), 1e-5 * scale) << what << ", tensor " << i;
+          grads.push_back(p.grad().clone());
+          ++i;
+        }
+        runs.push_back(grads);
+      }
+      // The same shards give the same bits.
+      for (size_t i = 0; i < runs[0].size(); ++i) EXPECT_TRUE(torch::equal(runs[0][i], runs[1][i]));
     }
   }
 }

@@ -1,0 +1,2 @@
+pace_add_bench(bench_visual_encoder bench_visual_encoder.cpp)
+target_include_directories(bench_visual_encoder PRIVATE ${CMAKE_SOURCE_DIR}/tests)

@@ -1,0 +1,130 @@
+#include "nn/data_parallel_shards.h"
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#include "core/error.h"
+#include "nn/torch_runtime.h"
+
+namespace pace::nn {
+
+ShardThreads::ShardThreads(int shards) : shards_(shards) {
+  if (shards < 1) throw Error("shards must be positive, got " + std::to_string(shards));
+  if (shards_ == 1) return;
+  saved_threads_ = torch_threads();
+  set_torch_threads(1);
+  errors_.resize(static_cast<size_t>(shards_));
+  for (int s = 1; s < shards_; ++s) workers_.emplace_back([this, s] { worker_loop(s); });
+}
+
+ShardThreads::~ShardThreads() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stopping_ = true;
+  }
+  start_.notify_all();
+  for (auto& w : workers_) w.join();
+  if (saved_threads_ > 0) set_torch_threads(saved_threads_);
+}
+
+void ShardThreads::worker_loop(int shard) {
+#ifdef _OPENMP
+  // OpenMP's thread count is per thread: a new thread starts at the machine's core count, and
+  // the OpenMP BLAS would split this shard's GEMMs over the cores the other shards run on.
+  omp_set_num_threads(1);
+#endif
+  uint64_t seen = 0;
+  for (;;) {
+    const std::function<void(int)>* body = nullptr;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      start_.wait(lock, [&] { return stopping_ || generation_ != seen; });
+      if (stopping_) return;
+      seen = generation_;
+      body = body_;
+    }
+    std::exception_ptr error;
+    try {
+      (*body)(shard);
+    } catch (...) {
+      error = std::current_exception();
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      errors_[static_cast<size_t>(shard)] = error;
+      if (--pending_ == 0) done_.notify_one();
+    }
+  }
+}
+
+void ShardThreads::run(const std::function<void(int)>& body) {
+  if (shards_ == 1) {
+    body(0);
+    return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    body_ = &body;
+    pending_ = shards_ - 1;
+    ++generation_;
+  }
+  start_.notify_all();
+  std::exception_ptr first;
+  try {
+    body(0);
+  } catch (...) {
+    first = std::current_exception();
+  }
+  std::unique_lock<std::mutex> lock(mutex_);
+  done_.wait(lock, [&] { return pending_ == 0; });
+  body_ = nullptr;
+  for (int s = 1; s < shards_ && !first; ++s) first = errors_[static_cast<size_t>(s)];
+  for (auto& e : errors_) e = nullptr;
+  if (first) std::rethrow_exception(first);
+}
+
+std::pair<int64_t, int64_t> shard_bounds(int64_t n, int shard, int shards) {
+  const int64_t base = n / shards, extra = n % shards;
+  const int64_t begin = shard * base + std::min<int64_t>(shard, extra);
+  return {begin, begin + base + (shard < extra ? 1 : 0)};
+}
+
+namespace {
+void link_tensors(const std::vector<torch::Tensor>& master, const std::vector<torch::Tensor>& replica,
+                  const char* what) {
+  if (master.size() != replica.size())
+    throw Error(std::string("a shard replica's ") + what + " do not match the master's");
+  for (size_t i = 0; i < master.size(); ++i) {
+    torch::Tensor r = replica[i];
+    const torch::Tensor& m = master[i];
+    // set_data keeps r's autograd identity (its own .grad) and takes m's storage.
+    if (r.data_ptr() != m.data_ptr() || r.sizes() != m.sizes()) r.set_data(m.detach());
+    if (r.requires_grad() != m.requires_grad()) r.set_requires_grad(m.requires_grad());
+  }
+}
+}  // namespace
+
+void link_replica(torch::nn::Module& master, torch::nn::Module& replica) {
+  link_tensors(master.parameters(), replica.parameters(), "parameters");
+  link_tensors(master.buffers(), replica.buffers(), "buffers");
+  replica.train(master.is_training());
+}
+
+void add_replica_gradients(torch::nn::Module& master, torch::nn::Module& replica) {
+  torch::NoGradGuard no_grad;
+  auto m = master.parameters();
+  auto r = replica.parameters();
+  for (size_t i = 0; i < m.size(); ++i) {
+    torch::Tensor& g = r[i].mutable_grad();
+    if (!g.defined()) continue;
+    torch::Tensor& target = m[i].mutable_grad();
+    if (target.defined())
+      target.add_(g);
+    else
+      target = g.detach().clone();
+    g.reset();
+  }
+}
+
+}  // namespace pace::nn

@@ -1,0 +1,110 @@
+#pragma once
+// In-process data parallelism for training steps (issue 14): with `threads = N > 1` a training
+// batch is split into N contiguous shards; each shard's forward and backward runs on its own
+// thread, on its own replica of the model, and the replicas' gradients are added into the
+// master's in shard order before one optimiser step.
+//
+// Why not LibTorch's intra-op threads: they synchronise at every operator, and the critic's
+// and policy's operators are small (tens of microseconds), so on 2 cores two threads were
+// 15-30x slower than one (README, issue 14). A shard synchronises once per step.
+//
+// Numerics: each shard returns its share of the global batch's loss (the same shares the
+// multi-process path of src/dist/ computes), so the summed gradient is the full batch's up to
+// float summation order; random draws that enter the loss are made for the whole batch before
+// sharding (the caller's job), so they do not depend on N. The result is deterministic for a
+// seed at a fixed N.
+//
+// Replicas share the master's parameter and buffer storage (optimiser updates and in-place
+// copies reach them at once) and have gradient buffers of their own. While shard threads
+// exist LibTorch's own pool is held at one thread (at::set_num_threads is process-wide),
+// and every shard thread runs its operators on itself.
+// Learning code only (includes LibTorch).
+#include <torch/torch.h>
+
+#include <condition_variable>
+#include <exception>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace pace::nn {
+
+// N - 1 persistent worker threads; shard 0 runs on the caller's thread. While an instance
+// with N > 1 lives, LibTorch's intra-op threads are 1; the previous count comes back after.
+class ShardThreads {
+ public:
+  explicit ShardThreads(int shards);
+  ~ShardThreads();
+  ShardThreads(const ShardThreads&) = delete;
+  ShardThreads& operator=(const ShardThreads&) = delete;
+
+  int shards() const { return shards_; }
+  // Runs body(s) for s in [0, shards) concurrently and returns when all are done. An exception
+  // of the lowest-numbered failing shard is rethrown, after every shard has finished.
+  void run(const std::function<void(int shard)>& body);
+
+ private:
+  void worker_loop(int shard);
+  int shards_;
+  int saved_threads_ = 0;
+  std::vector<std::thread> workers_;
+  std::mutex mutex_;
+  std::condition_variable start_, done_;
+  const std::function<void(int)>* body_ = nullptr;
+  uint64_t generation_ = 0;
+  int pending_ = 0;
+  bool stopping_ = false;
+  std::vector<std::exception_ptr> errors_;
+};
+
+// [begin, end) of shard `shard` of n items in `shards` contiguous, near-equal parts (the
+// first n % shards parts one longer), so that shard order is item order.
+std::pair<int64_t, int64_t> shard_bounds(int64_t n, int shard, int shards);
+
+// Points every parameter and buffer of `replica` at the storage of the same-named tensor of
+// `master` (same architecture), copying requires_grad and training mode. Cheap when already
+// linked: a storage pointer comparison per tensor.
+void link_replica(torch::nn::Module& master, torch::nn::Module& replica);
+// Adds each replica parameter's gradient into the master's (replica order = shard order) and
+// clears the replica's, so that the next backward starts from nothing.
+void add_replica_gradients(torch::nn::Module& master, torch::nn::Module& replica);
+
+// A master module and N - 1 replicas of it (shard 0 is the master itself). `make` builds a
+// module of the master's architecture; the default CPU generator's state is restored after
+// each call, so building replicas draws nothing from the caller's random stream.
+template <class Holder>
+class ShardReplicas {
+ public:
+  ShardReplicas(Holder master, int shards, const std::function<Holder()>& make) : modules_{std::move(master)} {
+    auto generator = at::detail::getDefaultCPUGenerator();
+    for (int s = 1; s < shards; ++s) {
+      at::Tensor state;
+      {
+        std::lock_guard<std::mutex> lock(generator.mutex());
+        state = generator.get_state();
+      }
+      modules_.push_back(make());
+      {
+        std::lock_guard<std::mutex> lock(generator.mutex());
+        generator.set_state(state);
+      }
+    }
+  }
+  int shards() const { return static_cast<int>(modules_.size()); }
+  Holder& module(int shard) { return modules_.at(static_cast<size_t>(shard)); }
+  // Before a step: every replica reads the master's current weights.
+  void link() {
+    for (size_t s = 1; s < modules_.size(); ++s) link_replica(*modules_[0], *modules_[s]);
+  }
+  // After every shard's backward: the replicas' gradients summed into the master's.
+  void reduce_gradients() {
+    for (size_t s = 1; s < modules_.size(); ++s) add_replica_gradients(*modules_[0], *modules_[s]);
+  }
+
+ private:
+  std::vector<Holder> modules_;
+};
+
+}  // namespace pace::nn

@@ -1,0 +1,133 @@
+// src/nn/data_parallel_shards: shard bounds, shard threads (each shard on its own thread, the
+// lowest failing shard's exception rethrown, LibTorch's pool at one thread while they live),
+// and replicas that read the master's weights and whose gradients add up to the whole batch's.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <mutex>
+#include <set>
+#include <stdexcept>
+#include <thread>
+
+#include "nn/data_parallel_shards.h"
+#include "nn/torch_runtime.h"
+
+namespace pace::nn {
+namespace {
+
+TEST(ShardBounds, ContiguousNearEqualPartsInOrder) {
+  std::vector<std::pair<int64_t, int64_t>> parts;
+  for (int s = 0; s < 3; ++s) parts.push_back(shard_bounds(7, s, 3));
+  EXPECT_EQ(parts, (std::vector<std::pair<int64_t, int64_t>>{{0, 3}, {3, 5}, {5, 7}}));
+  EXPECT_EQ(shard_bounds(1, 0, 2), (std::pair<int64_t, int64_t>{0, 1}));
+  EXPECT_EQ(shard_bounds(1, 1, 2), (std::pair<int64_t, int64_t>{1, 1}));  // an empty shard
+  EXPECT_EQ(shard_bounds(8, 1, 2), (std::pair<int64_t, int64_t>{4, 8}));
+}
+
+TEST(ShardThreads, EveryShardOnItsOwnThreadAndLibTorchAtOneThreadMeanwhile) {
+  const int saved = torch_threads();
+  set_torch_threads(2);
+  {
+    ShardThreads threads(3);
+    EXPECT_EQ(torch_threads(), 1);
+    for (int round = 0; round < 3; ++round) {
+      std::mutex mutex;
+      std::set<std::thread::id> ids;
+      std::vector<int> ran(3, 0);
+      threads.run([&](int s) {
+        std::lock_guard<std::mutex> lock(mutex);
+        ids.insert(std::this_thread::get_id());
+        ++ran[static_cast<size_t>(s)];
+      });
+      EXPECT_EQ(ran, (std::vector<int>{1, 1, 1}));
+      EXPECT_EQ(ids.size(), 3u);
+      EXPECT_EQ(ids.count(std::this_thread::get_id()), 1u);  // shard 0 is the caller
+    }
+    // The lowest failing shard's error, after all shards ran; the threads still work after.
+    std::vector<int> ran(3, 0);
+    try {
+      threads.run([&](int s) {
+        ran[static_cast<size_t>(s)] = 1;
+        if (s >= 1) throw std::runtime_error("shard " + std::to_string(s));
+      });
+      ADD_FAILURE() << "no exception";
+    } catch (const std::runtime_error& e) {
+      EXPECT_STREQ(e.what(), "shard 1");
+    }
+    EXPECT_EQ(ran, (std::vector<int>{1, 1, 1}));
+    int count = 0;
+    std::mutex mutex;
+    threads.run([&](int) {
+      std::lock_guard<std::mutex> lock(mutex);
+      ++count;
+    });
+    EXPECT_EQ(count, 3);
+  }
+  EXPECT_EQ(torch_threads(), 2);  // restored when the shard threads end
+  set_torch_threads(saved);
+}
+
+struct Net : torch::nn::Module {
+  torch::nn::Linear a{nullptr}, b{nullptr};
+  torch::Tensor scale;
+  Net() {
+    a = register_module("a", torch::nn::Linear(4, 8));
+    b = register_module("b", torch::nn::Linear(8, 1));
+    scale = register_buffer("scale", torch::ones({4}));
+  }
+  torch::Tensor forward(const torch::Tensor& x) { return b->forward(torch::tanh(a->forward(x * scale))); }
+};
+
+TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
+  torch::manual_seed(3);
+  auto master = std::make_shared<Net>();
+  const torch::Tensor x = torch::randn({10, 4}), y = torch::randn({10, 1});
+  const torch::Tensor before = torch::rand({1});  // the generator's next draw without replicas
+  torch::manual_seed(3);
+  master = std::make_shared<Net>();
+  torch::randn({10, 4});
+  torch::randn({10, 1});
+  ShardReplicas<std::shared_ptr<Net>> replicas(master, 3, [] { return std::make_shared<Net>(); });
+  EXPECT_TRUE(torch::equal(torch::rand({1}), before));  // building replicas drew nothing
+  // Once linked, in-place changes of the master (an optimiser step, a normalisation fit) reach
+  // the replicas without another link.
+  replicas.link();
+  {
+    torch::NoGradGuard no_grad;
+    master->a->weight.add_(0.5);
+    master->scale.fill_(2.0);
+  }
+  for (int s = 1; s < 3; ++s) {
+    EXPECT_TRUE(torch::equal(replicas.module(s)->a->weight, master->a->weight));
+    EXPECT_TRUE(torch::equal(replicas.module(s)->scale, master->scale));
+  }
+  // Whole-batch gradient of the mean squared error.
+  torch::nn::functional::mse_loss(master->forward(x), y).backward();
+  std::vector<torch::Tensor> whole;
+  for (auto& p : master->parameters()) whole.push_back(p.grad().clone());
+  master->zero_grad();
+  ShardThreads threads(3);
+  threads.run([&](int s) {
+    const auto [begin, end] = shard_bounds(10, s, 3);
+    auto& net = replicas.module(s);
+    // Each shard's share of the batch mean: its squared errors over the whole batch's size.
+    ((net->forward(x.slice(0, begin, end)) - y.slice(0, begin, end)).pow(2).sum() / 10.0).backward();
+  });
+  replicas.reduce_gradients();
+  size_t i = 0;
+  for (auto& p : master->parameters()) {
+    EXPECT_LT((p.grad() - whole[i]).abs().max().item<double>(), 1e-6);
+    EXPECT_GT(whole[i].abs().max().item<double>(), 1e-4);  // not vacuous
+    ++i;
+  }
+  // The replicas' own gradients are cleared for the next step.
+  for (int s = 1; s < 3; ++s)
+    for (auto& p : replicas.module(s)->parameters()) EXPECT_FALSE(p.grad().defined());
+  // requires_grad follows the master (a frozen part stays frozen in every shard).
+  master->a->weight.set_requires_grad(false);
+  replicas.link();
+  EXPECT_FALSE(replicas.module(2)->a->weight.requires_grad());
+}
+
+}  // namespace
+}  // namespace pace::nn
