@@ -74,7 +74,7 @@ void run(benchmark::State& state, bool with_policy) {
       with_policy ? make_policy_action_source_factory(f.policy, f.policy->config().guidance) : expert_factory();
   sources.read.images = false;
   CreditEvalOptions options;
-  options.frames_per_episode = 4;
+  options.frames_per_episode = 2;  // 2 x 8 estimates per run: keeps `make bench` under 5 minutes
   options.rollouts = state.range(1);
   options.num_threads = static_cast<size_t>(state.range(0));
   int64_t values = 0, steps = 0, replayed = 0;

@@ -19,6 +19,7 @@
 
 #include "critic/critic.h"
 #include "critic/critic_frames.h"
+#include "core/log.h"
 #include "critic/critic_trainer.h"
 #include "data/episode_store.h"
 #include "nn/torch_runtime.h"
@@ -181,6 +182,7 @@ BENCHMARK(BM_CriticImageLabel)->Apply(image_args);
 }  // namespace
 
 int main(int argc, char** argv) {
+  set_log_level("warn");  // the label benchmark's Critic::train would log every epoch
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

@@ -77,7 +77,7 @@ struct CriticConfig {
   int eval_batch_frames = 512;  // centres per forward pass when labelling: larger batches fall out of cache
   double valid_fraction = 0.2;  // seeded per-task episode split when the store has no mask/valid
   int64_t seed = 0;
-  int threads = 1;            // LibTorch intra-op threads
+  int threads = 1;            // training: in-process shards of every batch (> 1); labelling: passes at once
 
   bool uses_correction() const { return variant != CriticVariant::kRaw; }
   bool uses_temporal() const { return uses_correction() && variant != CriticVariant::kNoTemporal; }

@@ -26,7 +26,7 @@ struct RunSettings {
   std::vector<std::string> methods = {"sft", "recap", "pace"};
   bool curriculum_ablation = false;    // paper Table 3: PR-CFG and FACD both distilled each round
   int distill_steps = 0;               // optimiser steps of each round's distillation, 0: policy.steps
-  int threads = 1;                     // LibTorch intra-op threads (1: deterministic)
+  int threads = 1;                     // training shards and labelling passes at once (README, issue 14)
   int collect_threads = 2;             // simulation threads (results do not depend on it)
 };
 

@@ -126,7 +126,7 @@ struct PolicyConfig {
   double weight_decay = 1e-4;
   double grad_clip = 1.0;      // max gradient norm, 0 = off
   int64_t seed = 0;
-  int threads = 1;
+  int threads = 1;  // > 1: in-process shards of every batch (nn/data_parallel_shards.h)
 
   // Every field once: the TOML keys of [policy] and the checkpoint's JSON keys, the checks a
   // config file must pass, and which fields are architecture (kept by `--init`).

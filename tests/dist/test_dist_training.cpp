@@ -213,6 +213,41 @@ TEST_F(DistTraining, CriticWeightsMatchOneProcess) {
   EXPECT_LT(key_bias, 1e-3);
 }
 
+// In-process shards (threads = 2, issue 14, nn/data_parallel_shards.h) split each batch as two
+// ranks do: one process with two threads gives the weights of one thread up to float
+// summation order.
+TEST_F(DistTraining, TwoThreadsGiveTheWeightsOfOneThread) {
+  write_text_file_atomically(path_of("policy_threads.toml"), read_file(path_of("policy.toml")) + "threads = 2\n");
+  for (const std::string objective : {"sft", "facd"}) {
+    const std::string one = path_of("policy_" + objective + "_1.pt"), two = path_of("policy_" + objective + "_t2.pt");
+    if (!fs::exists(one)) {
+      auto r = run_command(pace_bin + " --log-level warn " + policy_train(objective, one));
+      ASSERT_EQ(r.exit_code, 0) << r.output;
+    }
+    fs::remove(two);
+    std::string command = policy_train(objective, two);
+    command.replace(command.find(path_of("policy.toml")), path_of("policy.toml").size(), path_of("policy_threads.toml"));
+    auto r = run_command(pace_bin + " --log-level warn " + command);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    std::string worst;
+    EXPECT_LT(max_abs_difference(one, two, &worst), 1e-5) << objective << ": " << worst;
+  }
+  const std::string one = path_of("critic_1.pt"), two = path_of("critic_t2.pt");
+  const std::string command =
+      "critic train --data " + path_of("demos.h5") + " --config " + path_of("critic.toml") + " --variant full --out ";
+  if (!fs::exists(one)) {
+    auto r = run_command(pace_bin + " --log-level warn " + command + one);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  fs::remove(two);
+  auto r = run_command(pace_bin + " --log-level warn " + command + two + " --threads 2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::string worst;
+  double key_bias = 0.0;
+  EXPECT_LT(max_abs_difference(one, two, &worst, &key_bias), 1e-5) << worst;
+  EXPECT_LT(key_bias, 1e-3);  // noise-driven, as across ranks (without_key_bias)
+}
+
 TEST_F(DistTraining, ARankWithMoreWorkIsWaitedForBeyondTheTimeout) {
   // Three tasks over two ranks: rank 1 waits while rank 0 collects its second task, 50 expert
   // episodes, longer than the 3 s timeout (about 5 s here). A busy rank keeps its heartbeat, so
