@@ -1,5 +1,5 @@
 // Flow-matching policy throughput at the default model size on state observations:
-//   training (chunks per second, one AdamW step per iteration, batch 256, FACD), 1 and 2
+//   training (chunks per second through Policy::train of 20 or 100 AdamW steps, batch 256, FACD), 1 and 2
 //   threads (2: in-process shards, nn/data_parallel_shards.h), and `gemm_frac`: the share of
 //   the sgemm rate measured here at the same thread count (support/sgemm_peak.h) that the
 //   nominal FLOPs make up: 6 x the weights of every Linear for each velocity term (forward,
@@ -59,7 +59,7 @@ void BM_TrainStep(benchmark::State& state) {
   pace::PolicyConfig config;
   config.objective = pace::PolicyObjective::kFacd;
   config.threads = static_cast<int>(state.range(0));
-  config.steps = 20;
+  config.steps = static_cast<int>(state.range(1));
   const int threads = static_cast<int>(state.range(0));
   const double gemm_peak = pace::bench::sgemm_gflops(threads) * 1e9;  // before the timed loop
   double flops_per_chunk = 0.0;
@@ -105,7 +105,9 @@ void BM_Sample(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+// Args: threads, optimiser steps per Policy::train (20 as before issue 14's shards; 100 spreads
+// the set-up, chunk tables and normalisation, over more steps).
+BENCHMARK(BM_TrainStep)->Args({1, 20})->Args({2, 20})->Args({1, 100})->Args({2, 100})->Unit(benchmark::kMillisecond)->UseRealTime();
 // 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
 BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();
