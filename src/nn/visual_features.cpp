@@ -1,13 +1,17 @@
 #include "nn/visual_features.h"
 
+#include <ATen/Parallel.h>
 #include <torch/torch.h>
 
+#include <atomic>
 #include <chrono>
+#include <exception>
 #include <nlohmann/json.hpp>
 
 #include "core/rng.h"
 #include "data/episode_store.h"
 #include "nn/checkpoint.h"
+#include "nn/data_parallel_shards.h"
 #include "nn/torch_runtime.h"
 
 namespace pace::nn {
@@ -155,14 +159,43 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
   double first = 0.0, tail = 0.0;
   int64_t tail_count = 0;
   std::vector<int64_t> index(static_cast<size_t>(std::min<int64_t>(config.batch_size, n)));
+  // threads > 1: in-process shards of every batch (nn/data_parallel_shards.h); LibTorch's
+  // intra-op threads synchronise at every convolution and made 2 threads 4x slower than 1.
+  std::unique_ptr<ShardThreads> shard_threads;
+  std::unique_ptr<ShardReplicas<Autoencoder>> replicas;
+  if (config.threads > 1) {
+    shard_threads = std::make_unique<ShardThreads>(config.threads);
+    replicas = std::make_unique<ShardReplicas<Autoencoder>>(impl->model, config.threads, [&] {
+      return Autoencoder(frames.size, config.channels, config.feature_dim);
+    });
+  }
   for (int step = 0; step < config.steps; ++step) {
     for (auto& i : index) i = rng.integer(0, n - 1);
     torch::Tensor x = AutoencoderImpl::to_float(train.index_select(0, torch::tensor(index, torch::kInt64)));
     optimizer.zero_grad();
-    torch::Tensor loss = torch::mse_loss(impl->model->decode(impl->model->encode(x)), x);
-    loss.backward();
+    double value = 0.0;
+    if (!replicas) {
+      torch::Tensor loss = torch::mse_loss(impl->model->decode(impl->model->encode(x)), x);
+      loss.backward();
+      value = loss.item<double>();
+    } else {
+      replicas->link();
+      const int shards = shard_threads->shards();
+      const double pixels = static_cast<double>(x.numel());  // each shard: its share of the batch mean
+      std::vector<double> parts(static_cast<size_t>(shards), 0.0);
+      shard_threads->run([&](int s) {
+        const auto [begin, end] = shard_bounds(x.size(0), s, shards);
+        if (begin == end) return;
+        const torch::Tensor xs = x.slice(0, begin, end);
+        Autoencoder& model = replicas->module(s);
+        torch::Tensor loss = (model->decode(model->encode(xs)) - xs).pow(2).sum() / pixels;
+        loss.backward();
+        parts[static_cast<size_t>(s)] = loss.item<double>();
+      });
+      replicas->reduce_gradients();
+      for (double p : parts) value += p;
+    }
     optimizer.step();
-    const double value = loss.item<double>();
     if (!std::isfinite(value)) throw Error("the visual encoder's loss is not finite at step " + std::to_string(step));
     if (step == 0) first = value;
     if (step >= config.steps - 100) {
@@ -236,15 +269,32 @@ NdArray<float> VisualFeatureEncoder::encode(const NdArray<uint8_t>& frames, cons
                 where);
   }
   torch::NoGradGuard no_grad;
-  const int64_t n = s[0], dim = impl_->config.feature_dim, chunk = 256;
+  // Chunks of a fixed size, whole forward passes run concurrently on LibTorch's threads (as
+  // critic labelling does): one synchronisation per call, and the same bits at any thread count.
+  const int64_t n = s[0], dim = impl_->config.feature_dim, chunk = 64;
   NdArray<float> out({n, dim});
   auto* data = const_cast<uint8_t*>(frames.values.data());  // from_blob wants non-const; only read
   torch::Tensor all = torch::from_blob(data, {n, s[1], s[2], 3}, torch::kUInt8);
-  for (int64_t i = 0; i < n; i += chunk) {
-    const int64_t end = std::min(n, i + chunk);
-    torch::Tensor z = impl_->model->encode(AutoencoderImpl::to_float(all.slice(0, i, end))).contiguous();
-    std::copy(z.data_ptr<float>(), z.data_ptr<float>() + (end - i) * dim, out.values.begin() + i * dim);
-  }
+  const int64_t chunks = (n + chunk - 1) / chunk;
+  std::atomic<int64_t> next{0};
+  std::vector<std::exception_ptr> errors(static_cast<size_t>(std::max(1, at::get_num_threads())));
+  at::parallel_for(0, static_cast<int64_t>(errors.size()), 1, [&](int64_t first, int64_t last) {
+    for (int64_t worker = first; worker < last; ++worker) {
+      try {
+        torch::NoGradGuard worker_no_grad;  // grad mode is per thread
+        for (int64_t c = next++; c < chunks; c = next++) {
+          const int64_t i = c * chunk, end = std::min(n, i + chunk);
+          torch::Tensor z = impl_->model->encode(AutoencoderImpl::to_float(all.slice(0, i, end))).contiguous();
+          std::copy(z.data_ptr<float>(), z.data_ptr<float>() + (end - i) * dim, out.values.begin() + i * dim);
+        }
+      } catch (...) {
+        errors[static_cast<size_t>(worker)] = std::current_exception();
+        next = chunks;
+      }
+    }
+  });
+  for (const auto& e : errors)
+    if (e) std::rethrow_exception(e);
   return out;
 }
 

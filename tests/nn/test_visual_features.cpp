@@ -11,6 +11,7 @@
 
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "nn/torch_runtime.h"
 #include "nn/visual_features.h"
 #include "support/run_command.h"
 #include "support/synthetic_episode.h"
@@ -85,6 +86,44 @@ TEST_F(VisualFeatures, DeterministicForASeedAndExactThroughACheckpoint) {
   std::copy(frames.row(3), frames.row(3) + frames.row_size(), one.values.begin());
   const NdArray<float> f3 = a.encode(one);
   for (int j = 0; j < 8; ++j) EXPECT_NEAR(f3.at(0, j), fa.at(3, j), 1e-5);
+}
+
+// threads = 2 (issue 14): training runs in-process shards of every batch, deterministic for a
+// seed and the one-thread encoder up to float summation order (after a few steps: Adam
+// amplifies rounding over many); encode() gives the same bits at 1 and 2 threads.
+TEST_F(VisualFeatures, TwoThreadsTrainTheOneThreadEncoderAndEncodeTheSameBits) {
+  const std::string store = (dir_ / "frames.h5").string();
+  EpisodeReader reader(store);
+  const Episode e = reader.read(reader.episodes().front().name);
+  const NdArray<uint8_t>& frames = e.image_obs.at(kObsAgentviewRgb);
+  ASSERT_GT(frames.rows(), 64);  // several encode() chunks
+  auto config = small();
+  config.steps = 3;
+  const auto one = nn::VisualFeatureEncoder::train({store}, config, false);
+  config.threads = 2;
+  const auto two = nn::VisualFeatureEncoder::train({store}, config, false);
+  const auto again = nn::VisualFeatureEncoder::train({store}, config, false);
+  const int saved = torch_threads();
+  set_torch_threads(1);
+  const NdArray<float> f1 = one.encode(frames), f2 = two.encode(frames), f2_again = again.encode(frames);
+  set_torch_threads(2);
+  EXPECT_EQ(one.encode(frames).values, f1.values);
+  set_torch_threads(saved);
+  EXPECT_EQ(f2.values, f2_again.values);
+  double worst = 0.0, scale = 0.0;
+  for (size_t i = 0; i < f1.values.size(); ++i) {
+    worst = std::max(worst, static_cast<double>(std::abs(f1.values[i] - f2.values[i])));
+    scale = std::max(scale, static_cast<double>(std::abs(f1.values[i])));
+  }
+  EXPECT_GT(scale, 1e-2);
+  EXPECT_LT(worst, 1e-4 * scale);
+  // Not vacuous: one step fewer moves the features far more.
+  config.steps = 2;
+  const NdArray<float> fewer = nn::VisualFeatureEncoder::train({store}, config, false).encode(frames);
+  double moved = 0.0;
+  for (size_t i = 0; i < f1.values.size(); ++i)
+    moved = std::max(moved, static_cast<double>(std::abs(f1.values[i] - fewer.values[i])));
+  EXPECT_GT(moved, 100 * worst);
 }
 
 TEST_F(VisualFeatures, AddsFeaturesToEveryEpisodeAndCanDropTheFrames) {
