@@ -150,7 +150,8 @@ void BM_CriticImageTrain(benchmark::State& state) {
 void BM_CriticImageLabel(benchmark::State& state) {
   const int64_t size = state.range(0);
   const int threads = static_cast<int>(state.range(1));
-  const Dataset data = image_data(size, 4, 96);
+  // 1,024 centres: two passes of 512 (eval_batch_frames), so two threads have one each.
+  const Dataset data = image_data(size, 8, 128);
   CriticConfig config = image_critic_config(threads);
   config.stage1_epochs = 1;
   config.stage2_epochs = 1;
