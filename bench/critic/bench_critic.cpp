@@ -161,7 +161,14 @@ void BM_CriticLabel(benchmark::State& state) {
 BENCHMARK(BM_Sgemm)->Arg(1)->Arg(2)->Iterations(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage1)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage2)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_CriticLabel)->Args({1, 512})->Args({2, 512})->Args({1, 128})->Args({1, 2048})->Args({2, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CriticLabel)
+    ->Args({1, 512})
+    ->Args({2, 512})
+    ->Args({1, 128})
+    ->Args({1, 2048})
+    ->Args({2, 2048})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 

@@ -55,7 +55,8 @@ Fixture& fixture() {
     config.steps = 50;
     config.batch_size = 64;
     set_torch_threads(1);
-    out.policy = std::make_shared<const Policy>(Policy::train(load_dataset(out.path), policy_train_request(config, "demos")));
+    out.policy =
+        std::make_shared<const Policy>(Policy::train(load_dataset(out.path), policy_train_request(config, "demos")));
     return out;
   }();
   return f;

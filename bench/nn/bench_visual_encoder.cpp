@@ -17,9 +17,9 @@
 #include <filesystem>
 #include <map>
 
+#include "core/log.h"
 #include "critic/critic.h"
 #include "critic/critic_frames.h"
-#include "core/log.h"
 #include "critic/critic_trainer.h"
 #include "data/episode_store.h"
 #include "nn/torch_runtime.h"

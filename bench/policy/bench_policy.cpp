@@ -44,7 +44,8 @@ double train_flops_per_chunk(const pace::PolicyConfig& config, const pace::Polic
   double head = 0.0, encoder = 0.0;
   for (const auto& p : model->named_parameters()) {
     // Linear weights only: embeddings (condition, instruction words) are lookups, not GEMMs.
-    const bool lookup = p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
+    const bool lookup =
+        p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
     if (p.value().dim() != 2 || lookup) continue;
     (p.key().rfind("head.", 0) == 0 ? head : encoder) += static_cast<double>(p.value().numel());
   }
@@ -75,8 +76,8 @@ void BM_TrainStep(benchmark::State& state) {
   }
   state.SetItemsProcessed(chunks);
   state.counters["chunks/s"] = benchmark::Counter(static_cast<double>(chunks), benchmark::Counter::kIsRate);
-  state.counters["gemm_frac"] = benchmark::Counter(static_cast<double>(chunks) * flops_per_chunk / gemm_peak,
-                                                   benchmark::Counter::kIsRate);
+  state.counters["gemm_frac"] =
+      benchmark::Counter(static_cast<double>(chunks) * flops_per_chunk / gemm_peak, benchmark::Counter::kIsRate);
 }
 
 void BM_Sample(benchmark::State& state) {
@@ -107,7 +108,13 @@ void BM_Sample(benchmark::State& state) {
 
 // Args: threads, optimiser steps per Policy::train (20 as before issue 14's shards; 100 spreads
 // the set-up, chunk tables and normalisation, over more steps).
-BENCHMARK(BM_TrainStep)->Args({1, 20})->Args({2, 20})->Args({1, 100})->Args({2, 100})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_TrainStep)
+    ->Args({1, 20})
+    ->Args({2, 20})
+    ->Args({1, 100})
+    ->Args({2, 100})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 // 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
 BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();

@@ -48,7 +48,8 @@ void add_train(CLI::App& critic) {
   cmd->add_option("--gamma", args->gamma, "discount in (0,1] (default 1.0)");
   cmd->add_option("--c-fail", args->c_fail, "failure penalty (default: the task's step limit)");
   cmd->add_option("--config", args->config_path, "TOML file whose [critic] section overlays the defaults");
-  cmd->add_option("--threads", args->threads, "threads (default 1): training runs in-process shards of every batch, labelling passes at once");
+  cmd->add_option("--threads", args->threads,
+                  "threads (default 1): training runs in-process shards of every batch, labelling passes at once");
   cmd->add_option("--seed", args->seed, "seed for initialisation, split and batch order (default 0)");
   cmd->callback([args] {
     CriticConfig config;

@@ -63,10 +63,10 @@ class CriticFrames {
   std::vector<EpisodeInfo> infos_;
   std::vector<int64_t> lengths_vec_, offsets_vec_;
   int64_t total_ = 0;
-  torch::Tensor lengths_, offsets_;            // [E] int64
-  std::map<std::string, torch::Tensor> obs_;   // [N_total, D] float or [N_total, H, W, 3] uint8
-  torch::Tensor instruction_of_frame_;         // [N_total] int64 row of instruction_table_
-  torch::Tensor instruction_table_;            // [E, max_words] int64
+  torch::Tensor lengths_, offsets_;                    // [E] int64
+  std::map<std::string, torch::Tensor> obs_;           // [N_total, D] float or [N_total, H, W, 3] uint8
+  torch::Tensor instruction_of_frame_;                 // [N_total] int64 row of instruction_table_
+  torch::Tensor instruction_table_;                    // [E, max_words] int64
   torch::Tensor head_, cost_norm_, phase_, progress_;  // [N_total]
   torch::Tensor max_cost_by_head_;
 };

@@ -124,8 +124,8 @@ CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::v
     const CriticConfig model_config = model_->config();
     const nn::ObservationLayout layout = model_->encoder()->options().layout;
     const std::vector<CriticTask> tasks = model_->tasks();
-    replicas_ = std::make_unique<nn::ShardReplicas<GlcCritic>>(
-        model_, config_.threads, [&] { return GlcCritic(model_config, layout, tasks); });
+    replicas_ = std::make_unique<nn::ShardReplicas<GlcCritic>>(model_, config_.threads,
+                                                               [&] { return GlcCritic(model_config, layout, tasks); });
   }
 }
 
@@ -164,9 +164,12 @@ void CriticTrainer::check_finite(double loss, int stage, const char* where) cons
 double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
   const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
-  const double loss =
-      sharded(1) ? step.with_gradient([&] { return sharded_gradient(1, batch); })
-                 : step([&] { return stage1_losses(model_->forward(batch.input), batch, config_, shard_counts_).total; });
+  double loss = 0.0;
+  if (sharded(1)) {
+    loss = step.with_gradient([&] { return sharded_gradient(1, batch); });
+  } else {
+    loss = step([&] { return stage1_losses(model_->forward(batch.input), batch, config_, shard_counts_).total; });
+  }
   if (!shard_counts_) check_finite(loss, 1, "training step");
   return loss;
 }
@@ -197,8 +200,12 @@ double CriticTrainer::stage2_step(const CriticBatch& batch) {
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
   const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
-  const double loss = sharded(2) ? step.with_gradient([&] { return sharded_gradient(2, batch); })
-                                 : step([&] { return stage2_loss(model_->forward(batch.input), batch, shard_counts_); });
+  double loss = 0.0;
+  if (sharded(2)) {
+    loss = step.with_gradient([&] { return sharded_gradient(2, batch); });
+  } else {
+    loss = step([&] { return stage2_loss(model_->forward(batch.input), batch, shard_counts_); });
+  }
   if (!shard_counts_) check_finite(loss, 2, "training step");
   return loss;
 }

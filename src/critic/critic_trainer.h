@@ -96,7 +96,7 @@ class CriticTrainer {
   dist::ProcessGroup* group_ = nullptr;
   std::unique_ptr<dist::GradientAllReduce> all_reduce_;
   const GlobalFrameCounts* shard_counts_ = nullptr;  // set during a data-parallel step
-  std::unique_ptr<nn::ShardThreads> shard_threads_;       // in-process shards, threads > 1
+  std::unique_ptr<nn::ShardThreads> shard_threads_;  // in-process shards, threads > 1
   std::unique_ptr<nn::ShardReplicas<GlcCritic>> replicas_;
   int stage_ = 1;
   int epoch_ = 0;

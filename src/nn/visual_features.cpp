@@ -165,9 +165,8 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
   std::unique_ptr<ShardReplicas<Autoencoder>> replicas;
   if (config.threads > 1) {
     shard_threads = std::make_unique<ShardThreads>(config.threads);
-    replicas = std::make_unique<ShardReplicas<Autoencoder>>(impl->model, config.threads, [&] {
-      return Autoencoder(frames.size, config.channels, config.feature_dim);
-    });
+    replicas = std::make_unique<ShardReplicas<Autoencoder>>(
+        impl->model, config.threads, [&] { return Autoencoder(frames.size, config.channels, config.feature_dim); });
   }
   for (int step = 0; step < config.steps; ++step) {
     for (auto& i : index) i = rng.integer(0, n - 1);

@@ -7,9 +7,8 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
-#include <set>
-
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "core/error.h"
 #include "core/progress.h"
@@ -18,8 +17,8 @@
 #include "dist/tensor_collectives.h"
 #include "nn/checkpoint.h"
 #include "nn/data_parallel_shards.h"
-#include "nn/torch_runtime.h"
 #include "nn/lr_schedule.h"
+#include "nn/torch_runtime.h"
 #include "nn/train_step.h"
 #include "nn/weight_average.h"
 #include "policy/flow_policy.h"
@@ -234,8 +233,8 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     double value = 0.0;
     if (replicas) {
       value = train_step.with_gradient([&] {
-        loss = sharded_objective_gradient(*shard_threads, *replicas, chunks, frames, config.objective, config,
-                                          generator);
+        loss =
+            sharded_objective_gradient(*shard_threads, *replicas, chunks, frames, config.objective, config, generator);
         return loss.loss.item<double>();
       });
     } else if (!group) {

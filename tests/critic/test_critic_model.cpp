@@ -11,8 +11,8 @@
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
 #include "critic/glc_critic.h"
-#include "nn/torch_runtime.h"
 #include "critic_test_data.h"
+#include "nn/torch_runtime.h"
 #include "support/synthetic_episode.h"
 #include "targets/cost_normalizer.h"
 
@@ -194,7 +194,8 @@ TEST(GlcCritic, CentreOnlyTemporalEncoderEqualsTheTransformerEncoder) {
       std::vector<torch::Tensor> fast_grads;
       if (training) {
         (fast * torch::linspace(-1.0, 1.0, F)).sum().backward();
-        for (auto& p : model->parameters()) fast_grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+        for (auto& p : model->parameters())
+          fast_grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
         model->zero_grad();
       }
       torch::Tensor reference = model->temporal_centre_reference(windows, pad);

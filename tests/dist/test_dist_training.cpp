@@ -226,7 +226,8 @@ TEST_F(DistTraining, TwoThreadsGiveTheWeightsOfOneThread) {
     }
     fs::remove(two);
     std::string command = policy_train(objective, two);
-    command.replace(command.find(path_of("policy.toml")), path_of("policy.toml").size(), path_of("policy_threads.toml"));
+    command.replace(command.find(path_of("policy.toml")), path_of("policy.toml").size(),
+                    path_of("policy_threads.toml"));
     auto r = run_command(pace_bin + " --log-level warn " + command);
     ASSERT_EQ(r.exit_code, 0) << r.output;
     std::string worst;
@@ -275,8 +276,8 @@ TEST_F(DistTraining, LabellingAndCriticEvaluationAcrossRanksAreTheOneProcessResu
                          path_of("critic.toml") + " --variant full --out " + critic);
     ASSERT_EQ(r.exit_code, 0) << r.output;
   }
-  const std::string label = "credit label --critic " + critic + " --data " + path_of("demos.h5") +
-                            " --q-pos 0.3 --q-neg 0.3 --out ";
+  const std::string label =
+      "credit label --critic " + critic + " --data " + path_of("demos.h5") + " --q-pos 0.3 --q-neg 0.3 --out ";
   const std::string one = path_of("labels_1.h5");
   fs::remove(one);
   auto r = run_command(pace_bin + " --log-level warn " + label + one);

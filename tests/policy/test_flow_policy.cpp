@@ -1,10 +1,9 @@
 // The flow policy and its objectives on synthetic problems with known answers: a two-mode
 // distribution in one dimension (eq (11)-(12)), credit conditions that select a mode
 // (eq (14)-(17)), the batched guided sampler against separate passes, and chunk building.
+#include <ATen/CPUGeneratorImpl.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
-
-#include <ATen/CPUGeneratorImpl.h>
 
 #include "core/error.h"
 #include "data/episode.h"
@@ -88,8 +87,8 @@ FlowPolicy train_mixture(PolicyObjective objective, double p_right, int64_t righ
 
 struct SampleStats {
   double mean = 0.0;
-  double right = 0.0;       // fraction of samples nearer the right mode
-  double near_mode = 0.0;   // fraction within 0.75 of either mode
+  double right = 0.0;      // fraction of samples nearer the right mode
+  double near_mode = 0.0;  // fraction within 0.75 of either mode
 };
 
 // Logged to the test's XML/JSON output, so a drift in the margins is visible before a failure.
