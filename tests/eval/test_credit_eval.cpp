@@ -413,6 +413,43 @@ TEST(CreditEvalCli, TextJsonAndOut) {
   EXPECT_NE(help.output.find("Example: pace credit eval"), std::string::npos) << help.output;
 }
 
+// The critic's credit from its phase and progress heads: --source, or the labels' own source.
+TEST(CreditEvalCli, SourcePhaseProgressChangesTheCriticsCreditOnly) {
+  const CliFiles& f = cli_files();
+  const std::string base = std::string(PACE_BINARY) + " credit eval --critic " + f.critic + " --policy " + f.policy +
+                           " --data " + f.data + " --frames-per-episode 2 --rollouts 2 --seed 1 --json";
+  auto last_json = [](const std::string& output) {
+    std::string last = output;
+    while (!last.empty() && last.back() == '\n') last.pop_back();
+    return nlohmann::json::parse(last.substr(last.rfind('\n') == std::string::npos ? 0 : last.rfind('\n') + 1));
+  };
+  auto cost = run_command(base);
+  auto heads = run_command(base + " --source phase_progress");
+  ASSERT_EQ(cost.exit_code, 0) << cost.output;
+  ASSERT_EQ(heads.exit_code, 0) << heads.output;
+  const nlohmann::json jc = last_json(cost.output), jh = last_json(heads.output);
+  EXPECT_EQ(jc.at("options").at("source"), "cost");
+  EXPECT_EQ(jh.at("options").at("source"), "phase_progress");
+  ASSERT_EQ(jc.at("frames").size(), jh.at("frames").size());
+  bool credit_differs = false;
+  for (size_t i = 0; i < jc.at("frames").size(); ++i) {
+    const auto& a = jc.at("frames")[i];
+    const auto& b = jh.at("frames")[i];
+    EXPECT_EQ(a.at("value_mc"), b.at("value_mc"));  // the same continuations
+    EXPECT_EQ(a.at("cost_hat"), b.at("cost_hat"));
+    credit_differs |= a.at("credit_critic") != b.at("credit_critic");
+  }
+  EXPECT_TRUE(credit_differs);
+  // Labels made with the phase-progress source carry it, and the evaluation follows them.
+  const std::string labels = path_of("pp_labels.h5");
+  auto label = run_command(std::string(PACE_BINARY) + " credit label --critic " + f.critic + " --data " + f.data +
+                           " --out " + labels + " --source phase_progress");
+  ASSERT_EQ(label.exit_code, 0) << label.output;
+  auto with_labels = run_command(base + " --labels " + labels);
+  ASSERT_EQ(with_labels.exit_code, 0) << with_labels.output;
+  EXPECT_EQ(last_json(with_labels.output).at("options").at("source"), "phase_progress");
+}
+
 TEST(CreditEvalCli, BadInputIsOneLineExitOneAndNothingWritten) {
   const CliFiles& f = cli_files();
   const std::string out = path_of("cli_bad.json");
