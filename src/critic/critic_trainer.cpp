@@ -117,7 +117,7 @@ CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::v
     all_reduce_ = std::make_unique<dist::GradientAllReduce>(*group_);
     gradient_hook_ = all_reduce_->hook();
   }
-  optimizer_ = std::make_unique<torch::optim::AdamW>(
+  optimizer_ = std::make_unique<nn::FusedAdamW>(
       model_->stage1_parameters(), torch::optim::AdamWOptions(config_.lr).weight_decay(config_.weight_decay));
   if (!group_ && config_.threads > 1) {
     shard_threads_ = std::make_unique<nn::ShardThreads>(config_.threads);
@@ -126,6 +126,7 @@ CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::v
     const std::vector<CriticTask> tasks = model_->tasks();
     replicas_ = std::make_unique<nn::ShardReplicas<GlcCritic>>(model_, config_.threads,
                                                                [&] { return GlcCritic(model_config, layout, tasks); });
+    optimizer_->set_threads(shard_threads_.get());
   }
 }
 
@@ -163,7 +164,8 @@ void CriticTrainer::check_finite(double loss, int stage, const char* where) cons
 
 double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
-  const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
+  const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_,
+                           shard_threads_.get()};
   double loss = 0.0;
   if (sharded(1)) {
     loss = step.with_gradient([&] { return sharded_gradient(1, batch); });
@@ -192,14 +194,16 @@ void CriticTrainer::begin_stage2() {
     groups.emplace_back(lambda, std::make_unique<torch::optim::AdamWOptions>(
                                     torch::optim::AdamWOptions(config_.stage2_lr).weight_decay(0.0)));
   }
-  optimizer_ = std::make_unique<torch::optim::AdamW>(groups, torch::optim::AdamWOptions(config_.stage2_lr));
+  optimizer_ = std::make_unique<nn::FusedAdamW>(std::move(groups), torch::optim::AdamWOptions(config_.stage2_lr));
+  optimizer_->set_threads(shard_threads_.get());
 }
 
 double CriticTrainer::stage2_step(const CriticBatch& batch) {
   if (stage_ != 2) throw Error("stage2_step before begin_stage2");
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
-  const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
+  const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_,
+                           shard_threads_.get()};
   double loss = 0.0;
   if (sharded(2)) {
     loss = step.with_gradient([&] { return sharded_gradient(2, batch); });

@@ -18,6 +18,7 @@
 #include "dist/process_group.h"
 #include "dist/tensor_collectives.h"
 #include "nn/data_parallel_shards.h"
+#include "nn/fused_adamw.h"
 #include "nn/train_step.h"
 
 namespace pace {
@@ -91,7 +92,7 @@ class CriticTrainer {
   std::vector<int64_t> train_, valid_;
   CriticConfig config_;
   Rng rng_;
-  std::unique_ptr<torch::optim::AdamW> optimizer_;
+  std::unique_ptr<nn::FusedAdamW> optimizer_;
   nn::GradientHook gradient_hook_;
   dist::ProcessGroup* group_ = nullptr;
   std::unique_ptr<dist::GradientAllReduce> all_reduce_;

@@ -1,11 +1,15 @@
 target_sources(pace_base PRIVATE
+  adamw_kernel.cpp
   lr_schedule.cpp
   observation_layout.cpp)
 target_sources(pace_learning PRIVATE
   checkpoint.cpp
   data_parallel_shards.cpp
+  fused_adamw.cpp
   mlp.cpp
   observation_encoder.cpp
   torch_runtime.cpp
   visual_features.cpp
   weight_average.cpp)
+# The AdamW loops vectorise their square roots only without errno (nothing reads it there).
+set_source_files_properties(adamw_kernel.cpp TARGET_DIRECTORY pace_base PROPERTIES COMPILE_OPTIONS -fno-math-errno)

@@ -10,6 +10,8 @@
 #include <functional>
 #include <vector>
 
+#include "nn/fused_adamw.h"
+
 namespace pace::nn {
 
 // Sees the trained parameters between backward and the step; empty: one process.
@@ -20,6 +22,7 @@ struct TrainStep {
   std::vector<torch::Tensor> parameters;  // the parameters the optimizer trains (clipped, handed to the hook)
   double grad_clip = 0.0;                 // max gradient norm, 0 = off
   GradientHook after_backward;
+  ShardThreads* threads = nullptr;        // in-process shards: the clipping's passes are shared out over them
 
   // One update; returns the loss's value (the caller decides what a non-finite one means).
   double operator()(const std::function<torch::Tensor()>& compute_loss) const {
@@ -35,7 +38,7 @@ struct TrainStep {
     optimizer->zero_grad();
     const double loss = compute_gradient();
     if (after_backward) after_backward(parameters);
-    if (grad_clip > 0.0) torch::nn::utils::clip_grad_norm_(parameters, grad_clip);
+    if (grad_clip > 0.0) clip_grad_norm(parameters, grad_clip, threads);
     optimizer->step();
     return loss;
   }

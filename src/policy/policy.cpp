@@ -201,18 +201,9 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     for (auto& b : impl->model->buffers()) state.push_back(b);
     dist::broadcast(*group, state, 0, "the policy's initial weights");
   }
-  torch::optim::AdamW optimizer(impl->model->trainable_parameters(),
-                                torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
-  at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
-  ChunkStartSampler sampler(chunks, config.batch_size, config.demo_fraction, static_cast<uint64_t>(config.seed));
-
-  std::unique_ptr<dist::GradientAllReduce> all_reduce;
-  if (group) all_reduce = std::make_unique<dist::GradientAllReduce>(*group);
-  const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip,
-                                 all_reduce ? all_reduce->hook() : nn::GradientHook()};
-  nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   // Several threads in one process: in-process shards of every batch (nn/data_parallel_shards.h),
-  // LibTorch's own pool at one thread until training ends.
+  // LibTorch's own pool at one thread until training ends; the optimiser's and the clipping's
+  // passes are shared out over the same threads.
   std::unique_ptr<nn::ShardThreads> shard_threads;
   std::unique_ptr<nn::ShardReplicas<FlowPolicy>> replicas;
   if (!group && config.threads > 1) {
@@ -220,6 +211,17 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     replicas = std::make_unique<nn::ShardReplicas<FlowPolicy>>(impl->model, config.threads,
                                                                [&] { return FlowPolicy(config, impl->layout); });
   }
+  nn::FusedAdamW optimizer(impl->model->trainable_parameters(),
+                           torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
+  optimizer.set_threads(shard_threads.get());
+  at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
+  ChunkStartSampler sampler(chunks, config.batch_size, config.demo_fraction, static_cast<uint64_t>(config.seed));
+
+  std::unique_ptr<dist::GradientAllReduce> all_reduce;
+  if (group) all_reduce = std::make_unique<dist::GradientAllReduce>(*group);
+  const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip,
+                                 all_reduce ? all_reduce->hook() : nn::GradientHook(), shard_threads.get()};
+  nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   impl->model->train();
   const auto train_start = std::chrono::steady_clock::now();
   ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
