@@ -110,6 +110,14 @@ torch::Tensor FusedAdamW::step(LossClosure closure) {
     const Piece& q = pieces[i];
     adamw_update(q.p + begin, q.g + begin, q.m + begin, q.v + begin, end - begin, q.s);
   });
+  // The parameters changed through raw pointers: bump their version counters, as LibTorch's
+  // in-place operators do, so that a graph that saved one before this step refuses to
+  // backward through it instead of reading the new values.
+  for (auto& group : param_groups()) {
+    for (auto& p : group.params()) {
+      if (p.grad().defined()) p.unsafeGetTensorImpl()->bump_version();
+    }
+  }
   return loss;
 }
 

@@ -72,6 +72,15 @@ TEST(FusedAdamW, SharedOutOverThreadsGivesTheSameBits) {
   }
 }
 
+TEST(FusedAdamW, AGraphSavedBeforeTheStepRefusesToBackwardAfterIt) {
+  torch::Tensor w = torch::randn({4}).requires_grad_(true);
+  FusedAdamW optimizer({w}, torch::optim::AdamWOptions(1e-2));
+  torch::Tensor kept = (w * w).sum();  // saves w for its backward
+  w.mutable_grad() = torch::ones({4});
+  optimizer.step();
+  EXPECT_THROW(kept.backward(), c10::Error);
+}
+
 TEST(FusedAdamW, RefusesAmsgrad) {
   auto ps = clones(make_parameters());
   EXPECT_THROW(FusedAdamW(ps, torch::optim::AdamWOptions(1e-3).amsgrad(true)), Error);
