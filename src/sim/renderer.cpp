@@ -2,6 +2,7 @@
 
 #include <GL/osmesa.h>
 
+#include <cstdlib>
 #include <cstring>
 #include <mutex>
 
@@ -17,10 +18,21 @@ std::mutex& render_mutex() {
   return mutex;
 }
 void release_current() { OSMesaMakeCurrent(nullptr, nullptr, GL_UNSIGNED_BYTE, 0, 0); }
+
+// Mesa's llvmpipe rasterises on a pool of its own threads (one per core) by default. Our
+// pictures are 64-128 pixels square and renders already take turns, so waking that pool costs
+// more than it saves: measured with bench_sim's BM_Render/64, 1.10 ms wall per render with the
+// pool against 0.66 ms in the calling thread (docs/experiments.md, 2026-12-14 session 7). Set
+// once, before the first context, and only when the user has not chosen a value.
+void rasterise_in_calling_thread() {
+  static std::once_flag once;
+  std::call_once(once, [] { setenv("LP_NUM_THREADS", "0", /*overwrite=*/0); });
+}
 }  // namespace
 
 Renderer::Renderer(const mjModel* model, int max_size) : max_size_(max_size) {
   std::lock_guard<std::mutex> lock(render_mutex());
+  rasterise_in_calling_thread();
   if (model->vis.global.offwidth < max_size || model->vis.global.offheight < max_size) {
     throw Error("the model's offscreen buffer is smaller than " + std::to_string(max_size) + " pixels");
   }

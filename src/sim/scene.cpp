@@ -146,8 +146,11 @@ std::string SceneBuilder::xml(int max_image_size) const {
   out << "<mujoco model=\"pace_tabletop\">\n"
       << "<compiler angle=\"radian\" autolimits=\"true\"/>\n"
       << "<option timestep=\"" << kTimestep_s << "\" cone=\"elliptic\" impratio=\"3\"/>\n"
+      // offsamples 0: no multisampling in the software framebuffer. A 64x64 agent-view render
+      // took 0.66 ms with MuJoCo's default 4 samples and 0.22 ms without (bench_sim BM_Render/64,
+      // one rasterising thread), and collection renders every frame for the critic's features.
       << "<visual><global offwidth=\"" << max_image_size << "\" offheight=\"" << max_image_size
-      << "\"/><quality shadowsize=\"0\"/><headlight ambient=\"0.35 0.35 0.35\" diffuse=\"0.5 0.5 0.5\"/></visual>\n"
+      << "\"/><quality shadowsize=\"0\" offsamples=\"0\"/><headlight ambient=\"0.35 0.35 0.35\" diffuse=\"0.5 0.5 0.5\"/></visual>\n"
       // Collision classes: table 1, fixtures 2 (never against the table or each other),
       // dynamic bodies 4 (against everything).
       << "<default>\n"
