@@ -164,8 +164,7 @@ void CriticTrainer::check_finite(double loss, int stage, const char* where) cons
 
 double CriticTrainer::stage1_step(const CriticBatch& batch) {
   model_->train();
-  const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_,
-                           shard_threads_.get()};
+  const nn::TrainStep step{optimizer_.get(), model_->stage1_parameters(), config_.grad_clip, gradient_hook_};
   double loss = 0.0;
   if (sharded(1)) {
     loss = step.with_gradient([&] { return sharded_gradient(1, batch); });
@@ -202,8 +201,7 @@ double CriticTrainer::stage2_step(const CriticBatch& batch) {
   if (stage_ != 2) throw Error("stage2_step before begin_stage2");
   // Frozen parts in eval mode: dropout in TempEnc must not change the inputs of G_psi.
   model_->eval();
-  const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_,
-                           shard_threads_.get()};
+  const nn::TrainStep step{optimizer_.get(), model_->correction_parameters(), config_.grad_clip, gradient_hook_};
   double loss = 0.0;
   if (sharded(2)) {
     loss = step.with_gradient([&] { return sharded_gradient(2, batch); });

@@ -32,6 +32,7 @@ class FusedAdamW : public torch::optim::Optimizer {
   // Shares each step's passes out over these threads (nullptr: the caller's thread). The
   // result does not depend on it: every element is updated by the same arithmetic.
   void set_threads(ShardThreads* threads) { threads_ = threads; }
+  ShardThreads* threads() const { return threads_; }
 
  private:
   struct State {

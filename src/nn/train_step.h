@@ -18,11 +18,11 @@ namespace pace::nn {
 using GradientHook = std::function<void(const std::vector<torch::Tensor>& parameters)>;
 
 struct TrainStep {
-  torch::optim::Optimizer* optimizer = nullptr;
+  // The clipping's passes are shared out over the optimiser's shard threads (set_threads).
+  FusedAdamW* optimizer = nullptr;
   std::vector<torch::Tensor> parameters;  // the parameters the optimizer trains (clipped, handed to the hook)
   double grad_clip = 0.0;                 // max gradient norm, 0 = off
   GradientHook after_backward;
-  ShardThreads* threads = nullptr;        // in-process shards: the clipping's passes are shared out over them
 
   // One update; returns the loss's value (the caller decides what a non-finite one means).
   double operator()(const std::function<torch::Tensor()>& compute_loss) const {
@@ -38,7 +38,7 @@ struct TrainStep {
     optimizer->zero_grad();
     const double loss = compute_gradient();
     if (after_backward) after_backward(parameters);
-    if (grad_clip > 0.0) clip_grad_norm(parameters, grad_clip, threads);
+    if (grad_clip > 0.0) clip_grad_norm(parameters, grad_clip, optimizer->threads());
     optimizer->step();
     return loss;
   }

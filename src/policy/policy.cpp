@@ -220,7 +220,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   std::unique_ptr<dist::GradientAllReduce> all_reduce;
   if (group) all_reduce = std::make_unique<dist::GradientAllReduce>(*group);
   const nn::TrainStep train_step{&optimizer, impl->model->trainable_parameters(), config.grad_clip,
-                                 all_reduce ? all_reduce->hook() : nn::GradientHook(), shard_threads.get()};
+                                 all_reduce ? all_reduce->hook() : nn::GradientHook()};
   nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   impl->model->train();
   const auto train_start = std::chrono::steady_clock::now();
