@@ -1,6 +1,8 @@
 // Offscreen rendering on OSMesa: images have the asked size and show the scene.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+
 #include "core/error.h"
 #include "sim/env.h"
 #include "sim/tasks/tasks.h"
@@ -34,6 +36,23 @@ TEST(SimRender, SameStateSamePixels) {
   EXPECT_EQ(big.size(), 128u * 128u * 3u);
   EXPECT_THROW(env.render("no_camera", 64, a), Error);
   EXPECT_THROW(env.render("agentview", kMaxRenderSize + 1, a), Error);
+}
+
+// Read before main(), i.e. before any renderer existed: whether the user chose llvmpipe's threads.
+const bool kUserSetLpThreads = std::getenv("LP_NUM_THREADS") != nullptr;
+
+TEST(SimRender, OneSamplePerPixelRasterisedInTheCallingThread) {
+  // The two settings that made a 64x64 render 5x cheaper (src/sim/scene.cpp, renderer.cpp):
+  // no multisampled framebuffer, and llvmpipe without its thread pool unless the user set
+  // LP_NUM_THREADS.
+  Env env(make_task(0), 0);
+  EXPECT_EQ(env.model()->vis.quality.offsamples, 0);
+  std::vector<uint8_t> rgb;
+  env.render("agentview", 64, rgb);
+  if (kUserSetLpThreads) GTEST_SKIP() << "LP_NUM_THREADS was set by the user; the renderer keeps it";
+  const char* lp = std::getenv("LP_NUM_THREADS");
+  ASSERT_NE(lp, nullptr);
+  EXPECT_STREQ(lp, "0");
 }
 
 TEST(SimRender, FigureSizedPicturesUpTo512) {
