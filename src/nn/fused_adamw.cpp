@@ -71,6 +71,7 @@ torch::Tensor FusedAdamW::step(LossClosure closure) {
   };
   std::vector<Piece> pieces;
   std::vector<int64_t> sizes;
+  std::vector<c10::TensorImpl*> updated;  // the parameters the passes write
   std::vector<torch::Tensor> contiguous_grads;  // alive until the passes are done
   for (auto& group : param_groups()) {
     const auto& o = static_cast<const torch::optim::AdamWOptions&>(group.options());
@@ -104,6 +105,7 @@ torch::Tensor FusedAdamW::step(LossClosure closure) {
       pieces.push_back({p.data_ptr<float>(), st.exp_avg.data_ptr<float>(), st.exp_avg_sq.data_ptr<float>(),
                         g.data_ptr<float>(), s});
       sizes.push_back(p.numel());
+      updated.push_back(p.unsafeGetTensorImpl());
     }
   }
   for_each_piece(sizes, threads_, [&](int, size_t i, int64_t begin, int64_t end) {
@@ -113,11 +115,7 @@ torch::Tensor FusedAdamW::step(LossClosure closure) {
   // The parameters changed through raw pointers: bump their version counters, as LibTorch's
   // in-place operators do, so that a graph that saved one before this step refuses to
   // backward through it instead of reading the new values.
-  for (auto& group : param_groups()) {
-    for (auto& p : group.params()) {
-      if (p.grad().defined()) p.unsafeGetTensorImpl()->bump_version();
-    }
-  }
+  for (c10::TensorImpl* impl : updated) impl->bump_version();
   return loss;
 }
 
