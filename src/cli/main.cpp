@@ -6,12 +6,15 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <functional>
 #include <string>
 
 #include "cli/commands.h"
 #include "core/error.h"
+#include "core/kernel_choice.h"
 #include "core/log.h"
 #include "data/hdf5_guard.h"
+#include "nn/compute_kernels.h"
 
 namespace {
 
@@ -50,13 +53,17 @@ void install_fatal_signal_handler() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (!pace::choose_kernels(argv)) return 1;
   install_fatal_signal_handler();
   CLI::App app{
       "PACE: phase-progress-aware credit assignment for post-training robot policies.\n"
       "Example:\n"
       "  pace data inspect demos.h5\n"
       "  pace data targets demos.h5 --out targets.h5 --gamma 1.0"};
-  app.set_version_flag("--version", "pace 0.1.0");
+  // The kernels belong to the version: they decide the figures a seed gives (core/kernel_choice.h).
+  app.set_version_flag("--version", std::function<std::string()>([] {
+    return "pace 0.1.0\nkernels: " + pace::describe(pace::compute_kernels());
+  }));
   app.require_subcommand(1);
   std::string log_level = "info";
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")->capture_default_str();

@@ -3,6 +3,7 @@ target_sources(pace_base PRIVATE
   child_process.cpp
   config.cpp
   error.cpp
+  kernel_choice.cpp
   log.cpp
   progress.cpp
   thread_pool.cpp)

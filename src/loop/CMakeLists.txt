@@ -2,6 +2,7 @@
 # critic and the policy (learning code), so it builds with pace_learning.
 target_sources(pace_base PRIVATE
   loop_config.cpp
+  machine_record.cpp
   methods.cpp
   run_folder.cpp)
 target_sources(pace_learning PRIVATE

@@ -26,9 +26,11 @@
 #include "eval/rollout_evaluation.h"
 #include "eval/rollout_videos.h"
 #include "eval/sharded_rollouts.h"
+#include "loop/machine_record.h"
 #include "loop/methods.h"
 #include "loop/pretrain.h"
 #include "loop/rank_sync.h"
+#include "nn/compute_kernels.h"
 #include "nn/torch_runtime.h"
 #include "policy/policy.h"
 #include "policy/router.h"
@@ -669,6 +671,16 @@ void run_loop(const LoopOptions& options) {
              options.out_dir, methods.size(), config.sim.task_ids.size(), config.run.rounds, config.run.seeds.size(),
              hash, options.resume ? ", resuming" : "",
              options.group ? ", " + std::to_string(options.group->world_size()) + " ranks" : "");
+  // The kernels decide the rounding, so the figures a seed gives (nn/compute_kernels.h).
+  const ComputeKernels kernels = compute_kernels();
+  log().info("computing on {}", describe(kernels));
+  sync.on_root("recording the machine", [&] {
+    if (add_to_machine_record(options.out_dir, kernels)) {
+      log().warn("this run folder was started on other CPU kernels ({}): rounds computed from now on round "
+                 "differently from an uninterrupted run's",
+                 machine_record_path(options.out_dir));
+    }
+  });
   const auto start = std::chrono::steady_clock::now();
   Runner runner(config, options.out_dir, options.progress, sync);
   runner.pretrain();

@@ -4,6 +4,7 @@ target_sources(pace_base PRIVATE
   observation_layout.cpp)
 target_sources(pace_learning PRIVATE
   checkpoint.cpp
+  compute_kernels.cpp
   data_parallel_shards.cpp
   fused_adamw.cpp
   mlp.cpp

@@ -14,6 +14,7 @@
 #include "eval/plots.h"
 #include "eval/rollout_evaluation.h"
 #include "eval/statistics.h"
+#include "loop/machine_record.h"
 #include "loop/methods.h"
 #include "loop/run_folder.h"
 
@@ -676,6 +677,24 @@ void summary_figures(const RunResults& r, const TaskTables& t, const fs::path& f
 
 }  // namespace
 
+namespace {
+// The kernels the run was computed on (loop/machine_record.h): a seed repeats a figure only on
+// the same ones.
+void machine_md(const std::string& run_dir, std::ostream& md) {
+  const std::vector<ComputeKernels> starts = loop::read_machine_record(run_dir);
+  if (starts.empty()) return;
+  md << "\n## Machine\n\nComputed on " << describe(starts.front())
+     << ". A seed repeats these figures bit for bit on the same kernels; other kernels round differently and "
+        "training amplifies the difference, so the same config and seeds on other kernels give other figures "
+        "(`pace` pins portable ones unless PACE_KERNELS=native; docs/experiments.md, session 8).\n";
+  if (starts.size() > 1) {
+    md << "\nResumed on other kernels:";
+    for (size_t i = 1; i < starts.size(); ++i) md << (i > 1 ? ";" : "") << " " << describe(starts[i]);
+    md << ". The rounds computed after a change are not those of an uninterrupted run.\n";
+  }
+}
+}  // namespace
+
 std::string write_report(const std::string& run_dir) {
   const RunResults r = load_run_results(run_dir);
   const TaskTables tables = task_tables(r);
@@ -688,6 +707,7 @@ std::string write_report(const std::string& run_dir) {
         "mean +- std over training seeds; AvgT over successful episodes; critic MAEs (return units) of the "
         "final round's critic on the shared validation episodes.\n\n";
   main_table_md(r, md);
+  machine_md(run_dir, md);
   std::vector<const MethodResults*> all;
   for (const auto& m : r.methods) all.push_back(&m);
   md << "\n## Task-wise SR (%)\n\n";

@@ -1,4 +1,5 @@
 pace_add_test(test_loop_config test_loop_config.cpp)
+pace_add_test(test_machine_record test_machine_record.cpp)
 pace_add_test(test_loop_cli test_loop_cli.cpp)
 target_include_directories(test_loop_cli PRIVATE ${CMAKE_SOURCE_DIR}/tests)
 pace_add_test(test_loop_stages test_loop_stages.cpp)

@@ -16,7 +16,9 @@
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "loop/loop_config.h"
+#include "loop/machine_record.h"
 #include "critic/critic.h"
+#include "nn/compute_kernels.h"
 #include "nn/observation_layout.h"
 #include "policy/policy.h"
 #include "support/run_command.h"
@@ -191,6 +193,34 @@ TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReporte
   EXPECT_NE(md.find("Credit against Monte-Carlo ground truth"), std::string::npos);
   EXPECT_NE(md.find("| PACE | 0 | 1 | 4 |"), std::string::npos) << md;
   EXPECT_NE(md.find("credit_eval_pace.png"), std::string::npos) << md;
+}
+
+// The run folder records the kernels it was computed on, and a resume on other kernels is
+// told and reported (the figures of a seed depend on them: nn/compute_kernels.h).
+TEST_F(PretrainLoop, TheKernelsAreRecordedAndAResumeOnOtherKernelsIsReported) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run";
+  const ComputeKernels here = compute_kernels();
+  EXPECT_EQ(loop::read_machine_record(run.string()), (std::vector<ComputeKernels>{here}));
+
+  const fs::path copy = dir_ / "run_moved";
+  fs::remove_all(copy);
+  fs::copy(run, copy, fs::copy_options::recursive);
+  const ComputeKernels elsewhere{"Another CPU", "DEFAULT", "Prescott"};
+  write(loop::machine_record_path(copy.string()),
+        R"({"starts": [{"cpu": "Another CPU", "torch_kernels": "DEFAULT", "blas_core": "Prescott"}]})");
+  auto resumed = run_command(kPace + " --log-level info loop --config " + (dir_ / "tiny.toml").string() + " --out " +
+                             copy.string() + " --resume");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("started on other CPU kernels"), std::string::npos) << resumed.output;
+  EXPECT_EQ(loop::read_machine_record(copy.string()), (std::vector<ComputeKernels>{elsewhere, here}));
+
+  auto report = run_command(kPace + " report " + copy.string());
+  ASSERT_EQ(report.exit_code, 0) << report.output;
+  const std::string md = read(copy / "report.md");
+  EXPECT_NE(md.find("## Machine\n\nComputed on " + describe(elsewhere)), std::string::npos) << md;
+  EXPECT_NE(md.find("Resumed on other kernels: " + describe(here)), std::string::npos) << md;
+  fs::remove_all(copy);
 }
 
 // The paper: privileged state "never enter[s] critic or policy observations". Checked on the
