@@ -24,9 +24,14 @@ bool choose_kernels(char** argv) {
     std::fprintf(stderr, "pace: error: PACE_KERNELS: must be portable or native, got '%s'\n", mode.c_str());
     return false;
   }
-  // A CPU without AVX2 and FMA cannot run them: it computes natively (machine.json says so).
+  // A CPU without AVX2 and FMA cannot run them, nor can another architecture: it computes
+  // natively (machine.json says so).
+#if defined(__x86_64__) || defined(__i386__)
   __builtin_cpu_init();
   if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) return true;
+#else
+  return true;
+#endif
   // LibTorch reads its variable at its first operator: setting it now is in time.
   setenv("ATEN_CPU_CAPABILITY", kPortableTorchKernels, /*overwrite=*/0);
   if (std::getenv("OPENBLAS_CORETYPE")) return true;  // pinned already (by us before the exec, or by the user)

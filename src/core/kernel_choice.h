@@ -8,6 +8,9 @@
 //
 // OpenBLAS reads OPENBLAS_CORETYPE once, when it is loaded, before main: to pin it the
 // program sets it and executes itself again (/proc/self/exe, same arguments, same process).
+// Under a tool that runs the program itself (valgrind without --trace-children=yes, an
+// explicit `ld.so ./pace`), /proc/self/exe is the tool: set OPENBLAS_CORETYPE=Haswell (or
+// PACE_KERNELS=native) beforehand, and nothing is re-executed.
 // `pace` and every test program call it first (tests/support/test_main.cpp), so that a test
 // and the `pace` it runs compute alike. Torch-free.
 namespace pace {

@@ -664,7 +664,11 @@ void run_loop(const LoopOptions& options) {
   const std::string hash = config_hash(text);
   const RankSync sync(options.group);
   if (options.group) check_ranks_agree(*options.group, options, hash, methods);
-  sync.on_root("preparing the run folder", [&] { prepare_run_folder(options, text, hash); });
+  bool resumed = false;  // the folder held a run before this start (read on the root rank)
+  sync.on_root("preparing the run folder", [&] {
+    resumed = fs::exists(join(options.out_dir, "config.hash"));
+    prepare_run_folder(options, text, hash);
+  });
   if (sync.writes()) add_log_file(join(options.out_dir, "pace.log"));
   set_torch_threads(config.run.threads);
   log().info("pace loop: {} -> {} (methods {}, {} tasks, {} rounds, {} seeds, config {}){}{}", options.config_path,
@@ -675,8 +679,8 @@ void run_loop(const LoopOptions& options) {
   const ComputeKernels kernels = compute_kernels();
   log().info("computing on {}", describe(kernels));
   sync.on_root("recording the machine", [&] {
-    if (add_to_machine_record(options.out_dir, kernels)) {
-      log().warn("this run folder was started on other CPU kernels ({}): rounds computed from now on round "
+    if (add_to_machine_record(options.out_dir, kernels, resumed)) {
+      log().warn("this run folder was last started on other CPU kernels ({}): rounds computed from now on round "
                  "differently from an uninterrupted run's",
                  machine_record_path(options.out_dir));
     }

@@ -19,7 +19,9 @@ std::vector<ComputeKernels> read_machine_record(const std::string& run_dir) {
   if (!fs::exists(path)) return out;
   try {
     const json j = json::parse(read_text_file(path));
-    for (const json& s : j.at("starts")) {
+    const json& list = j.at("starts");
+    if (!list.is_array()) throw Error("not a machine record: \"starts\" is not a list", {path, "", ""});
+    for (const json& s : list) {
       out.push_back({s.at("cpu").get<std::string>(), s.at("torch_kernels").get<std::string>(),
                      s.at("blas_core").get<std::string>()});
     }
@@ -29,11 +31,15 @@ std::vector<ComputeKernels> read_machine_record(const std::string& run_dir) {
   return out;
 }
 
-bool add_to_machine_record(const std::string& run_dir, const ComputeKernels& kernels) {
+bool same_kernels(const ComputeKernels& a, const ComputeKernels& b) {
+  return a.torch_kernels == b.torch_kernels && a.blas_core == b.blas_core;
+}
+
+bool add_to_machine_record(const std::string& run_dir, const ComputeKernels& kernels, bool resumed) {
   std::vector<ComputeKernels> starts = read_machine_record(run_dir);
-  bool changed = false;
-  for (const auto& s : starts) changed = changed || s != kernels;
-  if (!starts.empty() && starts.back() == kernels) return changed;
+  if (starts.empty() && resumed) starts.push_back({"unknown", "unknown", "unknown"});
+  const bool changed = !starts.empty() && !same_kernels(starts.back(), kernels);
+  if (!starts.empty() && starts.back() == kernels) return false;
   starts.push_back(kernels);
   json list = json::array();
   for (const auto& s : starts) {

@@ -18,8 +18,13 @@ std::string machine_record_path(const std::string& run_dir);
 // it existed). A record that does not parse is a pace::Error naming the file.
 std::vector<ComputeKernels> read_machine_record(const std::string& run_dir);
 
-// Adds `kernels` to the record (atomically) unless the last start ran on the same ones.
-// Returns true when an earlier start ran on other kernels.
-bool add_to_machine_record(const std::string& run_dir, const ComputeKernels& kernels);
+// The same rounding: the same LibTorch and OpenBLAS kernels, whatever the CPU's name.
+bool same_kernels(const ComputeKernels& a, const ComputeKernels& b);
+
+// Adds `kernels` to the record (atomically) unless the last start ran on the same CPU and
+// kernels. `resumed`: the folder held a run before this start; without a record (a run from
+// before the record existed) its earlier starts are entered as unknown kernels. Returns true
+// when the last start ran on other kernels (so this start changes the rounding).
+bool add_to_machine_record(const std::string& run_dir, const ComputeKernels& kernels, bool resumed);
 
 }  // namespace pace::loop

@@ -681,15 +681,27 @@ namespace {
 // The kernels the run was computed on (loop/machine_record.h): a seed repeats a figure only on
 // the same ones.
 void machine_md(const std::string& run_dir, std::ostream& md) {
-  const std::vector<ComputeKernels> starts = loop::read_machine_record(run_dir);
+  std::vector<ComputeKernels> starts;
+  try {
+    starts = loop::read_machine_record(run_dir);
+  } catch (const Error& e) {
+    // The figures are still the run's: the report says the record is unreadable, and goes on.
+    md << "\n## Machine\n\nThe machine record could not be read: " << e.what() << "\n";
+    return;
+  }
   if (starts.empty()) return;
   md << "\n## Machine\n\nComputed on " << describe(starts.front())
      << ". A seed repeats these figures bit for bit on the same kernels; other kernels round differently and "
         "training amplifies the difference, so the same config and seeds on other kernels give other figures "
         "(`pace` pins portable ones unless PACE_KERNELS=native; docs/experiments.md, session 8).\n";
-  if (starts.size() > 1) {
+  // A resume on another CPU with the same kernels rounds alike: only changes of kernels count.
+  std::vector<std::string> changes;
+  for (size_t i = 1; i < starts.size(); ++i) {
+    if (!loop::same_kernels(starts[i], starts[i - 1])) changes.push_back(describe(starts[i]));
+  }
+  if (!changes.empty()) {
     md << "\nResumed on other kernels:";
-    for (size_t i = 1; i < starts.size(); ++i) md << (i > 1 ? ";" : "") << " " << describe(starts[i]);
+    for (size_t i = 0; i < changes.size(); ++i) md << (i > 0 ? ";" : "") << " " << changes[i];
     md << ". The rounds computed after a change are not those of an uninterrupted run.\n";
   }
 }
