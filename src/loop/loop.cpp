@@ -610,8 +610,9 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
 namespace {
 
 // A fresh run folder gets the config and its hash; --resume checks that the folder was made
-// from this config. Bad input is one pace::Error before anything is written.
-void prepare_run_folder(const LoopOptions& options, const std::string& text, const std::string& hash) {
+// from this config. Bad input is one pace::Error before anything is written. Returns whether
+// the folder held a run already.
+bool prepare_run_folder(const LoopOptions& options, const std::string& text, const std::string& hash) {
   const std::string stored_config = join(options.out_dir, "config.toml");
   const std::string stored_hash = join(options.out_dir, "config.hash");
   if (fs::exists(stored_hash)) {
@@ -625,15 +626,16 @@ void prepare_run_folder(const LoopOptions& options, const std::string& text, con
       throw Error("the run folder was made from another config (hash " + old + ", this config " + hash + ")",
                   {stored_config, "", "--resume"});
     }
-  } else {
-    if (fs::exists(options.out_dir) && !fs::is_empty(options.out_dir)) {
-      throw Error("the folder exists and is not a run folder of pace loop; choose another --out",
-                  {options.out_dir, "", "--out"});
-    }
-    fs::create_directories(options.out_dir);
-    write_text_file_atomically(stored_config, text);
-    write_text_file_atomically(stored_hash, hash + "\n");  // written last: the folder is a run now
+    return true;
   }
+  if (fs::exists(options.out_dir) && !fs::is_empty(options.out_dir)) {
+    throw Error("the folder exists and is not a run folder of pace loop; choose another --out",
+                {options.out_dir, "", "--out"});
+  }
+  fs::create_directories(options.out_dir);
+  write_text_file_atomically(stored_config, text);
+  write_text_file_atomically(stored_hash, hash + "\n");  // written last: the folder is a run now
+  return false;
 }
 
 // The ranks must run one loop: the same config text, methods, folder and --resume on each.
@@ -665,10 +667,7 @@ void run_loop(const LoopOptions& options) {
   const RankSync sync(options.group);
   if (options.group) check_ranks_agree(*options.group, options, hash, methods);
   bool resumed = false;  // the folder held a run before this start (read on the root rank)
-  sync.on_root("preparing the run folder", [&] {
-    resumed = fs::exists(join(options.out_dir, "config.hash"));
-    prepare_run_folder(options, text, hash);
-  });
+  sync.on_root("preparing the run folder", [&] { resumed = prepare_run_folder(options, text, hash); });
   if (sync.writes()) add_log_file(join(options.out_dir, "pace.log"));
   set_torch_threads(config.run.threads);
   log().info("pace loop: {} -> {} (methods {}, {} tasks, {} rounds, {} seeds, config {}){}{}", options.config_path,

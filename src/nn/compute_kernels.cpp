@@ -1,9 +1,10 @@
 #include "nn/compute_kernels.h"
 
 #include <ATen/Version.h>
-#include <dlfcn.h>
 
 #include <fstream>
+
+#include "nn/torch_runtime.h"
 
 namespace pace {
 
@@ -35,18 +36,8 @@ std::string torch_kernel_name() {
   return name == "NO AVX" ? "DEFAULT" : name;
 }
 
-// Looked up at run time, as in torch_runtime.cpp: LibTorch loads OpenBLAS, this program does
-// not link it.
-std::string blas_core_name() {
-  using CoreName = char* (*)();
-  const auto corename = reinterpret_cast<CoreName>(dlsym(RTLD_DEFAULT, "openblas_get_corename"));
-  if (!corename) return "unknown";
-  const char* name = corename();
-  return name && *name ? std::string(name) : "unknown";
-}
-
 }  // namespace
 
-ComputeKernels compute_kernels() { return {cpu_model_name(), torch_kernel_name(), blas_core_name()}; }
+ComputeKernels compute_kernels() { return {cpu_model_name(), torch_kernel_name(), blas_core()}; }
 
 }  // namespace pace

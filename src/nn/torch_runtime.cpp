@@ -21,6 +21,7 @@ struct OpenBlasControl {
   int (*get_parallel)() = nullptr;  // 0 sequential, 1 pthread, 2 OpenMP
   void (*set_num_threads)(int) = nullptr;
   int (*get_num_threads)() = nullptr;
+  char* (*get_corename)() = nullptr;
 };
 
 const OpenBlasControl& openblas() {
@@ -29,6 +30,7 @@ const OpenBlasControl& openblas() {
     c.get_parallel = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_parallel"));
     c.set_num_threads = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
     c.get_num_threads = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+    c.get_corename = reinterpret_cast<char* (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_corename"));
     return c;
   }();
   return control;
@@ -76,6 +78,12 @@ std::string blas_threading_name(BlasThreading threading) {
       break;
   }
   return "unknown";
+}
+
+std::string blas_core() {
+  const auto& c = openblas();
+  const char* name = c.get_corename ? c.get_corename() : nullptr;
+  return name && *name ? std::string(name) : "unknown";
 }
 
 int blas_threads() {

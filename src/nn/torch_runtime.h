@@ -29,6 +29,8 @@ enum class BlasThreading {
 };
 BlasThreading blas_threading();
 std::string blas_threading_name(BlasThreading threading);
+// OpenBLAS's kernel set ("Haswell", "SkylakeX": openblas_get_corename), "unknown" for another BLAS.
+std::string blas_core();
 // Threads the BLAS would use for a GEMM issued outside a parallel region now (-1: unknown).
 int blas_threads();
 

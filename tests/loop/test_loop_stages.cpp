@@ -220,6 +220,25 @@ TEST_F(PretrainLoop, TheKernelsAreRecordedAndAResumeOnOtherKernelsIsReported) {
   const std::string md = read(copy / "report.md");
   EXPECT_NE(md.find("## Machine\n\nComputed on " + describe(elsewhere)), std::string::npos) << md;
   EXPECT_NE(md.find("Resumed on other kernels: " + describe(here)), std::string::npos) << md;
+
+  // A folder from before the record: its earlier starts are unknown kernels, and told.
+  fs::remove(loop::machine_record_path(copy.string()));
+  auto old_folder = run_command(kPace + " --log-level info loop --config " + (dir_ / "tiny.toml").string() +
+                                " --out " + copy.string() + " --resume");
+  ASSERT_EQ(old_folder.exit_code, 0) << old_folder.output;
+  EXPECT_NE(old_folder.output.find("started on other CPU kernels"), std::string::npos) << old_folder.output;
+  const auto starts = loop::read_machine_record(copy.string());
+  ASSERT_EQ(starts.size(), 2u);
+  EXPECT_EQ(starts[0].blas_core, "unknown");
+  EXPECT_EQ(starts[1], here);
+
+  // An unreadable record: the report is still written, and says so.
+  write(loop::machine_record_path(copy.string()), "{not json");
+  auto unreadable = run_command(kPace + " report " + copy.string());
+  ASSERT_EQ(unreadable.exit_code, 0) << unreadable.output;
+  const std::string md2 = read(copy / "report.md");
+  EXPECT_NE(md2.find("The machine record could not be read"), std::string::npos) << md2;
+  EXPECT_NE(md2.find("## Main table"), std::string::npos) << md2;
   fs::remove_all(copy);
 }
 
