@@ -12,6 +12,9 @@
 //     every layer (2.38 MFLOP per centre at the default size), as issue 14 counts them; the
 //     centre-only last layer does about 1.6x fewer, so gemm_frac can be read as "share of the
 //     sgemm-bound rate of the full computation".
+//   BM_WindowAttention: the TempEnc's attention alone at a labelling pass's size, as LibTorch
+//     operators (0, 2) and as nn::window_attention (1, 3), forward (0, 1) and forward and
+//     backward (2, 3), windows per second.
 // Run: build/bench/critic/bench_critic --benchmark_counters_tabular=true
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
@@ -26,6 +29,7 @@
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
 #include "nn/torch_runtime.h"
+#include "nn/window_attention.h"
 #include "support/sgemm_peak.h"
 #include "targets/phase_progress.h"
 
@@ -158,6 +162,41 @@ void BM_CriticLabel(benchmark::State& state) {
       benchmark::Counter::kIsRate);
 }
 
+// The TempEnc's attention between its projections at a labelling pass's size (512 windows of
+// 17 tokens, 64 features, 4 heads, a fifth of the keys padding), forward only, 1 thread:
+// arg 0 as LibTorch ops (head transposes, batched matmuls, masked fill, softmax; what
+// temporal_centre ran before nn/window_attention.h), arg 1 nn::window_attention; arg 2 and 3
+// the same with a gradient (forward and backward).
+void BM_WindowAttention(benchmark::State& state) {
+  set_torch_threads(1);
+  const bool fused = state.range(0) % 2 == 1, backward = state.range(0) >= 2;
+  const int64_t N = 512, W = 17, F = 64, H = 4, d = F / H;
+  torch::manual_seed(0);
+  torch::Tensor qkv = torch::randn({N, W, 3 * F}).requires_grad_(backward);
+  torch::Tensor pad = torch::rand({N, W}) < 0.2;
+  pad.select(1, W / 2).fill_(false);
+  for (auto _ : state) {
+    auto parts = qkv.chunk(3, -1);
+    torch::Tensor q = parts[0] * (1.0 / std::sqrt(static_cast<double>(d))), k = parts[1], v = parts[2];
+    torch::Tensor context;
+    if (fused) {
+      context = nn::window_attention(q, k, v, pad, H);
+    } else {
+      auto heads = [&](const torch::Tensor& t) { return t.reshape({N, W, H, d}).transpose(1, 2); };
+      torch::Tensor scores = torch::matmul(heads(q), heads(k).transpose(-2, -1))
+                                 .masked_fill(pad.view({N, 1, 1, W}), -std::numeric_limits<float>::infinity());
+      context = torch::matmul(torch::softmax(scores, -1), heads(v)).transpose(1, 2).reshape({N, W, F});
+    }
+    if (backward) {
+      context.sum().backward();
+      qkv.mutable_grad().reset();
+    }
+    benchmark::DoNotOptimize(context.data_ptr());
+  }
+  state.counters["windows_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * N), benchmark::Counter::kIsRate);
+}
+
 BENCHMARK(BM_Sgemm)->Arg(1)->Arg(2)->Iterations(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage1)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_CriticTrainStage2)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
@@ -169,6 +208,7 @@ BENCHMARK(BM_CriticLabel)
     ->Args({2, 2048})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+BENCHMARK(BM_WindowAttention)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

@@ -5,6 +5,7 @@
 #include <set>
 
 #include "core/error.h"
+#include "nn/window_attention.h"
 
 namespace pace {
 
@@ -134,7 +135,11 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
     pad.select(1, r).fill_(false);
     torch::Tensor src = windows + positions_.unsqueeze(0);  // [N, W, F]
     const bool dropout_active = is_training() && config_.dropout > 0.0;
-    fused.push_back(dropout_active ? temporal_centre_reference(src, pad) : temporal_centre(src, pad));  // h_temp
+    if (dropout_active || config_.temporal_layers == 0) {
+      fused.push_back(dropout_active ? temporal_centre_reference(src, pad) : temporal_centre(src, pad));  // h_temp
+    } else {
+      fused.push_back(temporal_centre(src, pad, first_layer_projection(span)));  // h_temp
+    }
   } else {
     fused.push_back(f_t);
   }
@@ -192,12 +197,23 @@ torch::Tensor GlcCriticImpl::temporal_centre_reference(const torch::Tensor& wind
   return encoded.select(0, config_.window_radius);
 }
 
-torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad) {
-  const int64_t N = windows.size(0), W = windows.size(1), F = windows.size(2);
+torch::Tensor GlcCriticImpl::first_layer_projection(const torch::Tensor& span) {
+  if (temporal_->layers->size() == 0) throw Error("the temporal encoder has no layers to project for");
+  auto layer = temporal_->layers[0]->as<torch::nn::TransformerEncoderLayerImpl>();
+  const torch::Tensor& w_in = layer->self_attn->in_proj_weight;  // [3F, F]
+  const int64_t W = 2 * config_.window_radius + 1, C = span.size(0), L = span.size(1) - (W - 1);
+  torch::Tensor per_frame = torch::linear(span, w_in, layer->self_attn->in_proj_bias);  // [C, L + 2r, 3F]
+  torch::Tensor per_position = torch::matmul(positions_, w_in.t());                     // [W, 3F]
+  // Window l of chunk c holds span frames l .. l + 2r: unfold, as forward() builds the windows.
+  torch::Tensor qkv = per_frame.unfold(1, W, 1).permute({0, 1, 3, 2}) + per_position;  // [C, L, W, 3F]
+  return qkv.reshape({C * L, W, qkv.size(3)});
+}
+
+torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad,
+                                             const torch::Tensor& first_qkv) {
+  const int64_t F = windows.size(2);
   const int64_t H = config_.temporal_heads, d = F / H, r = config_.window_radius;
   const double scaling = 1.0 / std::sqrt(static_cast<double>(d));  // as MultiheadAttention scales q
-  // Padding keys get -inf before the softmax (masked_fill as MultiheadAttention does).
-  const torch::Tensor key_mask = pad.view({N, 1, 1, W});
   const int64_t num_layers = static_cast<int64_t>(temporal_->layers->size());
   if (num_layers == 0) return windows.select(1, r);
   torch::Tensor x = windows.contiguous();  // [N, W, F]
@@ -208,8 +224,13 @@ torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const
     const torch::Tensor& b_in = attn->in_proj_bias;
     const bool last = l + 1 == num_layers;
     torch::Tensor q, k, v, rows;  // rows: the inputs of the rows this layer outputs
-    if (!last) {
-      torch::Tensor qkv = torch::linear(x, w_in, b_in);  // [N, W, 3F], one GEMM
+    const bool projected = l == 0 && first_qkv.defined();
+    if (projected && last) {  // a single layer: the centre's query of the given projection
+      rows = x.select(1, r);
+      q = first_qkv.select(1, r).narrow(-1, 0, F).unsqueeze(1) * scaling;  // [N, 1, F]
+      k = first_qkv.narrow(-1, F, F), v = first_qkv.narrow(-1, 2 * F, F);
+    } else if (!last) {
+      torch::Tensor qkv = projected ? first_qkv : torch::linear(x, w_in, b_in);  // [N, W, 3F], one GEMM
       auto parts = qkv.chunk(3, -1);
       q = parts[0] * scaling, k = parts[1], v = parts[2];
       rows = x;
@@ -221,12 +242,8 @@ torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const
       auto parts = kv.chunk(2, -1);
       k = parts[0], v = parts[1];
     }
-    const int64_t Q = q.size(1);
-    auto heads = [&](const torch::Tensor& t) { return t.reshape({N, t.size(1), H, d}).transpose(1, 2); };  // [N, H, *, d]
-    torch::Tensor scores = torch::matmul(heads(q), heads(k).transpose(-2, -1));                            // [N, H, Q, W]
-    scores = scores.masked_fill(key_mask, -std::numeric_limits<float>::infinity());
-    torch::Tensor context = torch::matmul(torch::softmax(scores, -1), heads(v));  // [N, H, Q, d]
-    context = context.transpose(1, 2).reshape({N, Q, F});
+    // softmax(q k^T, padding keys at -inf) v per head, heads side by side: [N, Q, F].
+    torch::Tensor context = nn::window_attention(q, k, v, pad, H);
     torch::Tensor attended = attn->out_proj->forward(context);
     if (last) attended = attended.squeeze(1);
     // Post-norm as TransformerEncoderLayer: norm1(x + attn), then norm2(. + FF(.)), GELU.

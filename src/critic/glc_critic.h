@@ -65,6 +65,7 @@ class GlcCriticImpl : public torch::nn::Module {
   const std::vector<CriticTask>& tasks() const { return tasks_; }
   nn::ObservationEncoder encoder() { return encoder_; }
   torch::Tensor bin_centres() const { return centres_; }
+  torch::Tensor positions() const { return positions_; }  // [2r+1, F], TempEnc's learned positions
   // What stage 2 (eq 9) trains: every task's G_psi, plus lambda when it is learned.
   std::vector<torch::Tensor> correction_parameters();
   // Everything else: E_v, TempEnc, MLP_m, MLP_p, F_theta, phase and progress heads.
@@ -75,9 +76,20 @@ class GlcCriticImpl : public torch::nn::Module {
   // pad [N, W] bool (true: a padding key). Computes what temporal_->forward's centre row
   // holds, but batch-first and with the last layer's queries, attention and feed-forward for
   // the centre token only (its other rows are never read): about 1.6x fewer FLOPs at the
-  // default size, and a few large GEMMs instead of per-layer transposes. Needs dropout off
+  // default size, and a few large GEMMs instead of per-layer transposes; the attention
+  // between the projections is one operator (nn/window_attention.h). Needs dropout off
   // (eval mode or dropout 0): with dropout the last layer would draw fewer random numbers.
-  torch::Tensor temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad);
+  // first_qkv, when given, is the first layer's in-projection of `windows`
+  // (first_layer_projection below) and replaces that GEMM.
+  torch::Tensor temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad,
+                                const torch::Tensor& first_qkv = {});
+  // The first layer's in-projection [q; k; v] of every window of `span` ([C, L + 2r, F]
+  // frames, with positions added: the windows forward() builds, centres at span positions
+  // [r, L + r)) as [C L, W, 3F]. The projection is affine, so it is computed once per frame
+  // and once per position and the two added in window layout: equal to
+  // linear(windows + positions, W_in, b_in) up to float summation order, with a GEMM over
+  // C (L + 2r) frames instead of C L W tokens (17x fewer rows at the default window).
+  torch::Tensor first_layer_projection(const torch::Tensor& span);
   // The same through LibTorch's TransformerEncoder, all rows of every layer: the reference
   // temporal_centre is tested against, and the path taken while training with dropout.
   torch::Tensor temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad);

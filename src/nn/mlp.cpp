@@ -31,8 +31,13 @@ torch::nn::Linear MlpImpl::first_linear() const {
   return torch::nn::Linear(layers_->ptr<torch::nn::LinearImpl>(0));
 }
 
-torch::Tensor MlpImpl::forward_after_first_linear(torch::Tensor pre_activation) {
-  for (auto it = layers_->begin() + 1; it != layers_->end(); ++it) pre_activation = it->forward(pre_activation);
+torch::nn::Linear MlpImpl::last_linear() const {
+  return torch::nn::Linear(layers_->ptr<torch::nn::LinearImpl>(layers_->size() - 1));
+}
+
+torch::Tensor MlpImpl::hidden_after_first_linear(torch::Tensor pre_activation) {
+  if (!has_hidden_layers()) throw Error("an MLP without hidden layers has no hidden activation");
+  for (auto it = layers_->begin() + 1; it + 1 != layers_->end(); ++it) pre_activation = it->forward(pre_activation);
   return pre_activation;
 }
 

@@ -21,11 +21,16 @@ class MlpImpl : public torch::nn::Module {
   int64_t in_dim() const { return in_dim_; }
   int64_t out_dim() const { return out_dim_; }
 
-  // The first Linear, and the rest of the network applied to its output: for callers that
-  // assemble the first layer's pre-activation from parts computed at different rates (the
-  // policy's sampler reuses the observation's share across Euler steps and branches).
+  // The network in three parts, for a caller that assembles the first layer's pre-activation
+  // from parts computed at different rates and mixes rows before the last, affine layer (the
+  // policy's sampler: the observation's share once per call, the guidance branches combined
+  // in the last hidden layer). With no hidden layers the first Linear is also the last, and
+  // has_hidden_layers() is false.
   torch::nn::Linear first_linear() const;
-  torch::Tensor forward_after_first_linear(torch::Tensor pre_activation);
+  torch::nn::Linear last_linear() const;
+  bool has_hidden_layers() const { return layers_->size() > 1; }
+  // Every layer after the first Linear and before the last: the last hidden activation.
+  torch::Tensor hidden_after_first_linear(torch::Tensor pre_activation);
 
  private:
   int64_t in_dim_;

@@ -51,16 +51,36 @@ torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torc
   return head_->forward(x).reshape({n, config_.chunk_len, config_.action_dim});
 }
 
+namespace {
+// The condition branches a guidance rule evaluates, and the weight of each in the velocity it
+// prescribes: eq (15) v = v_none + eta (v_pos - v_none) = (1 - eta) v_none + eta v_pos, and
+// eq (17) v = (1 - eta+ + eta-) v_none + eta+ v_pos - eta- v_neg. The weights sum to one.
+struct GuidanceBranches {
+  std::vector<int64_t> branches;
+  std::vector<double> weights;
+};
+
+GuidanceBranches guidance_branches(const GuidanceRule& rule) {
+  switch (rule.kind) {
+    case GuidanceKind::kPositive:
+      return {{kBranchNone, kBranchPositive}, {1.0 - rule.eta, rule.eta}};
+    case GuidanceKind::kFacd:
+      return {{kBranchNone, kBranchPositive, kBranchNegative},
+              {1.0 - rule.eta_plus + rule.eta_minus, rule.eta_plus, -rule.eta_minus}};
+    default:
+      return {{kBranchNone}, {1.0}};
+  }
+}
+}  // namespace
+
 torch::Tensor FlowPolicyImpl::guided_velocity(const torch::Tensor& features, const torch::Tensor& a_tau,
                                               const torch::Tensor& tau, const GuidanceRule& rule) {
   const int64_t n = a_tau.size(0);
-  std::vector<int64_t> branches{kBranchNone};
-  if (rule.kind == GuidanceKind::kPositive || rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchPositive);
-  if (rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchNegative);
-  const int64_t b = static_cast<int64_t>(branches.size());
+  const GuidanceBranches g = guidance_branches(rule);
+  const int64_t b = static_cast<int64_t>(g.branches.size());
   if (b == 1) return velocity(features, a_tau, tau, torch::full({n}, kBranchNone, torch::kInt64));
   // Branch-major stacking: rows [k n, (k+1) n) are branch k. One forward pass for all of them.
-  torch::Tensor cond = torch::tensor(branches, torch::kInt64).repeat_interleave(n);
+  torch::Tensor cond = torch::tensor(g.branches, torch::kInt64).repeat_interleave(n);
   torch::Tensor v = velocity(features.repeat({b, 1}), a_tau.repeat({b, 1, 1}), tau.reshape({-1}).repeat({b}), cond);
   torch::Tensor v_unc = v.narrow(0, 0, n);
   torch::Tensor v_pos = v.narrow(0, n, n);
@@ -75,49 +95,57 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   torch::NoGradGuard no_grad;
   const int64_t n = noise.size(0);
   const double dt = 1.0 / steps;
-  // velocity() feeds [f(o); emb(tau); emb(g); a] to the head's first Linear. Its
-  // pre-activation is a sum of one term per part, computed here at the rate each part
-  // changes: f(o) once per call, emb(g) once per branch, emb(tau) once per step (tau is the
-  // same for every row), and only the action term per row and step. The branches share all
-  // but their emb(g) term, so a guided step adds only the layers after the first per extra
-  // branch. The same function as guided_velocity's, up to float summation order (tested).
+  // The same function as K Euler steps of guided_velocity, up to float summation order
+  // (tested), in fewer and larger operations; at a rollout's batch sizes (tens of rows) the
+  // cost of a step is mostly the number of operators, not their FLOPs.
+  // (a) velocity() feeds [f(o); emb(tau); emb(g); a] to the head's first Linear. Its
+  //     pre-activation is a sum of one term per part, each computed at the rate it changes:
+  //     f(o) and emb(tau) once per call (tau is the same for every row), emb(g) once per
+  //     branch, and only the action term per row and step.
+  // (b) The guidance rule weighs the branches' velocities with weights that sum to one
+  //     (guidance_branches), and the head's last layer is affine, so the guided velocity is
+  //     the last layer applied to the same weighted sum of the branches' last hidden
+  //     activations: one small matrix product per step instead of a velocity per branch and
+  //     a chain of element-wise differences.
   const int64_t F = features.size(1), T = config_.time_embed_dim, G = config_.condition_embed_dim;
   torch::nn::Linear first = head_->first_linear();
   const torch::Tensor& w = first->weight;  // [hidden, F + T + G + H*A]
-  torch::Tensor w_time = w.narrow(1, F, T), w_action = w.narrow(1, F + T + G, w.size(1) - F - T - G).t();
-  torch::Tensor obs_term = torch::addmm(first->bias, features, w.narrow(1, 0, F).t());  // [n, hidden]
-  std::vector<int64_t> branches{kBranchNone};
-  if (rule.kind == GuidanceKind::kPositive || rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchPositive);
-  if (rule.kind == GuidanceKind::kFacd) branches.push_back(kBranchNegative);
-  const int64_t b = static_cast<int64_t>(branches.size());
-  torch::Tensor cond_term = torch::matmul(condition_embedding_->forward(torch::tensor(branches, torch::kInt64)),
-                                          w.narrow(1, F + T, G).t());  // [b, hidden]
+  const int64_t width = w.size(0);
+  torch::Tensor w_action = w.narrow(1, F + T + G, w.size(1) - F - T - G).t();
+  const GuidanceBranches g = guidance_branches(rule);
+  const int64_t b = static_cast<int64_t>(g.branches.size());
+  torch::Tensor cond_term = torch::matmul(condition_embedding_->forward(torch::tensor(g.branches, torch::kInt64)),
+                                          w.narrow(1, F + T, G).t());  // [b, width]
   // Each step's tau as velocity() gets it: k * dt in double, stored as float.
   std::vector<float> tau_values(static_cast<size_t>(steps));
   for (int k = 0; k < steps; ++k) tau_values[static_cast<size_t>(k)] = static_cast<float>(k * dt);
-  torch::Tensor taus = torch::tensor(tau_values);
   torch::Tensor time_term = torch::matmul(
-      nn::sinusoidal_embedding(taus * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod), w_time.t());  // [K, hidden]
+      nn::sinusoidal_embedding(torch::tensor(tau_values) * kTimeScale, T, kTimeMaxPeriod),
+      w.narrow(1, F, T).t());                                       // [K, width]
+  if (b == 1) time_term = time_term + cond_term[0];                 // one branch: emb(g)'s term is fixed too
+  torch::Tensor obs_term = torch::addmm(first->bias, features, w.narrow(1, 0, F).t());  // [n, width]
+  torch::Tensor obs_time = obs_term.unsqueeze(0) + time_term.unsqueeze(1);             // [K, n, width]
+  std::vector<float> weight_values(g.weights.begin(), g.weights.end());
+  torch::Tensor weights = torch::tensor(weight_values).reshape({1, b});
+  const bool hidden = head_->has_hidden_layers();
+  torch::nn::Linear last = head_->last_linear();
+  torch::Tensor w_last = last->weight.t();  // [width of the last hidden layer, H*A]
   // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
-  torch::Tensor a = noise.clone();
-  const int64_t hidden = w.size(0);
+  torch::Tensor a = noise.reshape({n, -1}).clone();  // [n, H*A], standardised
   for (int k = 0; k < steps; ++k) {
-    torch::Tensor shared = torch::addmm(obs_term + time_term[k], a.reshape({n, -1}), w_action);  // [n, hidden]
+    torch::Tensor pre = torch::addmm(obs_time[k], a, w_action);  // [n, width]
     // Branch-major rows [j n, (j+1) n): branch j, as guided_velocity stacks them.
-    torch::Tensor pre = (shared.unsqueeze(0) + cond_term.unsqueeze(1)).reshape({b * n, hidden});
-    torch::Tensor v = head_->forward_after_first_linear(pre).reshape({b, n, config_.chunk_len, config_.action_dim});
-    torch::Tensor v_unc = v[0];
-    torch::Tensor step;
-    if (rule.kind == GuidanceKind::kPositive) {
-      step = v_unc + rule.eta * (v[1] - v_unc);  // eq (15)
-    } else if (rule.kind == GuidanceKind::kFacd) {
-      step = v_unc + rule.eta_plus * (v[1] - v_unc) - rule.eta_minus * (v[2] - v_unc);  // eq (17)
+    if (b > 1) pre = (pre.unsqueeze(0) + cond_term.unsqueeze(1)).reshape({b * n, width});
+    // Without hidden layers the first Linear is the whole head: pre is the velocity itself.
+    torch::Tensor h = hidden ? head_->hidden_after_first_linear(pre) : pre;
+    if (b > 1) h = torch::mm(weights, h.reshape({b, -1})).reshape({n, -1});  // eq (15) / (17)
+    if (hidden) {
+      a = torch::addmm(a, h, w_last, 1.0, dt).add_(last->bias, dt);  // a + dt (W h + bias)
     } else {
-      step = v_unc;
+      a = a + dt * h;
     }
-    a = a + dt * step;
   }
-  return a;
+  return a.reshape(noise.sizes());
 }
 
 torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps,

@@ -217,6 +217,54 @@ TEST(GlcCritic, CentreOnlyTemporalEncoderEqualsTheTransformerEncoder) {
   }
 }
 
+// forward() hands temporal_centre the first layer's in-projection computed per frame and per
+// position (first_layer_projection): the same centre outputs, and the same gradients of the
+// parameters and of the frames, as LibTorch's TransformerEncoder on the windows themselves.
+TEST(GlcCritic, PerFrameFirstProjectionEqualsTheTransformerEncoderOnTheWindows) {
+  Fixture fx;
+  for (int layers : {1, 2}) {
+    torch::manual_seed(10 + layers);
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.temporal_layers = layers;
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    const int64_t C = 3, L = 6, r = cfg.window_radius, W = 2 * r + 1, F = cfg.frame_dim, N = C * L;
+    torch::Tensor span = torch::randn({C, L + 2 * r, F}).requires_grad_(true);
+    torch::Tensor pad = torch::rand({N, W}) < 0.3;
+    pad.select(1, r).fill_(false);
+    for (bool training : {false, true}) {
+      model->train(training);
+      model->zero_grad();
+      auto windows = [&] {
+        return span.unfold(1, W, 1).permute({0, 1, 3, 2}).reshape({N, W, F}) + model->positions().unsqueeze(0);
+      };
+      torch::Tensor weights = torch::linspace(-1.0, 1.0, F);
+      torch::Tensor fast = model->temporal_centre(windows(), pad, model->first_layer_projection(span));
+      torch::Tensor reference = model->temporal_centre_reference(windows(), pad);
+      ASSERT_EQ(fast.sizes(), reference.sizes());
+      EXPECT_TRUE(torch::allclose(fast, reference, 1e-5, 1e-5))
+          << "layers " << layers << ": " << (fast - reference).abs().max().item<float>();
+      if (!training) continue;
+      (fast * weights).sum().backward();
+      std::vector<torch::Tensor> fast_grads;
+      for (auto& p : model->parameters()) fast_grads.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+      torch::Tensor fast_span_grad = span.grad().clone();
+      model->zero_grad();
+      span.mutable_grad().reset();
+      (reference * weights).sum().backward();
+      EXPECT_TRUE(torch::allclose(fast_span_grad, span.grad(), 1e-4, 1e-5));
+      auto params = model->parameters();
+      int compared = 0;
+      for (size_t i = 0; i < params.size(); ++i) {
+        if (!params[i].grad().defined() || !fast_grads[i].defined()) continue;
+        EXPECT_TRUE(torch::allclose(fast_grads[i], params[i].grad(), 1e-4, 1e-5)) << "parameter " << i;
+        ++compared;
+      }
+      EXPECT_GT(compared, 8 * layers);
+      span.mutable_grad().reset();
+    }
+  }
+}
+
 TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
   Fixture fx;
   for (bool learn_lambda : {false, true}) {

@@ -204,6 +204,58 @@ TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
   EXPECT_GT((batched - noise).abs().max().item<double>(), 1e-3);  // it did integrate something
 }
 
+// The sampler mixes the branches in the head's last hidden layer and reuses the first layer's
+// observation, time and condition terms (flow_policy.cpp); against the textbook Euler loop of
+// separate velocity() passes, for every rule and for heads of 0, 1 and 3 hidden layers (with
+// none, the first Linear is the whole head).
+TEST(FlowPolicy, SamplerEqualsEulerStepsOfSeparatePassesForEveryRuleAndDepth) {
+  torch::set_num_threads(1);
+  nn::ObservationLayout layout;
+  layout.keys = {{"state", {5}, false}};
+  layout.instruction = false;
+  GuidanceRule none, pos, facd;
+  pos.kind = GuidanceKind::kPositive;
+  pos.eta = 2.5;
+  facd.kind = GuidanceKind::kFacd;
+  facd.eta_plus = 1.5;
+  facd.eta_minus = 0.8;
+  for (const std::vector<int64_t>& hidden : {std::vector<int64_t>{}, {64}, {64, 32, 48}}) {
+    torch::manual_seed(3);
+    PolicyConfig config;
+    config.chunk_len = 4;
+    config.execute_steps = 4;
+    config.action_dim = 3;
+    config.hidden = hidden;
+    FlowPolicy policy(config, layout);
+    const int64_t n = 5;
+    nn::ObsBatch obs;
+    obs.obs["state"] = torch::randn({n, 5});
+    torch::NoGradGuard no_grad;
+    torch::Tensor f = policy->encode(obs);
+    torch::Tensor noise = torch::randn({n, config.chunk_len, config.action_dim});
+    for (const GuidanceRule& rule : {none, pos, facd}) {
+      const int steps = 7;
+      torch::Tensor x = noise.clone();
+      for (int k = 0; k < steps; ++k) {
+        torch::Tensor t = torch::full({n}, static_cast<float>(k * (1.0 / steps)));
+        auto v = [&](int64_t g) { return policy->velocity(f, x, t, torch::full({n}, g, torch::kInt64)); };
+        torch::Tensor vu = v(kBranchNone), step = vu;
+        if (rule.kind == GuidanceKind::kPositive) step = vu + rule.eta * (v(kBranchPositive) - vu);
+        if (rule.kind == GuidanceKind::kFacd) {
+          step = vu + rule.eta_plus * (v(kBranchPositive) - vu) - rule.eta_minus * (v(kBranchNegative) - vu);
+        }
+        x = x + (1.0 / steps) * step;
+      }
+      torch::Tensor sampled = policy->sample_from_noise(f, noise, rule, steps);
+      ASSERT_EQ(sampled.sizes(), noise.sizes());
+      EXPECT_TRUE(torch::allclose(sampled, x, 1e-4, 1e-5))
+          << "hidden layers " << hidden.size() << ", rule " << static_cast<int>(rule.kind) << ": max difference "
+          << (sampled - x).abs().max().item<double>();
+      EXPECT_GT((sampled - noise).abs().max().item<double>(), 1e-3);
+    }
+  }
+}
+
 TEST(FlowPolicy, ActionStatisticsStandardiseAndRestore) {
   PolicyConfig config = small_config(PolicyObjective::kSft);
   config.action_dim = 2;

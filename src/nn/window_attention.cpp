@@ -1,0 +1,90 @@
+#include "nn/window_attention.h"
+
+#include "core/error.h"
+#include "nn/window_attention_kernel.h"
+
+namespace pace::nn {
+
+namespace {
+
+// A float CPU tensor [N, T, F] with a contiguous last dimension (copied if it is not).
+torch::Tensor token_major(const torch::Tensor& t, const char* what) {
+  if (t.dim() != 3 || t.scalar_type() != torch::kFloat32 || !t.device().is_cpu()) {
+    throw Error(std::string("window attention: ") + what + " must be a float CPU tensor [N, tokens, features]");
+  }
+  return t.stride(2) == 1 ? t : t.contiguous();
+}
+
+TokenArray tokens(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
+
+WindowAttentionShape shape_of(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                              const torch::Tensor& padding, int64_t heads) {
+  const int64_t N = q.size(0), F = q.size(2);
+  if (heads <= 0 || F % heads != 0) {
+    throw Error("window attention: " + std::to_string(F) + " features do not split into " + std::to_string(heads) +
+                " heads");
+  }
+  if (k.size(0) != N || v.size(0) != N || k.size(2) != F || v.size(2) != F || v.size(1) != k.size(1)) {
+    throw Error("window attention: q, k and v disagree in windows, tokens or features");
+  }
+  if (padding.defined() && (padding.dim() != 2 || padding.size(0) != N || padding.size(1) != k.size(1))) {
+    throw Error("window attention: key padding must be [windows, keys]");
+  }
+  return {N, q.size(1), k.size(1), heads, F / heads};
+}
+
+torch::Tensor padding_of(const torch::Tensor& key_padding) {
+  if (!key_padding.defined()) return {};
+  return key_padding.to(torch::kBool).contiguous();
+}
+
+class WindowAttentionFunction : public torch::autograd::Function<WindowAttentionFunction> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q_in,
+                               const torch::Tensor& k_in, const torch::Tensor& v_in, const torch::Tensor& key_padding,
+                               int64_t heads) {
+    torch::Tensor q = token_major(q_in, "q"), k = token_major(k_in, "k"), v = token_major(v_in, "v");
+    torch::Tensor padding = padding_of(key_padding);
+    const WindowAttentionShape s = shape_of(q, k, v, padding, heads);
+    torch::Tensor probs = torch::empty({s.windows, s.heads, s.queries, s.keys}, q.options());
+    torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, q.options());
+    window_attention_forward(tokens(q), tokens(k), tokens(v), padding.defined() ? padding.data_ptr<bool>() : nullptr,
+                             s, probs.data_ptr<float>(), context.data_ptr<float>());
+    ctx->save_for_backward({q, k, v, probs});
+    ctx->saved_data["heads"] = heads;
+    return context;
+  }
+
+  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
+                                               torch::autograd::tensor_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &probs = saved[3];
+    const WindowAttentionShape s = shape_of(q, k, v, {}, ctx->saved_data["heads"].toInt());
+    torch::Tensor grad_context = grad_outputs[0].contiguous();
+    torch::Tensor grad_q = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, q.options());
+    torch::Tensor grad_k = torch::empty({s.windows, s.keys, s.heads * s.head_dim}, q.options());
+    torch::Tensor grad_v = torch::empty_like(grad_k);
+    window_attention_backward(tokens(q), tokens(k), tokens(v), probs.data_ptr<float>(), grad_context.data_ptr<float>(),
+                              s, grad_q.data_ptr<float>(), grad_k.data_ptr<float>(), grad_v.data_ptr<float>());
+    return {grad_q, grad_k, grad_v, torch::Tensor(), torch::Tensor()};
+  }
+};
+
+}  // namespace
+
+torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                               const torch::Tensor& key_padding, int64_t heads) {
+  const bool needs_grad =
+      torch::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad());
+  if (needs_grad) return WindowAttentionFunction::apply(q, k, v, key_padding, heads);
+  // Inference (labelling): no graph, and no softmax kept for a backward pass.
+  torch::Tensor qc = token_major(q, "q"), kc = token_major(k, "k"), vc = token_major(v, "v");
+  torch::Tensor padding = padding_of(key_padding);
+  const WindowAttentionShape s = shape_of(qc, kc, vc, padding, heads);
+  torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, qc.options());
+  window_attention_forward(tokens(qc), tokens(kc), tokens(vc), padding.defined() ? padding.data_ptr<bool>() : nullptr,
+                           s, nullptr, context.data_ptr<float>());
+  return context;
+}
+
+}  // namespace pace::nn

@@ -1,0 +1,191 @@
+#include "nn/window_attention_kernel.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <vector>
+
+// Compiled with -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt): nothing here reads
+// errno or the floating-point exception flags, and the selects below then vectorise.
+//
+// Loop shapes, for a compiler that keeps float sums in order (no -ffast-math): every inner
+// loop runs over independent outputs, never a reduction, so that it vectorises. Scores and
+// dP are computed four keys at a time, each block's sums over the head's features e (in
+// order) held in one register, from the keys (values) transposed to [d][W'] (W' = W rounded
+// up to 4, padded with zeros); the context and the gradients sum over keys j (in order) with
+// the d partial results side by side. D, the head width, is a template argument for the
+// common widths (the default is 16), 0 for any other width.
+namespace pace::nn {
+
+namespace {
+const float* token(const TokenArray& a, int64_t n, int64_t t) {
+  return a.data + n * a.window_stride + t * a.token_stride;
+}
+
+// exp(x) for x <= 0 (a softmax's shifted scores), in a form the compiler vectorises: glibc's
+// expf is a call per element. Cody-Waite reduction x = k ln2 + r, |r| <= ln2 / 2, and
+// Cephes' degree-6 polynomial for exp(r) (about 1 ulp, as LibTorch's Sleef expf_u10); k is
+// rounded with the 1.5 * 2^23 trick, and below -87.3 (where 2^k leaves the normal floats) the
+// result is 0, as is exp(-inf).
+inline float exp_nonpositive(float x) {
+  // Arithmetic selects only (no branches), so that the loop over keys vectorises.
+  const float xc = x > -87.3f ? x : -87.3f;
+  const float k = (xc * 1.44269504088896341f + 12582912.0f) - 12582912.0f;  // round(x / ln2)
+  const float r = (xc - k * 0.693359375f) - k * -2.12194440e-4f;           // ln2 in two parts
+  float p = 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * (r * r) + r + 1.0f;
+  const int32_t bits = (static_cast<int32_t>(k) + 127) << 23;  // 2^k
+  float scale;
+  std::memcpy(&scale, &bits, sizeof(scale));
+  return x >= -87.3f ? p * scale : 0.0f;  // 0 below, and for -inf
+}
+
+int64_t round_up4(int64_t n) { return (n + 3) / 4 * 4; }
+
+// Copies head h of every token of one window, transposed: out[e * Wp + j] = a(n, j)[h d + e],
+// zeros for j in [W, Wp).
+void transpose_head(const TokenArray& a, int64_t n, int64_t W, int64_t Wp, int64_t h, int64_t d, float* out) {
+  std::fill(out, out + d * Wp, 0.0f);
+  for (int64_t j = 0; j < W; ++j) {
+    const float* aj = token(a, n, j) + h * d;
+    for (int64_t e = 0; e < d; ++e) out[e * Wp + j] = aj[e];
+  }
+}
+
+template <int D>
+void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                  const WindowAttentionShape& shape, float* probs, float* context) {
+  const int64_t N = shape.windows, Q = shape.queries, W = shape.keys, H = shape.heads;
+  const int64_t d = D > 0 ? D : shape.head_dim, F = H * d, Wp = round_up4(W);
+  std::vector<float> keys_t(static_cast<size_t>(d * Wp)), scores(static_cast<size_t>(Wp));
+  std::vector<float> acc_store(static_cast<size_t>(d));
+  const float minus_inf = -std::numeric_limits<float>::infinity();
+  for (int64_t n = 0; n < N; ++n) {
+    const bool* pad = padding ? padding + n * W : nullptr;
+    for (int64_t h = 0; h < H; ++h) {
+      transpose_head(k, n, W, Wp, h, d, keys_t.data());
+      for (int64_t i = 0; i < Q; ++i) {
+        const float* qi = token(q, n, i) + h * d;
+        float* s = scores.data();
+        // s_j = sum_e q_e k_je, e in order, four keys at a time in registers.
+        for (int64_t j0 = 0; j0 < Wp; j0 += 4) {
+          float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+          for (int64_t e = 0; e < d; ++e) {
+            const float qe = qi[e];
+            const float* kt = keys_t.data() + e * Wp + j0;
+            for (int jj = 0; jj < 4; ++jj) acc[jj] += qe * kt[jj];
+          }
+          for (int jj = 0; jj < 4; ++jj) s[j0 + jj] = acc[jj];
+        }
+        // softmax over the keys that are not padding, as exp(s - max) / sum.
+        if (pad) {
+          for (int64_t j = 0; j < W; ++j) s[j] = pad[j] ? minus_inf : s[j];
+        }
+        float top = minus_inf;
+        for (int64_t j = 0; j < W; ++j) top = std::max(top, s[j]);
+        if (top == minus_inf) {  // every key is padding: NaN, as LibTorch's softmax gives
+          std::fill(s, s + W, std::numeric_limits<float>::quiet_NaN());
+          top = 0.0f;
+        }
+        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
+        float sum = 0.0f;
+        for (int64_t j = 0; j < W; ++j) sum += s[j];
+        const float inv = 1.0f / sum;
+        for (int64_t j = 0; j < W; ++j) s[j] *= inv;
+        if (probs) std::copy(s, s + W, probs + ((n * H + h) * Q + i) * W);
+        // c_e = sum_j p_j v_je, j in order; the d sums side by side.
+        float acc_fixed[D > 0 ? D : 1];
+        float* acc = D > 0 ? acc_fixed : acc_store.data();
+        for (int64_t e = 0; e < d; ++e) acc[e] = 0.0f;
+        for (int64_t j = 0; j < W; ++j) {
+          const float pj = s[j];
+          const float* vj = token(v, n, j) + h * d;
+          for (int64_t e = 0; e < d; ++e) acc[e] += pj * vj[e];
+        }
+        std::copy(acc, acc + d, context + (n * Q + i) * F + h * d);
+      }
+    }
+  }
+}
+
+template <int D>
+void backward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
+                   const float* grad_context, const WindowAttentionShape& shape, float* grad_q, float* grad_k,
+                   float* grad_v) {
+  const int64_t N = shape.windows, Q = shape.queries, W = shape.keys, H = shape.heads;
+  const int64_t d = D > 0 ? D : shape.head_dim, F = H * d, Wp = round_up4(W);
+  std::fill(grad_k, grad_k + N * W * F, 0.0f);
+  std::fill(grad_v, grad_v + N * W * F, 0.0f);
+  std::vector<float> values_t(static_cast<size_t>(d * Wp)), dp(static_cast<size_t>(Wp));
+  std::vector<float> acc_store(static_cast<size_t>(d));
+  for (int64_t n = 0; n < N; ++n) {
+    for (int64_t h = 0; h < H; ++h) {
+      transpose_head(v, n, W, Wp, h, d, values_t.data());
+      for (int64_t i = 0; i < Q; ++i) {
+        const float* P = probs + ((n * H + h) * Q + i) * W;
+        const float* dc = grad_context + (n * Q + i) * F + h * d;
+        const float* qi = token(q, n, i) + h * d;
+        // dP_ij = dC_i . V_j (over e, in order, the keys side by side).
+        for (int64_t j0 = 0; j0 < Wp; j0 += 4) {
+          float acc4[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+          for (int64_t e = 0; e < d; ++e) {
+            const float g = dc[e];
+            const float* vt = values_t.data() + e * Wp + j0;
+            for (int jj = 0; jj < 4; ++jj) acc4[jj] += g * vt[jj];
+          }
+          for (int jj = 0; jj < 4; ++jj) dp[static_cast<size_t>(j0 + jj)] = acc4[jj];
+        }
+        float row = 0.0f;
+        for (int64_t j = 0; j < W; ++j) row += P[j] * dp[static_cast<size_t>(j)];
+        // Softmax backward dS_ij = P_ij (dP_ij - sum_j' P_ij' dP_ij'); then dQ_i = sum_j dS_ij K_j,
+        // dK_j += dS_ij Q_i and dV_j += P_ij dC_i.
+        float acc_fixed[D > 0 ? D : 1];
+        float* acc = D > 0 ? acc_fixed : acc_store.data();
+        for (int64_t e = 0; e < d; ++e) acc[e] = 0.0f;
+        for (int64_t j = 0; j < W; ++j) {
+          const float pj = P[j];
+          const float s = pj * (dp[static_cast<size_t>(j)] - row);
+          const float* kj = token(k, n, j) + h * d;
+          float* gk = grad_k + (n * W + j) * F + h * d;
+          float* gv = grad_v + (n * W + j) * F + h * d;
+          for (int64_t e = 0; e < d; ++e) {
+            acc[e] += s * kj[e];
+            gk[e] += s * qi[e];
+            gv[e] += pj * dc[e];
+          }
+        }
+        std::copy(acc, acc + d, grad_q + (n * Q + i) * F + h * d);
+      }
+    }
+  }
+}
+}  // namespace
+
+void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                              const WindowAttentionShape& shape, float* probs, float* context) {
+  switch (shape.head_dim) {
+    case 8: return forward_impl<8>(q, k, v, padding, shape, probs, context);
+    case 16: return forward_impl<16>(q, k, v, padding, shape, probs, context);
+    case 32: return forward_impl<32>(q, k, v, padding, shape, probs, context);
+    default: return forward_impl<0>(q, k, v, padding, shape, probs, context);
+  }
+}
+
+void window_attention_backward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
+                               const float* grad_context, const WindowAttentionShape& shape, float* grad_q,
+                               float* grad_k, float* grad_v) {
+  switch (shape.head_dim) {
+    case 8: return backward_impl<8>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+    case 16: return backward_impl<16>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+    case 32: return backward_impl<32>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+    default: return backward_impl<0>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+  }
+}
+
+}  // namespace pace::nn
