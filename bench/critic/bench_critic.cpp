@@ -163,7 +163,7 @@ void BM_CriticLabel(benchmark::State& state) {
 }
 
 // The TempEnc's attention between its projections at a labelling pass's size (512 windows of
-// 17 tokens, 64 features, 4 heads, a fifth of the keys padding), forward only, 1 thread:
+// 17 tokens, 64 features, 4 heads, a fifth of the keys padding), 1 thread:
 // arg 0 as LibTorch ops (head transposes, batched matmuls, masked fill, softmax; what
 // temporal_centre ran before nn/window_attention.h), arg 1 nn::window_attention; arg 2 and 3
 // the same with a gradient (forward and backward).

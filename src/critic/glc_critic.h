@@ -88,7 +88,8 @@ class GlcCriticImpl : public torch::nn::Module {
   // [r, L + r)) as [C L, W, 3F]. The projection is affine, so it is computed once per frame
   // and once per position and the two added in window layout: equal to
   // linear(windows + positions, W_in, b_in) up to float summation order, with a GEMM over
-  // C (L + 2r) frames instead of C L W tokens (17x fewer rows at the default window).
+  // C (L + 2r) frames instead of C L W tokens (L W / (L + 2r) fewer rows: 13.6x for labelling's
+  // chunks of 64 centres, 11.3x for training's 32, 17x in the limit).
   torch::Tensor first_layer_projection(const torch::Tensor& span);
   // The same through LibTorch's TransformerEncoder, all rows of every layer: the reference
   // temporal_centre is tested against, and the path taken while training with dropout.

@@ -1,5 +1,7 @@
 #include "nn/window_attention.h"
 
+#include <ATen/Parallel.h>
+
 #include "core/error.h"
 #include "nn/window_attention_kernel.h"
 
@@ -16,6 +18,42 @@ torch::Tensor token_major(const torch::Tensor& t, const char* what) {
 }
 
 TokenArray tokens(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
+
+// Windows are independent, in both passes: they are split over LibTorch's pool in blocks (run
+// inline inside a parallel region, e.g. Critic::predict's concurrent passes, or at one
+// thread). Each window's arithmetic is the same whatever the split, so the bits are too.
+constexpr int64_t kWindowsPerTask = 32;
+
+TokenArray from_window(const TokenArray& a, int64_t first) {
+  return {a.data + first * a.window_stride, a.window_stride, a.token_stride};
+}
+
+void forward_in_blocks(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                       const WindowAttentionShape& s, float* probs, float* context) {
+  const int64_t F = s.heads * s.head_dim;
+  at::parallel_for(0, s.windows, kWindowsPerTask, [&](int64_t begin, int64_t end) {
+    WindowAttentionShape part = s;
+    part.windows = end - begin;
+    window_attention_forward(from_window(q, begin), from_window(k, begin), from_window(v, begin),
+                             padding ? padding + begin * s.keys : nullptr, part,
+                             probs ? probs + begin * s.heads * s.queries * s.keys : nullptr,
+                             context + begin * s.queries * F);
+  });
+}
+
+void backward_in_blocks(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
+                        const float* grad_context, const WindowAttentionShape& s, float* grad_q, float* grad_k,
+                        float* grad_v) {
+  const int64_t F = s.heads * s.head_dim;
+  at::parallel_for(0, s.windows, kWindowsPerTask, [&](int64_t begin, int64_t end) {
+    WindowAttentionShape part = s;
+    part.windows = end - begin;
+    window_attention_backward(from_window(q, begin), from_window(k, begin), from_window(v, begin),
+                              probs + begin * s.heads * s.queries * s.keys, grad_context + begin * s.queries * F,
+                              part, grad_q + begin * s.queries * F, grad_k + begin * s.keys * F,
+                              grad_v + begin * s.keys * F);
+  });
+}
 
 WindowAttentionShape shape_of(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                               const torch::Tensor& padding, int64_t heads) {
@@ -48,8 +86,8 @@ class WindowAttentionFunction : public torch::autograd::Function<WindowAttention
     const WindowAttentionShape s = shape_of(q, k, v, padding, heads);
     torch::Tensor probs = torch::empty({s.windows, s.heads, s.queries, s.keys}, q.options());
     torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, q.options());
-    window_attention_forward(tokens(q), tokens(k), tokens(v), padding.defined() ? padding.data_ptr<bool>() : nullptr,
-                             s, probs.data_ptr<float>(), context.data_ptr<float>());
+    forward_in_blocks(tokens(q), tokens(k), tokens(v), padding.defined() ? padding.data_ptr<bool>() : nullptr, s,
+                      probs.data_ptr<float>(), context.data_ptr<float>());
     ctx->save_for_backward({q, k, v, probs});
     ctx->saved_data["heads"] = heads;
     return context;
@@ -57,6 +95,11 @@ class WindowAttentionFunction : public torch::autograd::Function<WindowAttention
 
   static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
                                                torch::autograd::tensor_list grad_outputs) {
+    // The backward is raw arithmetic on the saved tensors, not LibTorch operators: it builds
+    // no graph, so a second derivative (create_graph) would silently miss its terms.
+    if (torch::GradMode::is_enabled()) {
+      throw Error("window attention has no second derivative (backward with create_graph)");
+    }
     const auto saved = ctx->get_saved_variables();
     const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &probs = saved[3];
     const WindowAttentionShape s = shape_of(q, k, v, {}, ctx->saved_data["heads"].toInt());
@@ -64,8 +107,8 @@ class WindowAttentionFunction : public torch::autograd::Function<WindowAttention
     torch::Tensor grad_q = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, q.options());
     torch::Tensor grad_k = torch::empty({s.windows, s.keys, s.heads * s.head_dim}, q.options());
     torch::Tensor grad_v = torch::empty_like(grad_k);
-    window_attention_backward(tokens(q), tokens(k), tokens(v), probs.data_ptr<float>(), grad_context.data_ptr<float>(),
-                              s, grad_q.data_ptr<float>(), grad_k.data_ptr<float>(), grad_v.data_ptr<float>());
+    backward_in_blocks(tokens(q), tokens(k), tokens(v), probs.data_ptr<float>(), grad_context.data_ptr<float>(), s,
+                       grad_q.data_ptr<float>(), grad_k.data_ptr<float>(), grad_v.data_ptr<float>());
     return {grad_q, grad_k, grad_v, torch::Tensor(), torch::Tensor()};
   }
 };
@@ -82,8 +125,8 @@ torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, c
   torch::Tensor padding = padding_of(key_padding);
   const WindowAttentionShape s = shape_of(qc, kc, vc, padding, heads);
   torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, qc.options());
-  window_attention_forward(tokens(qc), tokens(kc), tokens(vc), padding.defined() ? padding.data_ptr<bool>() : nullptr,
-                           s, nullptr, context.data_ptr<float>());
+  forward_in_blocks(tokens(qc), tokens(kc), tokens(vc), padding.defined() ? padding.data_ptr<bool>() : nullptr, s,
+                    nullptr, context.data_ptr<float>());
   return context;
 }
 

@@ -13,7 +13,9 @@ namespace pace::nn {
 // q: [N, Q, H * d] (already scaled by 1/sqrt(d)); k, v: [N, W, H * d]; key_padding: [N, W]
 // bool, true = a padding key. Any of q, k, v may be a view (a chunk of a fused projection)
 // whose last dimension is contiguous. Returns the context [N, Q, H * d], heads side by side
-// (LibTorch's MultiheadAttention before its out-projection). Gradients flow to q, k and v.
+// (LibTorch's MultiheadAttention before its out-projection). Gradients flow to q, k and v;
+// there is no second derivative (a backward with create_graph is a pace::Error). Windows are
+// split over LibTorch's pool (inline inside a parallel region), the same bits at any count.
 torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                const torch::Tensor& key_padding, int64_t heads);
 

@@ -9,8 +9,9 @@
 // Compiled with -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt): nothing here reads
 // errno or the floating-point exception flags, and the selects below then vectorise.
 //
-// Loop shapes, for a compiler that keeps float sums in order (no -ffast-math): every inner
-// loop runs over independent outputs, never a reduction, so that it vectorises. Scores and
+// Loop shapes, for a compiler that keeps float sums in order (no -ffast-math): the inner loops
+// that carry the FLOPs run over independent outputs, not a reduction, so that they vectorise
+// (the softmax's max and sum over a row's W keys stay scalar reductions). Scores and
 // dP are computed four keys at a time, each block's sums over the head's features e (in
 // order) held in one register, from the keys (values) transposed to [d][W'] (W' = W rounded
 // up to 4, padded with zeros); the context and the gradients sum over keys j (in order) with
@@ -27,10 +28,12 @@ const float* token(const TokenArray& a, int64_t n, int64_t t) {
 // expf is a call per element. Cody-Waite reduction x = k ln2 + r, |r| <= ln2 / 2, and
 // Cephes' degree-6 polynomial for exp(r) (about 1 ulp, as LibTorch's Sleef expf_u10); k is
 // rounded with the 1.5 * 2^23 trick, and below -87.3 (where 2^k leaves the normal floats) the
-// result is 0, as is exp(-inf).
+// result is 0, as is exp(-inf). Inputs above 0 are taken as 0 (the caller never passes one;
+// the clamp keeps 2^k's integer arithmetic in range). NaN gives 0: callers handle NaN rows
+// before (forward_impl).
 inline float exp_nonpositive(float x) {
   // Arithmetic selects only (no branches), so that the loop over keys vectorises.
-  const float xc = x > -87.3f ? x : -87.3f;
+  const float xc = std::min(std::max(x, -87.3f), 0.0f);
   const float k = (xc * 1.44269504088896341f + 12582912.0f) - 12582912.0f;  // round(x / ln2)
   const float r = (xc - k * 0.693359375f) - k * -2.12194440e-4f;           // ln2 in two parts
   float p = 1.9875691500e-4f;
@@ -87,12 +90,14 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
         if (pad) {
           for (int64_t j = 0; j < W; ++j) s[j] = pad[j] ? minus_inf : s[j];
         }
+        // The largest score (std::max skips NaN), and whether any score is NaN (an integer OR,
+        // which vectorises).
         float top = minus_inf;
         for (int64_t j = 0; j < W; ++j) top = std::max(top, s[j]);
-        if (top == minus_inf) {  // every key is padding: NaN, as LibTorch's softmax gives
-          std::fill(s, s + W, std::numeric_limits<float>::quiet_NaN());
-          top = 0.0f;
-        }
+        int nan_scores = 0;
+        for (int64_t j = 0; j < W; ++j) nan_scores |= s[j] != s[j];
+        const bool nan_row = nan_scores || top == minus_inf;
+        if (nan_row) top = 0.0f;  // computed through, then overwritten below
         for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
         float sum = 0.0f;
         for (int64_t j = 0; j < W; ++j) sum += s[j];
@@ -108,7 +113,15 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
           const float* vj = token(v, n, j) + h * d;
           for (int64_t e = 0; e < d; ++e) acc[e] += pj * vj[e];
         }
-        std::copy(acc, acc + d, context + (n * Q + i) * F + h * d);
+        float* c_out = context + (n * Q + i) * F + h * d;
+        std::copy(acc, acc + d, c_out);
+        if (nan_row) {
+          // Every key padding (top = -inf) or a NaN score: the row's softmax and context are
+          // NaN, as LibTorch's softmax of an all -inf or a NaN-holding row gives.
+          const float nan = std::numeric_limits<float>::quiet_NaN();
+          if (probs) std::fill(probs + ((n * H + h) * Q + i) * W, probs + ((n * H + h) * Q + i + 1) * W, nan);
+          std::fill(c_out, c_out + d, nan);
+        }
       }
     }
   }

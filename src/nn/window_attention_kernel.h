@@ -31,12 +31,15 @@ struct TokenArray {
 
 // Forward. padding: [N, W] (1 = padding key; nullptr: none). probs: [N, H, Q, W] out, the
 // softmax the backward needs (nullptr: not kept). context: [N, Q, H * d] out, contiguous.
-// A query whose keys are all padding gets NaN, as LibTorch's softmax of an all -inf row does.
+// A query whose keys are all padding, or one of whose scores is NaN, gets NaN (its probs row
+// and its context), as LibTorch's softmax of such a row does.
 void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
                               const WindowAttentionShape& shape, float* probs, float* context);
 
 // Backward of the same, from the forward's probs and the gradient of context ([N, Q, H * d],
-// contiguous). grad_q: [N, Q, H * d], grad_k and grad_v: [N, W, H * d], contiguous, written
+// contiguous). A NaN row of probs gives NaN gradients to its query, keys and values (LibTorch's
+// masked fill would hand the query and keys of an all-padding row zeros; the critic never
+// builds such a row: a window's centre is never padding). grad_q: [N, Q, H * d], grad_k and grad_v: [N, W, H * d], contiguous, written
 // whole (no need to clear them first).
 void window_attention_backward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
                                const float* grad_context, const WindowAttentionShape& shape, float* grad_q,

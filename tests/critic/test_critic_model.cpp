@@ -255,6 +255,7 @@ TEST(GlcCritic, PerFrameFirstProjectionEqualsTheTransformerEncoderOnTheWindows) 
       auto params = model->parameters();
       int compared = 0;
       for (size_t i = 0; i < params.size(); ++i) {
+        EXPECT_EQ(fast_grads[i].defined(), params[i].grad().defined()) << "parameter " << i;
         if (!params[i].grad().defined() || !fast_grads[i].defined()) continue;
         EXPECT_TRUE(torch::allclose(fast_grads[i], params[i].grad(), 1e-4, 1e-5)) << "parameter " << i;
         ++compared;
