@@ -76,21 +76,34 @@ torch::Tensor padding_of(const torch::Tensor& key_padding) {
   return key_padding.to(torch::kBool).contiguous();
 }
 
+// The forward pass, with or without the softmax a backward needs.
+struct ForwardResult {
+  torch::Tensor q, k, v;  // the inputs as the kernel read them (copied if their last dimension was strided)
+  torch::Tensor probs;    // [N, H, Q, W], defined iff keep_probs
+  torch::Tensor context;  // [N, Q, H * d]
+};
+
+ForwardResult run_forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in,
+                          const torch::Tensor& key_padding, int64_t heads, bool keep_probs) {
+  ForwardResult r{token_major(q_in, "q"), token_major(k_in, "k"), token_major(v_in, "v"), {}, {}};
+  torch::Tensor padding = padding_of(key_padding);
+  const WindowAttentionShape s = shape_of(r.q, r.k, r.v, padding, heads);
+  if (keep_probs) r.probs = torch::empty({s.windows, s.heads, s.queries, s.keys}, r.q.options());
+  r.context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, r.q.options());
+  forward_in_blocks(tokens(r.q), tokens(r.k), tokens(r.v), padding.defined() ? padding.data_ptr<bool>() : nullptr, s,
+                    keep_probs ? r.probs.data_ptr<float>() : nullptr, r.context.data_ptr<float>());
+  return r;
+}
+
 class WindowAttentionFunction : public torch::autograd::Function<WindowAttentionFunction> {
  public:
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q_in,
-                               const torch::Tensor& k_in, const torch::Tensor& v_in, const torch::Tensor& key_padding,
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q,
+                               const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& key_padding,
                                int64_t heads) {
-    torch::Tensor q = token_major(q_in, "q"), k = token_major(k_in, "k"), v = token_major(v_in, "v");
-    torch::Tensor padding = padding_of(key_padding);
-    const WindowAttentionShape s = shape_of(q, k, v, padding, heads);
-    torch::Tensor probs = torch::empty({s.windows, s.heads, s.queries, s.keys}, q.options());
-    torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, q.options());
-    forward_in_blocks(tokens(q), tokens(k), tokens(v), padding.defined() ? padding.data_ptr<bool>() : nullptr, s,
-                      probs.data_ptr<float>(), context.data_ptr<float>());
-    ctx->save_for_backward({q, k, v, probs});
+    ForwardResult r = run_forward(q, k, v, key_padding, heads, /*keep_probs=*/true);
+    ctx->save_for_backward({r.q, r.k, r.v, r.probs});
     ctx->saved_data["heads"] = heads;
-    return context;
+    return r.context;
   }
 
   static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
@@ -121,13 +134,7 @@ torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, c
       torch::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad());
   if (needs_grad) return WindowAttentionFunction::apply(q, k, v, key_padding, heads);
   // Inference (labelling): no graph, and no softmax kept for a backward pass.
-  torch::Tensor qc = token_major(q, "q"), kc = token_major(k, "k"), vc = token_major(v, "v");
-  torch::Tensor padding = padding_of(key_padding);
-  const WindowAttentionShape s = shape_of(qc, kc, vc, padding, heads);
-  torch::Tensor context = torch::empty({s.windows, s.queries, s.heads * s.head_dim}, qc.options());
-  forward_in_blocks(tokens(qc), tokens(kc), tokens(vc), padding.defined() ? padding.data_ptr<bool>() : nullptr, s,
-                    nullptr, context.data_ptr<float>());
-  return context;
+  return run_forward(q, k, v, key_padding, heads, /*keep_probs=*/false).context;
 }
 
 }  // namespace pace::nn
