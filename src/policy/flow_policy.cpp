@@ -82,11 +82,10 @@ torch::Tensor FlowPolicyImpl::guided_velocity(const torch::Tensor& features, con
   // Branch-major stacking: rows [k n, (k+1) n) are branch k. One forward pass for all of them.
   torch::Tensor cond = torch::tensor(g.branches, torch::kInt64).repeat_interleave(n);
   torch::Tensor v = velocity(features.repeat({b, 1}), a_tau.repeat({b, 1, 1}), tau.reshape({-1}).repeat({b}), cond);
-  torch::Tensor v_unc = v.narrow(0, 0, n);
-  torch::Tensor v_pos = v.narrow(0, n, n);
-  if (rule.kind == GuidanceKind::kPositive) return v_unc + rule.eta * (v_pos - v_unc);  // eq (15)
-  torch::Tensor v_neg = v.narrow(0, 2 * n, n);
-  return v_unc + rule.eta_plus * (v_pos - v_unc) - rule.eta_minus * (v_neg - v_unc);  // eq (17)
+  // eq (15) / (17) as the weighted sum guidance_branches gives.
+  std::vector<float> weight_values(g.weights.begin(), g.weights.end());
+  torch::Tensor weights = torch::tensor(weight_values).reshape({b, 1, 1, 1});
+  return (v.reshape({b, n, config_.chunk_len, config_.action_dim}) * weights).sum(0);
 }
 
 torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, const torch::Tensor& noise,

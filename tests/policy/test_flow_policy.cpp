@@ -160,19 +160,28 @@ TEST(FlowPolicy, FacdNegativeTermMovesAwayFromTheNegativeMode) {
   EXPECT_GT(attracted.right, 0.9);
 }
 
+// A 5-D `state` observation alone, and f(o) of n random states under it.
+nn::ObservationLayout state_layout() {
+  nn::ObservationLayout layout;
+  layout.keys = {{"state", {5}, false}};
+  layout.instruction = false;
+  return layout;
+}
+
+torch::Tensor encoded_states(FlowPolicy& policy, int64_t n) {
+  nn::ObsBatch obs;
+  obs.obs["state"] = torch::randn({n, 5});
+  return policy->encode(obs);
+}
+
 TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
   torch::set_num_threads(1);
   torch::manual_seed(1);
   PolicyConfig config;  // the default 10 x 7 chunk
-  nn::ObservationLayout layout;
-  layout.keys = {{"state", {5}, false}};
-  layout.instruction = false;
-  FlowPolicy policy(config, layout);
+  FlowPolicy policy(config, state_layout());
   const int64_t n = 6;
-  nn::ObsBatch obs;
-  obs.obs["state"] = torch::randn({n, 5});
   torch::NoGradGuard no_grad;
-  torch::Tensor f = policy->encode(obs);
+  torch::Tensor f = encoded_states(policy, n);
   torch::Tensor a = torch::randn({n, config.chunk_len, config.action_dim});
   torch::Tensor tau = torch::rand({n});
   auto branch = [&](int64_t g, const torch::Tensor& x, const torch::Tensor& t) {
@@ -210,9 +219,6 @@ TEST(FlowPolicy, BatchedGuidanceEqualsSeparatePasses) {
 // none, the first Linear is the whole head).
 TEST(FlowPolicy, SamplerEqualsEulerStepsOfSeparatePassesForEveryRuleAndDepth) {
   torch::set_num_threads(1);
-  nn::ObservationLayout layout;
-  layout.keys = {{"state", {5}, false}};
-  layout.instruction = false;
   GuidanceRule none, pos, facd;
   pos.kind = GuidanceKind::kPositive;
   pos.eta = 2.5;
@@ -226,12 +232,10 @@ TEST(FlowPolicy, SamplerEqualsEulerStepsOfSeparatePassesForEveryRuleAndDepth) {
     config.execute_steps = 4;
     config.action_dim = 3;
     config.hidden = hidden;
-    FlowPolicy policy(config, layout);
+    FlowPolicy policy(config, state_layout());
     const int64_t n = 5;
-    nn::ObsBatch obs;
-    obs.obs["state"] = torch::randn({n, 5});
     torch::NoGradGuard no_grad;
-    torch::Tensor f = policy->encode(obs);
+    torch::Tensor f = encoded_states(policy, n);
     torch::Tensor noise = torch::randn({n, config.chunk_len, config.action_dim});
     for (const GuidanceRule& rule : {none, pos, facd}) {
       const int steps = 7;
