@@ -7,9 +7,18 @@
 //   chunk on these labels) plus 6 x the encoder's Linear weights per chunk;
 //   sampling one action chunk per observation (K = 10 Euler steps) for a batch of 16
 //   observations, without guidance, with PR-CFG (2 branches) and FACD (3 branches) in one
-//   batched pass per step. Run: build/bench/policy/bench_policy --benchmark_min_time=1
+//   batched pass per step;
+//   the GEMMs of one FACD training step alone (`BM_StepGemms`, 1 and 2 threads): every
+//   Linear's forward product, input gradient and weight gradient at the step's shapes (the
+//   head at 256 + 256 x (1 - p_drop) x 2/3 rows, the encoder at 256), through the same BLAS,
+//   with nothing else. Its chunks/s is a bound on BM_TrainStep's at this model size: a step
+//   cannot run faster than its GEMMs do. At 2 threads each shard thread runs its half.
+// Run: build/bench/policy/bench_policy --benchmark_min_time=1
 #include <benchmark/benchmark.h>
 
+#include <cmath>
+
+#include "nn/data_parallel_shards.h"
 #include "nn/torch_runtime.h"
 #include "policy/flow_policy.h"
 #include "policy/policy.h"
@@ -80,6 +89,71 @@ void BM_TrainStep(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(chunks) * flops_per_chunk / gemm_peak, benchmark::Counter::kIsRate);
 }
 
+// The [out, in] weight and the rows of every Linear in one FACD training step (see the top).
+struct StepGemm {
+  int64_t rows, in, out;
+};
+
+std::vector<StepGemm> step_gemms(const pace::PolicyConfig& config, const pace::Policy& policy) {
+  pace::FlowPolicy model(config, policy.layout());
+  const int64_t batch = config.batch_size;
+  const auto head_rows =
+      static_cast<int64_t>(std::lround(static_cast<double>(batch) * (1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0)));
+  std::vector<StepGemm> out;
+  for (const auto& p : model->named_parameters()) {
+    const bool lookup =
+        p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
+    if (p.value().dim() != 2 || lookup) continue;
+    out.push_back({p.key().rfind("head.", 0) == 0 ? head_rows : batch, p.value().size(1), p.value().size(0)});
+  }
+  return out;
+}
+
+// Operands of one thread's share (rows / shards) of every GEMM.
+struct GemmOperands {
+  std::vector<torch::Tensor> x, w, dy, y, dx, dw;
+  GemmOperands(const std::vector<StepGemm>& gemms, int shards) {
+    for (const auto& g : gemms) {
+      const int64_t m = (g.rows + shards - 1) / shards;
+      x.push_back(torch::randn({m, g.in}));
+      w.push_back(torch::randn({g.out, g.in}));
+      dy.push_back(torch::randn({m, g.out}));
+      y.push_back(torch::empty({m, g.out}));
+      dx.push_back(torch::empty({m, g.in}));
+      dw.push_back(torch::empty({g.out, g.in}));
+    }
+  }
+  void run() {
+    for (size_t i = 0; i < x.size(); ++i) {
+      torch::mm_out(y[i], x[i], w[i].t());    // forward
+      torch::mm_out(dx[i], dy[i], w[i]);      // input gradient
+      torch::mm_out(dw[i], dy[i].t(), x[i]);  // weight gradient
+    }
+  }
+};
+
+void BM_StepGemms(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  pace::set_torch_threads(1);
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  pace::PolicyConfig config;
+  config.objective = pace::PolicyObjective::kFacd;
+  config.steps = 1;
+  static const pace::Policy policy =
+      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const std::vector<StepGemm> gemms = step_gemms(config, policy);
+  torch::NoGradGuard no_grad;
+  std::vector<GemmOperands> operands;
+  for (int s = 0; s < threads; ++s) operands.emplace_back(gemms, threads);
+  pace::nn::ShardThreads pool(threads);
+  for (auto _ : state) {
+    pool.run([&](int shard) { operands[static_cast<size_t>(shard)].run(); });
+  }
+  const double chunks = static_cast<double>(state.iterations()) * config.batch_size;
+  state.counters["chunks/s"] = benchmark::Counter(chunks, benchmark::Counter::kIsRate);
+}
+
 void BM_Sample(benchmark::State& state) {
   pace::set_torch_threads(1);
   static const pace::Dataset data = make_data();
@@ -115,6 +189,8 @@ BENCHMARK(BM_TrainStep)
     ->Args({2, 100})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+// Args: threads.
+BENCHMARK(BM_StepGemms)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 // 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
 BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();

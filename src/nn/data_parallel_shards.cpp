@@ -9,6 +9,23 @@
 
 namespace pace::nn {
 
+namespace {
+// Spins until done() or `budget` has passed; true when done() held.
+template <class Done>
+bool spin_until(const Done& done, std::chrono::microseconds budget) {
+  const auto deadline = std::chrono::steady_clock::now() + budget;
+  for (;;) {
+    for (int i = 0; i < 64; ++i) {
+      if (done()) return true;
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#endif
+    }
+    if (std::chrono::steady_clock::now() >= deadline) return done();
+  }
+}
+}  // namespace
+
 ShardThreads::ShardThreads(int shards) : shards_(shards) {
   if (shards < 1) throw Error("shards must be positive, got " + std::to_string(shards));
   if (shards_ == 1) return;
@@ -21,7 +38,7 @@ ShardThreads::ShardThreads(int shards) : shards_(shards) {
 ShardThreads::~ShardThreads() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    stopping_ = true;
+    stopping_.store(true);
   }
   start_.notify_all();
   for (auto& w : workers_) w.join();
@@ -37,11 +54,19 @@ void ShardThreads::worker_loop(int shard) {
   uint64_t seen = 0;
   for (;;) {
     const std::function<void(int)>* body = nullptr;
-    {
+    const auto arrived = [&] {
+      return stopping_.load(std::memory_order_acquire) || generation_.load(std::memory_order_acquire) != seen;
+    };
+    if (!spin_until(arrived, kSpin)) {
       std::unique_lock<std::mutex> lock(mutex_);
-      start_.wait(lock, [&] { return stopping_ || generation_ != seen; });
-      if (stopping_) return;
-      seen = generation_;
+      start_.wait(lock, arrived);
+    }
+    {
+      // body_ was written before generation_ under the mutex; reading both under it keeps the
+      // pair consistent whichever path saw the new generation.
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (stopping_.load()) return;
+      seen = generation_.load();
       body = body_;
     }
     std::exception_ptr error;
@@ -50,10 +75,11 @@ void ShardThreads::worker_loop(int shard) {
     } catch (...) {
       error = std::current_exception();
     }
-    {
+    errors_[static_cast<size_t>(shard)] = error;
+    if (pending_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
+      // Under the mutex, so that a caller between its check and its wait cannot miss this.
       std::lock_guard<std::mutex> lock(mutex_);
-      errors_[static_cast<size_t>(shard)] = error;
-      if (--pending_ == 0) done_.notify_one();
+      done_.notify_one();
     }
   }
 }
@@ -66,8 +92,8 @@ void ShardThreads::run(const std::function<void(int)>& body) {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     body_ = &body;
-    pending_ = shards_ - 1;
-    ++generation_;
+    pending_.store(shards_ - 1, std::memory_order_relaxed);
+    generation_.fetch_add(1, std::memory_order_release);
   }
   start_.notify_all();
   std::exception_ptr first;
@@ -76,8 +102,14 @@ void ShardThreads::run(const std::function<void(int)>& body) {
   } catch (...) {
     first = std::current_exception();
   }
-  std::unique_lock<std::mutex> lock(mutex_);
-  done_.wait(lock, [&] { return pending_ == 0; });
+  const auto finished = [&] { return pending_.load(std::memory_order_acquire) == 0; };
+  std::unique_lock<std::mutex> lock(mutex_, std::defer_lock);
+  if (!spin_until(finished, kSpin)) {
+    lock.lock();
+    done_.wait(lock, finished);
+  } else {
+    lock.lock();
+  }
   body_ = nullptr;
   for (int s = 1; s < shards_ && !first; ++s) first = errors_[static_cast<size_t>(s)];
   for (auto& e : errors_) e = nullptr;

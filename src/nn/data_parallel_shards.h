@@ -21,6 +21,8 @@
 // Learning code only (includes LibTorch).
 #include <torch/torch.h>
 
+#include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <exception>
 #include <functional>
@@ -50,12 +52,17 @@ class ShardThreads {
   int shards_;
   int saved_threads_ = 0;
   std::vector<std::thread> workers_;
+  // A dispatch is a few tens of microseconds of work apart from the next (a training step's
+  // gradient, clipping and optimiser passes), and waking a thread blocked on a condition
+  // variable costs ~0.1 ms here: so a waiting thread first spins for up to kSpin on the atomics
+  // below, then blocks. The mutex and condition variables make the blocking path exact.
+  static constexpr std::chrono::microseconds kSpin{1000};
   std::mutex mutex_;
   std::condition_variable start_, done_;
   const std::function<void(int)>* body_ = nullptr;
-  uint64_t generation_ = 0;
-  int pending_ = 0;
-  bool stopping_ = false;
+  std::atomic<uint64_t> generation_{0};
+  std::atomic<int> pending_{0};
+  std::atomic<bool> stopping_{false};
   std::vector<std::exception_ptr> errors_;
 };
 

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <set>
 #include <stdexcept>
+#include <chrono>
 #include <thread>
 
 #include "nn/data_parallel_shards.h"
@@ -65,6 +66,36 @@ TEST(ShardThreads, EveryShardOnItsOwnThreadAndLibTorchAtOneThreadMeanwhile) {
   }
   EXPECT_EQ(torch_threads(), 2);  // restored when the shard threads end
   set_torch_threads(saved);
+}
+
+// A waiting thread first spins, then blocks (data_parallel_shards.h): runs back to back stay
+// on the spinning path, runs after a pause longer than the spin find the workers blocked, and
+// a shard that outlasts the caller's spin is waited for on the blocking path. Every run must
+// see every shard's writes, on all three paths.
+TEST(ShardThreads, RunsBackToBackAfterPausesAndWithSlowShardsAllComplete) {
+  ShardThreads threads(2);
+  std::vector<int64_t> sums(2, 0);
+  int64_t expected = 0;
+  for (int run = 0; run < 2000; ++run) {  // back to back: the spinning path
+    threads.run([&](int s) { sums[static_cast<size_t>(s)] += run; });
+    expected += run;
+    ASSERT_EQ(sums[0], expected);
+    ASSERT_EQ(sums[1], expected);
+  }
+  for (int run = 0; run < 3; ++run) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));  // workers now blocked
+    threads.run([&](int s) { sums[static_cast<size_t>(s)] += 1; });
+    ++expected;
+    ASSERT_EQ(sums[1], expected);
+  }
+  // Shard 1 sleeps past the caller's spin: the caller blocks until it is done.
+  threads.run([&](int s) {
+    if (s == 1) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    sums[static_cast<size_t>(s)] += 1;
+  });
+  ++expected;
+  EXPECT_EQ(sums[0], expected);
+  EXPECT_EQ(sums[1], expected);
 }
 
 struct Net : torch::nn::Module {
