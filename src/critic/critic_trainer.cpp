@@ -148,7 +148,7 @@ double CriticTrainer::sharded_gradient(int stage, const CriticBatch& batch) {
     loss.backward();
     losses[static_cast<size_t>(s)] = loss.item<double>();
   });
-  replicas_->reduce_gradients();
+  replicas_->reduce_gradients(shard_threads_.get());
   double total = 0.0;
   for (double l : losses) total += l;
   return total;

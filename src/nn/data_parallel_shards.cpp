@@ -10,7 +10,10 @@
 namespace pace::nn {
 
 namespace {
-// Spins until done() or `budget` has passed; true when done() held.
+// Spins until done() or `budget` has passed; true when done() held. Between bursts of checks
+// it yields the core: when threads outnumber free cores (the test suite at -j2, another
+// process), the thread being waited for may need this one's core, and a spin that never
+// yields burns a whole time slice (measured: back-to-back runs at ~2 ms each instead of µs).
 template <class Done>
 bool spin_until(const Done& done, std::chrono::microseconds budget) {
   const auto deadline = std::chrono::steady_clock::now() + budget;
@@ -22,6 +25,7 @@ bool spin_until(const Done& done, std::chrono::microseconds budget) {
 #endif
     }
     if (std::chrono::steady_clock::now() >= deadline) return done();
+    std::this_thread::yield();
   }
 }
 }  // namespace
@@ -143,20 +147,42 @@ void link_replica(torch::nn::Module& master, torch::nn::Module& replica) {
   replica.train(master.is_training());
 }
 
-void add_replica_gradients(torch::nn::Module& master, torch::nn::Module& replica) {
+void add_replica_gradients(const std::vector<torch::Tensor>& master,
+                           const std::vector<std::vector<torch::Tensor>>& replicas, size_t i) {
   torch::NoGradGuard no_grad;
-  auto m = master.parameters();
-  auto r = replica.parameters();
-  for (size_t i = 0; i < m.size(); ++i) {
-    torch::Tensor& g = r[i].mutable_grad();
+  torch::Tensor m = master.at(i);
+  for (const auto& replica : replicas) {
+    if (replica.size() != master.size()) throw Error("a shard replica's parameters do not match the master's");
+    torch::Tensor r = replica[i];
+    torch::Tensor& g = r.mutable_grad();
     if (!g.defined()) continue;
-    torch::Tensor& target = m[i].mutable_grad();
+    torch::Tensor& target = m.mutable_grad();
     if (target.defined())
       target.add_(g);
     else
       target = g.detach().clone();
     g.reset();
   }
+}
+
+std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts) {
+  int64_t total = 0;
+  for (int64_t n : sizes) total += n;
+  // Parameter i goes to the part its first element's offset falls in.
+  const auto part_of = [&](int64_t offset) { return total == 0 ? 0 : static_cast<int>(offset * parts / total); };
+  size_t begin = sizes.size(), end = sizes.size();
+  int64_t offset = 0;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    const int p = part_of(offset);
+    if (p == part && begin == sizes.size()) begin = i;
+    if (p > part) {
+      end = i;
+      break;
+    }
+    offset += sizes[i];
+  }
+  if (begin == sizes.size()) return {sizes.size(), sizes.size()};
+  return {begin, end};
 }
 
 }  // namespace pace::nn

@@ -74,9 +74,14 @@ std::pair<int64_t, int64_t> shard_bounds(int64_t n, int shard, int shards);
 // `master` (same architecture), copying requires_grad and training mode. Cheap when already
 // linked: a storage pointer comparison per tensor.
 void link_replica(torch::nn::Module& master, torch::nn::Module& replica);
-// Adds each replica parameter's gradient into the master's (replica order = shard order) and
-// clears the replica's, so that the next backward starts from nothing.
-void add_replica_gradients(torch::nn::Module& master, torch::nn::Module& replica);
+// Adds each replica's gradient of parameter i into the master's (replica order = shard order)
+// and clears the replicas', so that their next backward starts from nothing; `master` and
+// every `replicas[r]` are the parameter lists of modules of one architecture.
+void add_replica_gradients(const std::vector<torch::Tensor>& master,
+                           const std::vector<std::vector<torch::Tensor>>& replicas, size_t i);
+// The parameters [begin, end) of `sizes` (element counts) that part `part` of `parts` reduces:
+// contiguous runs of near-equal total size, so that the parts' passes take similar time.
+std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts);
 
 // A master module and N - 1 replicas of it (shard 0 is the master itself). `make` builds a
 // module of the master's architecture; the default CPU generator's state is restored after
@@ -105,9 +110,27 @@ class ShardReplicas {
   void link() {
     for (size_t s = 1; s < modules_.size(); ++s) link_replica(*modules_[0], *modules_[s]);
   }
-  // After every shard's backward: the replicas' gradients summed into the master's.
-  void reduce_gradients() {
-    for (size_t s = 1; s < modules_.size(); ++s) add_replica_gradients(*modules_[0], *modules_[s]);
+  // After every shard's backward: the replicas' gradients summed into the master's. Given the
+  // shard threads, each thread sums a part of the parameters (the same additions, in the same
+  // order, for every element: the same bits as on one thread).
+  void reduce_gradients(ShardThreads* threads = nullptr) {
+    if (modules_.size() < 2) return;
+    torch::NoGradGuard no_grad;
+    const std::vector<torch::Tensor> master = modules_[0]->parameters();
+    std::vector<std::vector<torch::Tensor>> replicas;
+    for (size_t s = 1; s < modules_.size(); ++s) replicas.push_back(modules_[s]->parameters());
+    std::vector<int64_t> sizes;
+    for (const auto& p : master) sizes.push_back(p.numel());
+    const int parts = threads ? threads->shards() : 1;
+    const auto reduce_part = [&](int part) {
+      const auto [begin, end] = reduction_part(sizes, part, parts);
+      for (size_t i = begin; i < end; ++i) add_replica_gradients(master, replicas, i);
+    };
+    if (parts > 1) {
+      threads->run(reduce_part);
+    } else {
+      reduce_part(0);
+    }
   }
 
  private:

@@ -191,7 +191,7 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
         loss.backward();
         parts[static_cast<size_t>(s)] = loss.item<double>();
       });
-      replicas->reduce_gradients();
+      replicas->reduce_gradients(shard_threads.get());
       for (double p : parts) value += p;
     }
     optimizer.step();

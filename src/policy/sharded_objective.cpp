@@ -26,7 +26,7 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
     part.loss.backward();
     values[static_cast<size_t>(s)] = part.loss.item<double>();
   });
-  replicas.reduce_gradients();
+  replicas.reduce_gradients(&threads);
   ObjectiveLoss out;
   double total = 0.0;
   for (int s = 0; s < shards; ++s) {

@@ -25,6 +25,23 @@ TEST(ShardBounds, ContiguousNearEqualPartsInOrder) {
   EXPECT_EQ(shard_bounds(8, 1, 2), (std::pair<int64_t, int64_t>{4, 8}));
 }
 
+TEST(ReductionPart, EveryParameterInExactlyOnePartInOrder) {
+  const std::vector<int64_t> sizes{65536, 256, 256, 46592, 70, 17920, 0, 64};
+  for (int parts : {1, 2, 3, 5, 12}) {
+    size_t next = 0;
+    for (int p = 0; p < parts; ++p) {
+      const auto [begin, end] = reduction_part(sizes, p, parts);
+      if (begin == end) continue;  // a part may be empty (one tensor spans it)
+      EXPECT_EQ(begin, next) << parts << " parts, part " << p;
+      next = end;
+    }
+    EXPECT_EQ(next, sizes.size()) << parts << " parts";
+  }
+  // Two parts of about equal size: the 65,536-element tensor alone, then the rest (65,158).
+  EXPECT_EQ(reduction_part(sizes, 0, 2), (std::pair<size_t, size_t>{0, 1}));
+  EXPECT_EQ(reduction_part(sizes, 1, 2), (std::pair<size_t, size_t>{1, 8}));
+}
+
 TEST(ShardThreads, EveryShardOnItsOwnThreadAndLibTorchAtOneThreadMeanwhile) {
   const int saved = torch_threads();
   set_torch_threads(2);
@@ -138,13 +155,23 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
   for (auto& p : master->parameters()) whole.push_back(p.grad().clone());
   master->zero_grad();
   ShardThreads threads(3);
-  threads.run([&](int s) {
-    const auto [begin, end] = shard_bounds(10, s, 3);
-    auto& net = replicas.module(s);
-    // Each shard's share of the batch mean: its squared errors over the whole batch's size.
-    ((net->forward(x.slice(0, begin, end)) - y.slice(0, begin, end)).pow(2).sum() / 10.0).backward();
-  });
+  const auto shard_backward = [&] {
+    threads.run([&](int s) {
+      const auto [begin, end] = shard_bounds(10, s, 3);
+      auto& net = replicas.module(s);
+      // Each shard's share of the batch mean: its squared errors over the whole batch's size.
+      ((net->forward(x.slice(0, begin, end)) - y.slice(0, begin, end)).pow(2).sum() / 10.0).backward();
+    });
+  };
+  shard_backward();
   replicas.reduce_gradients();
+  std::vector<torch::Tensor> serial;
+  for (auto& p : master->parameters()) serial.push_back(p.grad().clone());
+  // The reduction shared out over the shard threads adds the same terms in the same order.
+  master->zero_grad();
+  shard_backward();
+  replicas.reduce_gradients(&threads);
+  for (size_t k = 0; k < serial.size(); ++k) EXPECT_TRUE(torch::equal(master->parameters()[k].grad(), serial[k]));
   size_t i = 0;
   for (auto& p : master->parameters()) {
     EXPECT_LT((p.grad() - whole[i]).abs().max().item<double>(), 1e-6);
