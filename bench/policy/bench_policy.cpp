@@ -47,19 +47,35 @@ pace::LabelsFile make_labels(const pace::Dataset& data) {
   return labels;
 }
 
-// Nominal training FLOPs per chunk (see the top of the file).
-double train_flops_per_chunk(const pace::PolicyConfig& config, const pace::Policy& policy) {
+// The Linear weights of the model, [out, in], and whether each is the head's (a velocity term's)
+// or the encoder's (once per chunk). Embeddings (condition, instruction words) are lookups, not
+// GEMMs, and are left out.
+struct LinearWeight {
+  bool head;
+  int64_t in, out;
+};
+
+std::vector<LinearWeight> linear_weights(const pace::PolicyConfig& config, const pace::Policy& policy) {
   pace::FlowPolicy model(config, policy.layout());
-  double head = 0.0, encoder = 0.0;
+  std::vector<LinearWeight> out;
   for (const auto& p : model->named_parameters()) {
-    // Linear weights only: embeddings (condition, instruction words) are lookups, not GEMMs.
     const bool lookup =
         p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
     if (p.value().dim() != 2 || lookup) continue;
-    (p.key().rfind("head.", 0) == 0 ? head : encoder) += static_cast<double>(p.value().numel());
+    out.push_back({p.key().rfind("head.", 0) == 0, p.value().size(1), p.value().size(0)});
   }
-  const double terms = 1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0;  // labels cycle none / positive / negative
-  return 6.0 * (terms * head + encoder);
+  return out;
+}
+
+// Velocity terms per chunk of a FACD step on these labels (they cycle none / positive /
+// negative): the unconditional term, and a conditional one unless the condition is none or dropped.
+double facd_terms_per_chunk(const pace::PolicyConfig& config) { return 1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0; }
+
+// Nominal training FLOPs per chunk (see the top of the file).
+double train_flops_per_chunk(const pace::PolicyConfig& config, const pace::Policy& policy) {
+  double head = 0.0, encoder = 0.0;
+  for (const auto& w : linear_weights(config, policy)) (w.head ? head : encoder) += static_cast<double>(w.in * w.out);
+  return 6.0 * (facd_terms_per_chunk(config) * head + encoder);
 }
 
 void BM_TrainStep(benchmark::State& state) {
@@ -89,23 +105,16 @@ void BM_TrainStep(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(chunks) * flops_per_chunk / gemm_peak, benchmark::Counter::kIsRate);
 }
 
-// The [out, in] weight and the rows of every Linear in one FACD training step (see the top).
+// The rows and [out, in] weight of every Linear in one FACD training step (see the top).
 struct StepGemm {
   int64_t rows, in, out;
 };
 
 std::vector<StepGemm> step_gemms(const pace::PolicyConfig& config, const pace::Policy& policy) {
-  pace::FlowPolicy model(config, policy.layout());
   const int64_t batch = config.batch_size;
-  const auto head_rows =
-      static_cast<int64_t>(std::lround(static_cast<double>(batch) * (1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0)));
+  const auto head_rows = static_cast<int64_t>(std::lround(static_cast<double>(batch) * facd_terms_per_chunk(config)));
   std::vector<StepGemm> out;
-  for (const auto& p : model->named_parameters()) {
-    const bool lookup =
-        p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
-    if (p.value().dim() != 2 || lookup) continue;
-    out.push_back({p.key().rfind("head.", 0) == 0 ? head_rows : batch, p.value().size(1), p.value().size(0)});
-  }
+  for (const auto& w : linear_weights(config, policy)) out.push_back({w.head ? head_rows : batch, w.in, w.out});
   return out;
 }
 

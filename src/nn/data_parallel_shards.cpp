@@ -152,8 +152,7 @@ void add_replica_gradients(const std::vector<torch::Tensor>& master,
   torch::NoGradGuard no_grad;
   torch::Tensor m = master.at(i);
   for (const auto& replica : replicas) {
-    if (replica.size() != master.size()) throw Error("a shard replica's parameters do not match the master's");
-    torch::Tensor r = replica[i];
+    torch::Tensor r = replica.at(i);
     torch::Tensor& g = r.mutable_grad();
     if (!g.defined()) continue;
     torch::Tensor& target = m.mutable_grad();

@@ -31,6 +31,8 @@
 #include <thread>
 #include <vector>
 
+#include "core/error.h"
+
 namespace pace::nn {
 
 // N - 1 persistent worker threads; shard 0 runs on the caller's thread. While an instance
@@ -118,7 +120,11 @@ class ShardReplicas {
     torch::NoGradGuard no_grad;
     const std::vector<torch::Tensor> master = modules_[0]->parameters();
     std::vector<std::vector<torch::Tensor>> replicas;
-    for (size_t s = 1; s < modules_.size(); ++s) replicas.push_back(modules_[s]->parameters());
+    for (size_t s = 1; s < modules_.size(); ++s) {
+      replicas.push_back(modules_[s]->parameters());
+      if (replicas.back().size() != master.size())
+        throw Error("a shard replica's parameters do not match the master's");
+    }
     std::vector<int64_t> sizes;
     for (const auto& p : master) sizes.push_back(p.numel());
     const int parts = threads ? threads->shards() : 1;
