@@ -12,6 +12,14 @@
 //     every layer (2.38 MFLOP per centre at the default size), as issue 14 counts them; the
 //     centre-only last layer does about 1.6x fewer, so gemm_frac can be read as "share of the
 //     sgemm-bound rate of the full computation".
+//   BM_LabelFloor: the TempEnc's share of a labelling pass (512 centres, 1 thread) that no
+//     implementation of this model avoids, as frames per second: its GEMMs (the per-frame
+//     first-layer projection, then for every window token the out-projection and feed-forward
+//     of layer 1 and the keys and values of layer 2; the centre's rows of layer 2), the
+//     attention (nn::window_attention: all tokens in layer 1, the centre's query in layer 2),
+//     and one pass each of LibTorch's LayerNorm and GELU (oneDNN) over every [tokens, width]
+//     they run on. The window layout's additions, the residuals, the encoder, the base critic
+//     and the heads are left out, so a labelling pass is slower than this by construction.
 //   BM_WindowAttention: the TempEnc's attention alone at a labelling pass's size, as LibTorch
 //     operators (0, 2) and as nn::window_attention (1, 3), forward (0, 1) and forward and
 //     backward (2, 3), windows per second.
@@ -162,6 +170,45 @@ void BM_CriticLabel(benchmark::State& state) {
       benchmark::Counter::kIsRate);
 }
 
+void BM_LabelFloor(benchmark::State& state) {
+  set_torch_threads(1);
+  const CriticConfig c;
+  const int64_t N = c.eval_batch_frames, W = 2 * c.window_radius + 1, F = c.frame_dim, ff = c.temporal_ff;
+  const int64_t H = c.temporal_heads, T = N * W;
+  torch::manual_seed(0);
+  torch::NoGradGuard no_grad;
+  auto r = [](int64_t rows, int64_t cols) { return torch::randn({rows, cols}); };
+  struct Gemm {
+    torch::Tensor x, w, y;
+  };
+  // [rows, in] x [out, in]^T for each of the TempEnc's products (see the top of the file).
+  std::vector<Gemm> gemms;
+  auto add = [&](int64_t rows, int64_t in, int64_t out) { gemms.push_back({r(rows, in), r(out, in), r(rows, out)}); };
+  add(N, F, 3 * F);                            // layer 1: q, k, v once per frame
+  add(T, F, F), add(T, F, ff), add(T, ff, F);  // layer 1: out-projection, feed-forward
+  add(T, F, 2 * F), add(N, F, F);              // layer 2: keys and values; the centre's query
+  add(N, F, F), add(N, F, ff), add(N, ff, F);  // layer 2: the centre's out-projection, feed-forward
+  torch::Tensor qkv = torch::randn({N, W, 3 * F}), q2 = torch::randn({N, 1, F});
+  torch::Tensor pad = torch::zeros({N, W}, torch::kBool);
+  torch::Tensor tokens = r(T, F), hidden = r(T, ff), centre = r(N, F), centre_hidden = r(N, ff);
+  torch::Tensor gamma = torch::ones({F}), beta = torch::zeros({F});
+  const double scaling = 1.0 / std::sqrt(static_cast<double>(F / H));
+  for (auto _ : state) {
+    for (auto& g : gemms) torch::mm_out(g.y, g.x, g.w.t());
+    auto parts = qkv.chunk(3, -1);
+    benchmark::DoNotOptimize(nn::window_attention(parts[0] * scaling, parts[1], parts[2], pad, H).data_ptr());
+    benchmark::DoNotOptimize(nn::window_attention(q2, parts[1], parts[2], pad, H).data_ptr());
+    for (int i = 0; i < 2; ++i) {  // norm1 and norm2 of layer 1 over every token, of layer 2 over the centres
+      benchmark::DoNotOptimize(torch::layer_norm(tokens, {F}, gamma, beta).data_ptr());
+      benchmark::DoNotOptimize(torch::layer_norm(centre, {F}, gamma, beta).data_ptr());
+    }
+    benchmark::DoNotOptimize(torch::gelu(hidden).data_ptr());
+    benchmark::DoNotOptimize(torch::gelu(centre_hidden).data_ptr());
+  }
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * N), benchmark::Counter::kIsRate);
+}
+
 // The TempEnc's attention between its projections at a labelling pass's size (512 windows of
 // 17 tokens, 64 features, 4 heads, a fifth of the keys padding), 1 thread:
 // arg 0 as LibTorch ops (head transposes, batched matmuls, masked fill, softmax; what
@@ -208,6 +255,7 @@ BENCHMARK(BM_CriticLabel)
     ->Args({2, 2048})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+BENCHMARK(BM_LabelFloor)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_WindowAttention)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

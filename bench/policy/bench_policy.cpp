@@ -7,18 +7,31 @@
 //   chunk on these labels) plus 6 x the encoder's Linear weights per chunk;
 //   sampling one action chunk per observation (K = 10 Euler steps) for a batch of 16
 //   observations, without guidance, with PR-CFG (2 branches) and FACD (3 branches) in one
-//   batched pass per step;
+//   batched pass per step; and the GEMMs of the same samplings alone (`BM_SampleGemms`, the
+//   products FlowPolicy::sample_from_noise runs: per call the observation's, the times' and the
+//   branches' shares of the first layer; per Euler step the action's share, every hidden Linear
+//   after the first for each branch's rows, and the last Linear once): the ratio of FACD's to
+//   the unguided figure there is the arithmetic's, which the sampler's ratio approaches as its
+//   per-operator costs shrink;
 //   the GEMMs of one FACD training step alone (`BM_StepGemms`, 1 and 2 threads): every
 //   Linear's forward product, input gradient and weight gradient at the step's shapes (the
 //   head at 256 + 256 x (1 - p_drop) x 2/3 rows, the encoder at 256), through the same BLAS,
 //   with nothing else. Its chunks/s is a bound on BM_TrainStep's at this model size: a step
-//   cannot run faster than its GEMMs do. At 2 threads each shard thread runs its half.
+//   cannot run faster than its GEMMs do. At 2 threads each shard thread runs its half;
+//   the floor of a step (`BM_StepFloor`, 1 and 2 threads): the same GEMMs, plus LibTorch's GELU
+//   forward and backward after every hidden Linear (oneDNN's kernels in this LibTorch build)
+//   and the optimiser's update and gradient clipping over the model's parameters
+//   (nn/fused_adamw.h): the work every step of this model has to do, without the encoder's
+//   normalisation, the embeddings, the flow-matching loss and autograd's bookkeeping.
 // Run: build/bench/policy/bench_policy --benchmark_min_time=1
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <map>
+#include <string>
 
 #include "nn/data_parallel_shards.h"
+#include "nn/fused_adamw.h"
 #include "nn/torch_runtime.h"
 #include "policy/flow_policy.h"
 #include "policy/policy.h"
@@ -53,16 +66,33 @@ pace::LabelsFile make_labels(const pace::Dataset& data) {
 struct LinearWeight {
   bool head;
   int64_t in, out;
+  bool gelu_after;  // a hidden Linear of an MLP (nn/mlp.h: Linear -> GELU -> ... -> Linear)
 };
 
 std::vector<LinearWeight> linear_weights(const pace::PolicyConfig& config, const pace::Policy& policy) {
   pace::FlowPolicy model(config, policy.layout());
   std::vector<LinearWeight> out;
+  std::vector<std::pair<std::string, int>> mlp_layer;  // of each weight: its MLP and its index there, or -1
+  std::map<std::string, int> last_layer;               // of each MLP: its last Linear's index
   for (const auto& p : model->named_parameters()) {
     const bool lookup =
         p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
     if (p.value().dim() != 2 || lookup) continue;
-    out.push_back({p.key().rfind("head.", 0) == 0, p.value().size(1), p.value().size(0)});
+    out.push_back({p.key().rfind("head.", 0) == 0, p.value().size(1), p.value().size(0), false});
+    // "<mlp>.layers.<i>.weight": nn::Mlp's Sequential.
+    const auto at = p.key().find("layers.");
+    if (at == std::string::npos) {
+      mlp_layer.emplace_back("", -1);
+      continue;
+    }
+    const std::string mlp = p.key().substr(0, at);
+    const int index = std::stoi(p.key().substr(at + 7));
+    mlp_layer.emplace_back(mlp, index);
+    last_layer[mlp] = std::max(last_layer.count(mlp) ? last_layer[mlp] : 0, index);
+  }
+  for (size_t i = 0; i < out.size(); ++i) {
+    const auto& [mlp, index] = mlp_layer[i];
+    out[i].gelu_after = index >= 0 && index != last_layer[mlp];
   }
   return out;
 }
@@ -108,13 +138,15 @@ void BM_TrainStep(benchmark::State& state) {
 // The rows and [out, in] weight of every Linear in one FACD training step (see the top).
 struct StepGemm {
   int64_t rows, in, out;
+  bool gelu_after;
 };
 
 std::vector<StepGemm> step_gemms(const pace::PolicyConfig& config, const pace::Policy& policy) {
   const int64_t batch = config.batch_size;
   const auto head_rows = static_cast<int64_t>(std::lround(static_cast<double>(batch) * facd_terms_per_chunk(config)));
   std::vector<StepGemm> out;
-  for (const auto& w : linear_weights(config, policy)) out.push_back({w.head ? head_rows : batch, w.in, w.out});
+  for (const auto& w : linear_weights(config, policy))
+    out.push_back({w.head ? head_rows : batch, w.in, w.out, w.gelu_after});
   return out;
 }
 
@@ -139,6 +171,14 @@ struct GemmOperands {
       torch::mm_out(dw[i], dy[i].t(), x[i]);  // weight gradient
     }
   }
+  // The GELU after every hidden Linear, forward and backward, at the same shapes.
+  void run_gelu(const std::vector<StepGemm>& gemms) {
+    for (size_t i = 0; i < x.size(); ++i) {
+      if (!gemms[i].gelu_after) continue;
+      benchmark::DoNotOptimize(torch::gelu(y[i]).data_ptr());
+      benchmark::DoNotOptimize(torch::gelu_backward(dy[i], y[i]).data_ptr());
+    }
+  }
 };
 
 void BM_StepGemms(benchmark::State& state) {
@@ -158,6 +198,39 @@ void BM_StepGemms(benchmark::State& state) {
   pace::nn::ShardThreads pool(threads);
   for (auto _ : state) {
     pool.run([&](int shard) { operands[static_cast<size_t>(shard)].run(); });
+  }
+  const double chunks = static_cast<double>(state.iterations()) * config.batch_size;
+  state.counters["chunks/s"] = benchmark::Counter(chunks, benchmark::Counter::kIsRate);
+}
+
+void BM_StepFloor(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  pace::set_torch_threads(1);
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  pace::PolicyConfig config;
+  config.objective = pace::PolicyObjective::kFacd;
+  config.steps = 1;
+  static const pace::Policy policy =
+      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const std::vector<StepGemm> gemms = step_gemms(config, policy);
+  std::vector<GemmOperands> operands;
+  for (int s = 0; s < threads; ++s) operands.emplace_back(gemms, threads);
+  // The optimiser over parameters of the model's shapes, with gradients in place.
+  pace::FlowPolicy model(config, policy.layout());
+  std::vector<torch::Tensor> parameters = model->trainable_parameters();
+  for (auto& p : parameters) p.mutable_grad() = torch::randn_like(p);
+  pace::nn::FusedAdamW optimizer(parameters, torch::optim::AdamWOptions(config.lr));
+  pace::nn::ShardThreads pool(threads);
+  if (threads > 1) optimizer.set_threads(&pool);
+  torch::NoGradGuard no_grad;
+  for (auto _ : state) {
+    pool.run([&](int shard) {
+      operands[static_cast<size_t>(shard)].run();
+      operands[static_cast<size_t>(shard)].run_gelu(gemms);
+    });
+    pace::nn::clip_grad_norm(parameters, config.grad_clip, threads > 1 ? &pool : nullptr);
+    optimizer.step();
   }
   const double chunks = static_cast<double>(state.iterations()) * config.batch_size;
   state.counters["chunks/s"] = benchmark::Counter(chunks, benchmark::Counter::kIsRate);
@@ -187,6 +260,43 @@ void BM_Sample(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(state.iterations() * frames.size()), benchmark::Counter::kIsRate);
 }
 
+void BM_SampleGemms(benchmark::State& state) {
+  pace::set_torch_threads(1);
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  pace::PolicyConfig config;
+  config.objective = pace::PolicyObjective::kFacd;
+  config.steps = 1;
+  static const pace::Policy policy =
+      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const int64_t branches = state.range(0) + 1, n = 16, steps = 10;  // none 1, PR-CFG 2, FACD 3
+  std::vector<LinearWeight> head;
+  for (const auto& w : linear_weights(config, policy))
+    if (w.head) head.push_back(w);
+  const int64_t width = head.front().out, F = config.obs_dim, T = config.time_embed_dim;
+  const int64_t G = config.condition_embed_dim, chunk = head.back().out;
+  torch::NoGradGuard no_grad;
+  struct Gemm {
+    torch::Tensor x, w, y;
+    void run() { torch::mm_out(y, x, w); }
+  };
+  auto gemm = [](int64_t rows, int64_t in, int64_t out) {
+    return Gemm{torch::randn({rows, in}), torch::randn({in, out}), torch::empty({rows, out})};
+  };
+  std::vector<Gemm> per_call{gemm(n, F, width), gemm(steps, T, width), gemm(branches, G, width)};
+  std::vector<Gemm> per_step{gemm(n, chunk, width)};
+  for (size_t i = 1; i + 1 < head.size(); ++i) per_step.push_back(gemm(branches * n, head[i].in, head[i].out));
+  if (branches > 1) per_step.push_back(gemm(1, branches, n * head[head.size() - 2].out));  // eq (15) / (17)
+  per_step.push_back(gemm(n, head.back().in, chunk));
+  for (auto _ : state) {
+    for (auto& g : per_call) g.run();
+    for (int64_t k = 0; k < steps; ++k)
+      for (auto& g : per_step) g.run();
+  }
+  state.counters["chunks/s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * n), benchmark::Counter::kIsRate);
+}
+
 }  // namespace
 
 // Args: threads, optimiser steps per Policy::train (20 as before issue 14's shards; 100 spreads
@@ -200,6 +310,8 @@ BENCHMARK(BM_TrainStep)
     ->UseRealTime();
 // Args: threads.
 BENCHMARK(BM_StepGemms)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StepFloor)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 // 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
 BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_SampleGemms)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();
