@@ -57,10 +57,8 @@ GlcCriticImpl::GlcCriticImpl(const CriticConfig& config, const nn::ObservationLa
   if (config_.uses_temporal()) {
     const int64_t W = 2 * config_.window_radius + 1;
     torch::Tensor offsets = torch::arange(-config_.window_radius, config_.window_radius + 1, torch::kFloat32);
-    positions_ = register_parameter("positions", nn::sinusoidal_embedding(offsets, F % 2 == 0 ? F : F + 1)
-                                                     .narrow(1, 0, F)
-                                                     .clone()
-                                                     .reshape({W, F}));
+    positions_ = register_parameter(
+        "positions", nn::sinusoidal_embedding(offsets, F % 2 == 0 ? F : F + 1).narrow(1, 0, F).clone().reshape({W, F}));
     auto layer = torch::nn::TransformerEncoderLayer(torch::nn::TransformerEncoderLayerOptions(F, config_.temporal_heads)
                                                         .dim_feedforward(config_.temporal_ff)
                                                         .dropout(config_.dropout)
@@ -127,13 +125,17 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
   if (config_.uses_temporal()) {
     // eq (3): windows of 2r+1 positions around every centre, built by unfold (no copies per frame).
     const int64_t r = config_.window_radius, W = 2 * r + 1;
-    torch::Tensor span = f_all.narrow(1, ctx - r, L + 2 * r);                          // [C, L+2r, F]
-    torch::Tensor windows = span.unfold(1, W, 1).permute({0, 1, 3, 2}).reshape({N, W, F});  // [N, W, F]
+    torch::Tensor span = f_all.narrow(1, ctx - r, L + 2 * r);                // [C, L+2r, F]
+    torch::Tensor window_view = span.unfold(1, W, 1).permute({0, 1, 3, 2});  // [C, L, W, F], a view
     torch::Tensor pad = input.outside.narrow(1, ctx - r, L + 2 * r).unfold(1, W, 1).reshape({N, W}).clone();
     // The centre token is never masked: a centre past the episode's end (its loss is masked
     // by the caller) would otherwise attend to nothing and produce NaN.
     pad.select(1, r).fill_(false);
-    torch::Tensor src = windows + positions_.unsqueeze(0);  // [N, W, F]
+    // [N, W, F]. Without a gradient the positions are added to the view directly (the same
+    // additions, one pass instead of a copy and a pass); training keeps the graph it was
+    // tested with.
+    torch::Tensor src = torch::GradMode::is_enabled() ? window_view.reshape({N, W, F}) + positions_.unsqueeze(0)
+                                                      : (window_view + positions_).reshape({N, W, F});
     const bool dropout_active = is_training() && config_.dropout > 0.0;
     if (dropout_active || config_.temporal_layers == 0) {
       fused.push_back(dropout_active ? temporal_centre_reference(src, pad) : temporal_centre(src, pad));  // h_temp
@@ -197,20 +199,23 @@ torch::Tensor GlcCriticImpl::temporal_centre_reference(const torch::Tensor& wind
   return encoded.select(0, config_.window_radius);
 }
 
-torch::Tensor GlcCriticImpl::first_layer_projection(const torch::Tensor& span) {
+GlcCriticImpl::FirstLayerProjection GlcCriticImpl::first_layer_projection(const torch::Tensor& span) {
   if (temporal_->layers->size() == 0) throw Error("the temporal encoder has no layers to project for");
   auto layer = temporal_->layers[0]->as<torch::nn::TransformerEncoderLayerImpl>();
-  const torch::Tensor& w_in = layer->self_attn->in_proj_weight;  // [3F, F]
-  const int64_t W = 2 * config_.window_radius + 1, C = span.size(0), L = span.size(1) - (W - 1);
-  torch::Tensor per_frame = torch::linear(span, w_in, layer->self_attn->in_proj_bias);  // [C, L + 2r, 3F]
-  torch::Tensor per_position = torch::matmul(positions_, w_in.t());                     // [W, 3F]
+  const torch::Tensor& w_in = layer->self_attn->in_proj_weight;       // [3F, F]
+  return {torch::linear(span, w_in, layer->self_attn->in_proj_bias),  // [C, L + 2r, 3F]
+          torch::matmul(positions_, w_in.t())};                       // [W, 3F]
+}
+
+torch::Tensor GlcCriticImpl::FirstLayerProjection::windows() const {
+  const int64_t W = per_position.size(0), C = per_frame.size(0), L = per_frame.size(1) - (W - 1);
   // Window l of chunk c holds span frames l .. l + 2r: unfold, as forward() builds the windows.
   torch::Tensor qkv = per_frame.unfold(1, W, 1).permute({0, 1, 3, 2}) + per_position;  // [C, L, W, 3F]
   return qkv.reshape({C * L, W, qkv.size(3)});
 }
 
 torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad,
-                                             const torch::Tensor& first_qkv) {
+                                             const FirstLayerProjection& first) {
   const int64_t F = windows.size(2);
   const int64_t H = config_.temporal_heads, d = F / H, r = config_.window_radius;
   const double scaling = 1.0 / std::sqrt(static_cast<double>(d));  // as MultiheadAttention scales q
@@ -224,26 +229,34 @@ torch::Tensor GlcCriticImpl::temporal_centre(const torch::Tensor& windows, const
     const torch::Tensor& b_in = attn->in_proj_bias;
     const bool last = l + 1 == num_layers;
     torch::Tensor q, k, v, rows;  // rows: the inputs of the rows this layer outputs
-    const bool projected = l == 0 && first_qkv.defined();
-    if (projected && last) {  // a single layer: the centre's query of the given projection
+    const bool projected = l == 0 && first.defined();
+    // Labelling: the first layer's attention reads the projection's two parts (the same bits).
+    const bool unfolded = projected && !(torch::GradMode::is_enabled() &&
+                                         (first.per_frame.requires_grad() || first.per_position.requires_grad()));
+    torch::Tensor context;
+    if (unfolded) {
+      rows = last ? x.select(1, r) : x;
+      context = nn::window_attention_unfolded(first.per_frame, first.per_position, scaling, pad, H, last ? r : -1);
+    } else if (projected && last) {  // a single layer: the centre's query of the given projection
+      const torch::Tensor first_qkv = first.windows();
       rows = x.select(1, r);
       q = first_qkv.select(1, r).narrow(-1, 0, F).unsqueeze(1) * scaling;  // [N, 1, F]
       k = first_qkv.narrow(-1, F, F), v = first_qkv.narrow(-1, 2 * F, F);
     } else if (!last) {
-      torch::Tensor qkv = projected ? first_qkv : torch::linear(x, w_in, b_in);  // [N, W, 3F], one GEMM
+      torch::Tensor qkv = projected ? first.windows() : torch::linear(x, w_in, b_in);  // [N, W, 3F], one GEMM
       auto parts = qkv.chunk(3, -1);
       q = parts[0] * scaling, k = parts[1], v = parts[2];
       rows = x;
     } else {
       // Keys and values of every token, the query of the centre token alone.
-      rows = x.select(1, r);  // [N, F]
+      rows = x.select(1, r);                                                                       // [N, F]
       q = torch::linear(rows, w_in.narrow(0, 0, F), b_in.narrow(0, 0, F)).unsqueeze(1) * scaling;  // [N, 1, F]
-      torch::Tensor kv = torch::linear(x, w_in.narrow(0, F, 2 * F), b_in.narrow(0, F, 2 * F));    // [N, W, 2F]
+      torch::Tensor kv = torch::linear(x, w_in.narrow(0, F, 2 * F), b_in.narrow(0, F, 2 * F));     // [N, W, 2F]
       auto parts = kv.chunk(2, -1);
       k = parts[0], v = parts[1];
     }
     // softmax(q k^T, padding keys at -inf) v per head, heads side by side: [N, Q, F].
-    torch::Tensor context = nn::window_attention(q, k, v, pad, H);
+    if (!unfolded) context = nn::window_attention(q, k, v, pad, H);
     torch::Tensor attended = attn->out_proj->forward(context);
     if (last) attended = attended.squeeze(1);
     // Post-norm as TransformerEncoderLayer: norm1(x + attn), then norm2(. + FF(.)), GELU.

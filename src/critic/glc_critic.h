@@ -79,18 +79,26 @@ class GlcCriticImpl : public torch::nn::Module {
   // default size, and a few large GEMMs instead of per-layer transposes; the attention
   // between the projections is one operator (nn/window_attention.h). Needs dropout off
   // (eval mode or dropout 0): with dropout the last layer would draw fewer random numbers.
-  // first_qkv, when given, is the first layer's in-projection of `windows`
-  // (first_layer_projection below) and replaces that GEMM.
-  torch::Tensor temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad,
-                                const torch::Tensor& first_qkv = {});
-  // The first layer's in-projection [q; k; v] of every window of `span` ([C, L + 2r, F]
+  // The first layer's in-projection [q; k; v] of every window of a span ([C, L + 2r, F]
   // frames, with positions added: the windows forward() builds, centres at span positions
-  // [r, L + r)) as [C L, W, 3F]. The projection is affine, so it is computed once per frame
-  // and once per position and the two added in window layout: equal to
-  // linear(windows + positions, W_in, b_in) up to float summation order, with a GEMM over
-  // C (L + 2r) frames instead of C L W tokens (L W / (L + 2r) fewer rows: 13.6x for labelling's
-  // chunks of 64 centres, 11.3x for training's 32, 17x in the limit).
-  torch::Tensor first_layer_projection(const torch::Tensor& span);
+  // [r, L + r)). The projection is affine, so it is computed once per frame and once per
+  // position: equal to linear(windows + positions, W_in, b_in) up to float summation order,
+  // with a GEMM over C (L + 2r) frames instead of C L W tokens (L W / (L + 2r) fewer rows:
+  // 13.6x for labelling's chunks of 64 centres, 11.3x for training's 32, 17x in the limit).
+  struct FirstLayerProjection {
+    torch::Tensor per_frame;     // [C, L + 2r, 3F]: linear(span, W_in, b_in)
+    torch::Tensor per_position;  // [2r + 1, 3F]: positions W_in^T
+    bool defined() const { return per_frame.defined(); }
+    // The two added in window layout, [C L, W, 3F] (window l of chunk c: span frames l .. l + 2r).
+    torch::Tensor windows() const;
+  };
+  // first, when given, is the first layer's in-projection of `windows`
+  // (first_layer_projection below) and replaces that GEMM. Without a gradient to compute
+  // (labelling), the first layer's attention reads it as the two parts
+  // (nn::window_attention_unfolded: the same bits, without the [C L, W, 3F] tensor).
+  torch::Tensor temporal_centre(const torch::Tensor& windows, const torch::Tensor& pad,
+                                const FirstLayerProjection& first = {});
+  FirstLayerProjection first_layer_projection(const torch::Tensor& span);
   // The same through LibTorch's TransformerEncoder, all rows of every layer: the reference
   // temporal_centre is tested against, and the path taken while training with dropout.
   torch::Tensor temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad);

@@ -25,7 +25,9 @@ TokenArray tokens(const torch::Tensor& t) { return {t.data_ptr<float>(), t.strid
 constexpr int64_t kWindowsPerTask = 32;
 
 TokenArray from_window(const TokenArray& a, int64_t first) {
-  return {a.data + first * a.window_stride, a.window_stride, a.token_stride};
+  TokenArray out = a;
+  out.first += first;
+  return out;
 }
 
 void forward_in_blocks(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
@@ -49,9 +51,8 @@ void backward_in_blocks(const TokenArray& q, const TokenArray& k, const TokenArr
     WindowAttentionShape part = s;
     part.windows = end - begin;
     window_attention_backward(from_window(q, begin), from_window(k, begin), from_window(v, begin),
-                              probs + begin * s.heads * s.queries * s.keys, grad_context + begin * s.queries * F,
-                              part, grad_q + begin * s.queries * F, grad_k + begin * s.keys * F,
-                              grad_v + begin * s.keys * F);
+                              probs + begin * s.heads * s.queries * s.keys, grad_context + begin * s.queries * F, part,
+                              grad_q + begin * s.queries * F, grad_k + begin * s.keys * F, grad_v + begin * s.keys * F);
   });
 }
 
@@ -97,9 +98,8 @@ ForwardResult run_forward(const torch::Tensor& q_in, const torch::Tensor& k_in, 
 
 class WindowAttentionFunction : public torch::autograd::Function<WindowAttentionFunction> {
  public:
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q,
-                               const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& key_padding,
-                               int64_t heads) {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
+                               const torch::Tensor& v, const torch::Tensor& key_padding, int64_t heads) {
     ForwardResult r = run_forward(q, k, v, key_padding, heads, /*keep_probs=*/true);
     ctx->save_for_backward({r.q, r.k, r.v, r.probs});
     ctx->saved_data["heads"] = heads;
@@ -127,6 +127,57 @@ class WindowAttentionFunction : public torch::autograd::Function<WindowAttention
 };
 
 }  // namespace
+
+torch::Tensor window_attention_unfolded(const torch::Tensor& frame_projection, const torch::Tensor& position_projection,
+                                        double q_scale, const torch::Tensor& key_padding, int64_t heads,
+                                        int64_t query_token) {
+  if (torch::GradMode::is_enabled() && (frame_projection.requires_grad() || position_projection.requires_grad())) {
+    throw Error("window attention over unfolded projections is for inference: it has no gradient");
+  }
+  if (frame_projection.dim() != 3 || position_projection.dim() != 2 ||
+      frame_projection.scalar_type() != torch::kFloat32 || position_projection.scalar_type() != torch::kFloat32 ||
+      !frame_projection.device().is_cpu() || !position_projection.device().is_cpu()) {
+    throw Error("window attention: the projections must be float CPU tensors [chunks, frames, 3F] and [W, 3F]");
+  }
+  const torch::Tensor frames = frame_projection.stride(2) == 1 ? frame_projection : frame_projection.contiguous();
+  const torch::Tensor positions = position_projection.contiguous();
+  const int64_t C = frames.size(0), W = positions.size(0), L = frames.size(1) - (W - 1);
+  const int64_t three_f = frames.size(2);
+  if (L <= 0 || three_f % 3 != 0 || positions.size(1) != three_f) {
+    throw Error("window attention: projections of " + std::to_string(frames.size(1)) + " frames and " +
+                std::to_string(W) + " positions (" + std::to_string(three_f) + " wide) do not make windows");
+  }
+  if (query_token >= W)
+    throw Error("window attention: query token " + std::to_string(query_token) + " of " + std::to_string(W));
+  const int64_t F = three_f / 3, N = C * L;
+  torch::Tensor padding = padding_of(key_padding);
+  // Window n = (c, l): frames l .. l + W - 1 of chunk c; q, k and v are the thirds of a token.
+  auto array = [&](int64_t part, int64_t token, float scale) {
+    TokenArray a;
+    a.data = frames.data_ptr<float>() + part * F + token * frames.stride(1);
+    a.window_stride = frames.stride(1);
+    a.token_stride = frames.stride(1);
+    a.windows_per_group = L;
+    a.group_stride = frames.stride(0);
+    a.position = positions.data_ptr<float>() + part * F + token * three_f;
+    a.position_stride = three_f;
+    a.scale = scale;
+    return a;
+  };
+  WindowAttentionShape s{N, query_token < 0 ? W : 1, W, heads, F / heads};
+  if (heads <= 0 || F % heads != 0) {
+    throw Error("window attention: " + std::to_string(F) + " features do not split into " + std::to_string(heads) +
+                " heads");
+  }
+  if (padding.defined() && (padding.dim() != 2 || padding.size(0) != N || padding.size(1) != W)) {
+    throw Error("window attention: key padding must be [windows, keys]");
+  }
+  torch::Tensor context = torch::empty({N, s.queries, F}, frames.options());
+  forward_in_blocks(array(0, std::max<int64_t>(query_token, 0), static_cast<float>(q_scale)), array(1, 0, 1.0f),
+                    array(2, 0, 1.0f), padding.defined() ? padding.data_ptr<bool>() : nullptr, s, nullptr,
+                    context.data_ptr<float>());
+  return context;
+}
 
 torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                const torch::Tensor& key_padding, int64_t heads) {

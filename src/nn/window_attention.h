@@ -19,4 +19,18 @@ namespace pace::nn {
 torch::Tensor window_attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                const torch::Tensor& key_padding, int64_t heads);
 
+// The same attention, for inference, over windows that are never stored: the critic's first
+// layer at labelling (GlcCritic::first_layer_projection), where window n = (c, l) of
+// C x L windows holds frames l .. l + W - 1 of chunk c and its token j's in-projection is
+//   frame_projection[c, l + j] + position_projection[j]      ([C, L + W - 1, 3F] and [W, 3F]),
+// q, k, v being its thirds [0, F), [F, 2F), [2F, 3F), and q then multiplied by q_scale (as
+// float). query_token < 0: every token queries (context [N, W, F]); else that token alone
+// ([N, 1, F]). key_padding: [N, W]. Each window's sums are formed in a small buffer as the
+// kernel reaches it, never as a [N, W, 3F] tensor (6.7 MB at a 512-centre pass), by the same
+// float additions and multiplication: the result is bitwise window_attention's over the
+// stored windows (tested). No gradient (a pace::Error if one is asked for).
+torch::Tensor window_attention_unfolded(const torch::Tensor& frame_projection, const torch::Tensor& position_projection,
+                                        double q_scale, const torch::Tensor& key_padding, int64_t heads,
+                                        int64_t query_token = -1);
+
 }  // namespace pace::nn

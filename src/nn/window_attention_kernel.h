@@ -23,10 +23,26 @@ struct WindowAttentionShape {
 
 // A [N, tokens, H * d] float array whose last dimension is contiguous: element (n, t, f) is at
 // data[n * window_stride + t * token_stride + f]. Views into a fused q / k / v projection fit.
+//
+// The forward pass also reads windows that are never stored (the critic's first layer at
+// inference, nn::window_attention_unfolded): windows in groups, window n at
+// data + (n / windows_per_group) * group_stride + (n % windows_per_group) * window_stride (one
+// group per chunk of overlapping windows), and each token's features computed as
+// (stored + position[t]) * scale when position is given, stored * scale when only scale is.
+// Such windows are formed one at a time in a small buffer, with the same float operations as
+// LibTorch's element-wise add and multiply (one rounding each), so the result is the one of
+// the same attention over the stored sums.
 struct TokenArray {
   const float* data = nullptr;
   int64_t window_stride = 0;
   int64_t token_stride = 0;
+  int64_t first = 0;              // window n of this array is window first + n of the data
+  int64_t windows_per_group = 0;  // 0: one group
+  int64_t group_stride = 0;
+  const float* position = nullptr;  // [tokens, features] rows position_stride apart, or nullptr
+  int64_t position_stride = 0;
+  float scale = 1.0f;
+  bool computed() const { return position != nullptr || scale != 1.0f; }
 };
 
 // Forward. padding: [N, W] (1 = padding key; nullptr: none). probs: [N, H, Q, W] out, the
@@ -36,11 +52,13 @@ struct TokenArray {
 void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
                               const WindowAttentionShape& shape, float* probs, float* context);
 
+// (window_attention_backward reads stored windows only: every TokenArray there has
+// windows_per_group 0, no position and scale 1.)
 // Backward of the same, from the forward's probs and the gradient of context ([N, Q, H * d],
 // contiguous). A NaN row of probs gives NaN gradients to its query, keys and values (LibTorch's
 // masked fill would hand the query and keys of an all-padding row zeros; the critic never
-// builds such a row: a window's centre is never padding). grad_q: [N, Q, H * d], grad_k and grad_v: [N, W, H * d], contiguous, written
-// whole (no need to clear them first).
+// builds such a row: a window's centre is never padding). grad_q: [N, Q, H * d], grad_k and grad_v: [N, W, H * d],
+// contiguous, written whole (no need to clear them first).
 void window_attention_backward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
                                const float* grad_context, const WindowAttentionShape& shape, float* grad_q,
                                float* grad_k, float* grad_v);

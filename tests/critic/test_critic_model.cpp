@@ -266,6 +266,28 @@ TEST(GlcCritic, PerFrameFirstProjectionEqualsTheTransformerEncoderOnTheWindows) 
   }
 }
 
+// Labelling (no gradient) takes other paths through the same arithmetic: the positions added
+// to the window view, the first layer's attention over the projection's two parts
+// (nn::window_attention_unfolded). The outputs are the bits of the path training takes.
+TEST(GlcCritic, InferenceGivesTheBitsOfTheTrainingPath) {
+  Fixture fx;
+  for (int layers : {1, 2}) {
+    torch::manual_seed(20 + layers);
+    CriticConfig cfg = small_config(CriticVariant::kFull);
+    cfg.temporal_layers = layers;
+    GlcCritic model(cfg, fx.layout, fx.tasks);
+    model->eval();
+    CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
+    CriticBatch batch = frames.batch(frames.chunks_of(0, 16), 16, cfg.context_radius());
+    CriticOutput with_graph = model->forward(batch.input);
+    torch::NoGradGuard no_grad;
+    CriticOutput without = model->forward(batch.input);
+    EXPECT_TRUE(torch::equal(with_graph.cost_hat.detach(), without.cost_hat)) << "layers " << layers;
+    EXPECT_TRUE(torch::equal(with_graph.delta.detach(), without.delta)) << "layers " << layers;
+    EXPECT_TRUE(torch::equal(with_graph.progress.detach(), without.progress)) << "layers " << layers;
+  }
+}
+
 TEST(CriticTrainer, StageTwoMovesOnlyTheCorrection) {
   Fixture fx;
   for (bool learn_lambda : {false, true}) {

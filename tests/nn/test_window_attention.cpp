@@ -4,9 +4,11 @@
 // centre alone, strided views of a fused projection, a copied non-contiguous input, windows
 // whose keys are all padding and scores that are NaN (NaN rows, as LibTorch gives), at one
 // thread and at two (windows split over LibTorch's pool).
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <limits>
 
 #include "nn/window_attention.h"
@@ -31,8 +33,8 @@ TEST(WindowAttention, EqualsLibTorchAttentionInValuesAndGradients) {
   torch::manual_seed(7);
   for (const Case& c : {Case{9, 17, 17, 4, 16}, Case{9, 1, 17, 4, 16}, Case{5, 5, 5, 2, 8}, Case{4, 3, 7, 2, 6},
                         Case{3, 11, 11, 1, 64}, Case{70, 9, 9, 2, 32}}) {
-    SCOPED_TRACE(testing::Message() << "N " << c.windows << " Q " << c.queries << " W " << c.keys << " H "
-                                    << c.heads << " d " << c.head_dim);
+    SCOPED_TRACE(testing::Message() << "N " << c.windows << " Q " << c.queries << " W " << c.keys << " H " << c.heads
+                                    << " d " << c.head_dim);
     const int64_t F = c.heads * c.head_dim;
     // q a view into a wider tensor, k and v views of one fused [N, W, 2F] projection (last
     // dimension contiguous, other strides not).
@@ -55,8 +57,7 @@ TEST(WindowAttention, EqualsLibTorchAttentionInValuesAndGradients) {
     EXPECT_TRUE(torch::allclose(fast, slow, 1e-5, 1e-5)) << (fast - slow).abs().max().item<float>();
     EXPECT_TRUE(torch::allclose(fast_gq, q_store.grad(), 1e-4, 1e-5))
         << (fast_gq - q_store.grad()).abs().max().item<float>();
-    EXPECT_TRUE(torch::allclose(fast_gkv, kv.grad(), 1e-4, 1e-5))
-        << (fast_gkv - kv.grad()).abs().max().item<float>();
+    EXPECT_TRUE(torch::allclose(fast_gkv, kv.grad(), 1e-4, 1e-5)) << (fast_gkv - kv.grad()).abs().max().item<float>();
     // Without a gradient (labelling) the same values; at two threads (windows split over
     // LibTorch's pool) the same bits; a non-contiguous last dimension is copied first.
     torch::NoGradGuard no_grad;
@@ -127,6 +128,50 @@ TEST(WindowAttention, BadShapesAreErrors) {
   EXPECT_THROW(window_attention(q, k, torch::randn({2, 5, 8}), pad, 2), std::exception);  // v's tokens
   EXPECT_THROW(window_attention(q, k, k, torch::zeros({2, 3}, torch::kBool), 2), std::exception);
   EXPECT_THROW(window_attention(q.to(torch::kFloat64), k, k, pad, 2), std::exception);
+}
+
+// window_attention_unfolded against window_attention over the stored windows it describes
+// (the per-frame projection unfolded, the per-position one added, q scaled): the same bits,
+// every query or one, with and without padding, at one thread and at two.
+TEST(WindowAttention, UnfoldedProjectionsGiveTheBitsOfTheStoredWindows) {
+  torch::manual_seed(11);
+  torch::NoGradGuard no_grad;
+  for (int threads : {1, 2}) {
+    at::set_num_threads(threads);
+    for (const Case& c : {Case{0, 0, 17, 4, 16}, Case{0, 0, 5, 2, 8}, Case{0, 0, 7, 3, 6}}) {
+      const int64_t C = 3, L = 23, W = c.keys, F = c.heads * c.head_dim, N = C * L;
+      SCOPED_TRACE(testing::Message() << "threads " << threads << " W " << W << " F " << F);
+      // A per-frame projection that is a view of a wider tensor (strided frames).
+      torch::Tensor frames = torch::randn({C, L + W - 1, 3 * F + 4}).narrow(2, 1, 3 * F);
+      torch::Tensor positions = torch::randn({W, 3 * F});
+      const double scale = 1.0 / std::sqrt(static_cast<double>(c.head_dim));
+      torch::Tensor qkv = (frames.unfold(1, W, 1).permute({0, 1, 3, 2}) + positions).reshape({N, W, 3 * F});
+      auto parts = qkv.chunk(3, -1);
+      for (bool padded : {false, true}) {
+        torch::Tensor pad = padded ? torch::rand({N, W}) < 0.3 : torch::zeros({N, W}, torch::kBool);
+        pad.select(1, W / 2).fill_(false);
+        torch::Tensor all = window_attention(parts[0] * scale, parts[1], parts[2], pad, c.heads);
+        EXPECT_TRUE(torch::equal(window_attention_unfolded(frames, positions, scale, pad, c.heads), all));
+        const int64_t centre = W / 2;
+        torch::Tensor one = window_attention(parts[0].narrow(1, centre, 1) * scale, parts[1], parts[2], pad, c.heads);
+        EXPECT_TRUE(torch::equal(window_attention_unfolded(frames, positions, scale, pad, c.heads, centre), one));
+      }
+    }
+  }
+  at::set_num_threads(1);
+}
+
+TEST(WindowAttention, UnfoldedProjectionsRefuseGradientsAndBadShapes) {
+  torch::Tensor frames = torch::randn({2, 10, 24}), positions = torch::randn({5, 24});
+  torch::Tensor pad = torch::zeros({12, 5}, torch::kBool);
+  EXPECT_NO_THROW(window_attention_unfolded(frames, positions, 0.5, pad, 2));
+  EXPECT_THROW(window_attention_unfolded(frames.clone().requires_grad_(true), positions, 0.5, pad, 2), std::exception);
+  EXPECT_THROW(window_attention_unfolded(frames, torch::randn({5, 21}), 0.5, pad, 2), std::exception);  // width
+  EXPECT_THROW(window_attention_unfolded(frames, positions, 0.5, pad, 3), std::exception);              // 8 / 3
+  EXPECT_THROW(window_attention_unfolded(frames, positions, 0.5, torch::zeros({10, 5}, torch::kBool), 2),
+               std::exception);                                                                          // windows
+  EXPECT_THROW(window_attention_unfolded(frames, torch::randn({11, 24}), 0.5, pad, 2), std::exception);  // W > frames
+  EXPECT_THROW(window_attention_unfolded(frames, positions, 0.5, pad, 2, 5), std::exception);            // query token
 }
 
 }  // namespace
