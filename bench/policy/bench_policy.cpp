@@ -97,6 +97,23 @@ std::vector<LinearWeight> linear_weights(const pace::PolicyConfig& config, const
   return out;
 }
 
+// The default FACD configuration, and a policy of its shapes (one optimiser step, trained once):
+// for the benchmarks that need the model's sizes, not a trained model.
+pace::PolicyConfig shape_config() {
+  pace::PolicyConfig config;
+  config.objective = pace::PolicyObjective::kFacd;
+  config.steps = 1;
+  return config;
+}
+
+const pace::Policy& shape_policy() {
+  static const pace::Dataset data = make_data();
+  static const pace::LabelsFile labels = make_labels(data);
+  static const pace::Policy policy =
+      pace::Policy::train(data, pace::policy_train_request(shape_config(), "bench.h5", "labels.h5"), &labels);
+  return policy;
+}
+
 // Velocity terms per chunk of a FACD step on these labels (they cycle none / positive /
 // negative): the unconditional term, and a conditional one unless the condition is none or dropped.
 double facd_terms_per_chunk(const pace::PolicyConfig& config) { return 1.0 + (1.0 - config.drop_prob) * 2.0 / 3.0; }
@@ -184,13 +201,8 @@ struct GemmOperands {
 void BM_StepGemms(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(0));
   pace::set_torch_threads(1);
-  static const pace::Dataset data = make_data();
-  static const pace::LabelsFile labels = make_labels(data);
-  pace::PolicyConfig config;
-  config.objective = pace::PolicyObjective::kFacd;
-  config.steps = 1;
-  static const pace::Policy policy =
-      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const pace::PolicyConfig config = shape_config();
+  const pace::Policy& policy = shape_policy();
   const std::vector<StepGemm> gemms = step_gemms(config, policy);
   torch::NoGradGuard no_grad;
   std::vector<GemmOperands> operands;
@@ -206,13 +218,8 @@ void BM_StepGemms(benchmark::State& state) {
 void BM_StepFloor(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(0));
   pace::set_torch_threads(1);
-  static const pace::Dataset data = make_data();
-  static const pace::LabelsFile labels = make_labels(data);
-  pace::PolicyConfig config;
-  config.objective = pace::PolicyObjective::kFacd;
-  config.steps = 1;
-  static const pace::Policy policy =
-      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const pace::PolicyConfig config = shape_config();
+  const pace::Policy& policy = shape_policy();
   const std::vector<StepGemm> gemms = step_gemms(config, policy);
   std::vector<GemmOperands> operands;
   for (int s = 0; s < threads; ++s) operands.emplace_back(gemms, threads);
@@ -262,13 +269,8 @@ void BM_Sample(benchmark::State& state) {
 
 void BM_SampleGemms(benchmark::State& state) {
   pace::set_torch_threads(1);
-  static const pace::Dataset data = make_data();
-  static const pace::LabelsFile labels = make_labels(data);
-  pace::PolicyConfig config;
-  config.objective = pace::PolicyObjective::kFacd;
-  config.steps = 1;
-  static const pace::Policy policy =
-      pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
+  const pace::PolicyConfig config = shape_config();
+  const pace::Policy& policy = shape_policy();
   const int64_t branches = state.range(0) + 1, n = 16, steps = 10;  // none 1, PR-CFG 2, FACD 3
   std::vector<LinearWeight> head;
   for (const auto& w : linear_weights(config, policy))

@@ -217,6 +217,12 @@ TEST(GlcCritic, CentreOnlyTemporalEncoderEqualsTheTransformerEncoder) {
   }
 }
 
+CriticConfig full_config_with_layers(int layers) {
+  CriticConfig cfg = small_config(CriticVariant::kFull);
+  cfg.temporal_layers = layers;
+  return cfg;
+}
+
 // forward() hands temporal_centre the first layer's in-projection computed per frame and per
 // position (first_layer_projection): the same centre outputs, and the same gradients of the
 // parameters and of the frames, as LibTorch's TransformerEncoder on the windows themselves.
@@ -224,8 +230,7 @@ TEST(GlcCritic, PerFrameFirstProjectionEqualsTheTransformerEncoderOnTheWindows) 
   Fixture fx;
   for (int layers : {1, 2}) {
     torch::manual_seed(10 + layers);
-    CriticConfig cfg = small_config(CriticVariant::kFull);
-    cfg.temporal_layers = layers;
+    const CriticConfig cfg = full_config_with_layers(layers);
     GlcCritic model(cfg, fx.layout, fx.tasks);
     const int64_t C = 3, L = 6, r = cfg.window_radius, W = 2 * r + 1, F = cfg.frame_dim, N = C * L;
     torch::Tensor span = torch::randn({C, L + 2 * r, F}).requires_grad_(true);
@@ -273,8 +278,7 @@ TEST(GlcCritic, InferenceGivesTheBitsOfTheTrainingPath) {
   Fixture fx;
   for (int layers : {1, 2}) {
     torch::manual_seed(20 + layers);
-    CriticConfig cfg = small_config(CriticVariant::kFull);
-    cfg.temporal_layers = layers;
+    const CriticConfig cfg = full_config_with_layers(layers);
     GlcCritic model(cfg, fx.layout, fx.tasks);
     model->eval();
     CriticFrames frames(fx.pointers, fx.layout, fx.costs, fx.heads, cfg);
