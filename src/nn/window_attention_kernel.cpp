@@ -134,8 +134,9 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
         int nan_scores = 0;
         for (int64_t j = 0; j < W; ++j) nan_scores |= s[j] != s[j];
         const bool nan_row = nan_scores || top == minus_inf;
-        if (nan_row) top = 0.0f;                                             // computed through, then overwritten below
-        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
+        // A NaN row is computed through, then overwritten below. exp(-inf) = 0: padding.
+        if (nan_row) top = 0.0f;
+        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);
         float sum = 0.0f;
         for (int64_t j = 0; j < W; ++j) sum += s[j];
         const float inv = 1.0f / sum;
