@@ -56,20 +56,27 @@ void backward_in_blocks(const TokenArray& q, const TokenArray& k, const TokenArr
   });
 }
 
-WindowAttentionShape shape_of(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                              const torch::Tensor& padding, int64_t heads) {
-  const int64_t N = q.size(0), F = q.size(2);
+// The shape of N windows of `queries` queries and `keys` keys, F features in `heads` heads; a
+// pace::Error unless the heads split the features and the padding (if any) is [N, keys].
+WindowAttentionShape checked_shape(int64_t N, int64_t queries, int64_t keys, int64_t F, int64_t heads,
+                                   const torch::Tensor& padding) {
   if (heads <= 0 || F % heads != 0) {
     throw Error("window attention: " + std::to_string(F) + " features do not split into " + std::to_string(heads) +
                 " heads");
   }
+  if (padding.defined() && (padding.dim() != 2 || padding.size(0) != N || padding.size(1) != keys)) {
+    throw Error("window attention: key padding must be [windows, keys]");
+  }
+  return {N, queries, keys, heads, F / heads};
+}
+
+WindowAttentionShape shape_of(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                              const torch::Tensor& padding, int64_t heads) {
+  const int64_t N = q.size(0), F = q.size(2);
   if (k.size(0) != N || v.size(0) != N || k.size(2) != F || v.size(2) != F || v.size(1) != k.size(1)) {
     throw Error("window attention: q, k and v disagree in windows, tokens or features");
   }
-  if (padding.defined() && (padding.dim() != 2 || padding.size(0) != N || padding.size(1) != k.size(1))) {
-    throw Error("window attention: key padding must be [windows, keys]");
-  }
-  return {N, q.size(1), k.size(1), heads, F / heads};
+  return checked_shape(N, q.size(1), k.size(1), F, heads, padding);
 }
 
 torch::Tensor padding_of(const torch::Tensor& key_padding) {
@@ -164,14 +171,7 @@ torch::Tensor window_attention_unfolded(const torch::Tensor& frame_projection, c
     a.scale = scale;
     return a;
   };
-  WindowAttentionShape s{N, query_token < 0 ? W : 1, W, heads, F / heads};
-  if (heads <= 0 || F % heads != 0) {
-    throw Error("window attention: " + std::to_string(F) + " features do not split into " + std::to_string(heads) +
-                " heads");
-  }
-  if (padding.defined() && (padding.dim() != 2 || padding.size(0) != N || padding.size(1) != W)) {
-    throw Error("window attention: key padding must be [windows, keys]");
-  }
+  const WindowAttentionShape s = checked_shape(N, query_token < 0 ? W : 1, W, F, heads, padding);
   torch::Tensor context = torch::empty({N, s.queries, F}, frames.options());
   forward_in_blocks(array(0, std::max<int64_t>(query_token, 0), static_cast<float>(q_scale)), array(1, 0, 1.0f),
                     array(2, 0, 1.0f), padding.defined() ? padding.data_ptr<bool>() : nullptr, s, nullptr,
