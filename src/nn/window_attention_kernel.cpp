@@ -6,6 +6,8 @@
 #include <limits>
 #include <vector>
 
+#include "core/error.h"
+
 // Compiled with -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt): nothing here reads
 // errno or the floating-point exception flags, and the selects below then vectorise.
 //
@@ -20,34 +22,8 @@
 namespace pace::nn {
 
 namespace {
-const float* window_base(const TokenArray& a, int64_t n) {
-  const int64_t m = a.first + n;
-  if (a.windows_per_group <= 0) return a.data + m * a.window_stride;
-  return a.data + (m / a.windows_per_group) * a.group_stride + (m % a.windows_per_group) * a.window_stride;
-}
-
-const float* token(const TokenArray& a, int64_t n, int64_t t) { return window_base(a, n) + t * a.token_stride; }
-
-// One window of `a` as a stored array of `tokens` rows of F features: `a` itself where its
-// features are stored, else formed in `buffer` ([tokens, F]) as TokenArray describes.
-TokenArray window_view(const TokenArray& a, int64_t n, int64_t tokens, int64_t F, float* buffer) {
-  if (!a.computed()) return {window_base(a, n), 0, a.token_stride};
-  const float* base = window_base(a, n);
-  for (int64_t t = 0; t < tokens; ++t) {
-    const float* x = base + t * a.token_stride;
-    float* out = buffer + t * F;
-    if (a.position) {
-      const float* p = a.position + t * a.position_stride;
-      if (a.scale != 1.0f) {
-        for (int64_t f = 0; f < F; ++f) out[f] = (x[f] + p[f]) * a.scale;
-      } else {
-        for (int64_t f = 0; f < F; ++f) out[f] = x[f] + p[f];
-      }
-    } else {
-      for (int64_t f = 0; f < F; ++f) out[f] = x[f] * a.scale;
-    }
-  }
-  return {buffer, 0, F};
+const float* token(const TokenArray& a, int64_t n, int64_t t) {
+  return a.data + n * a.window_stride + t * a.token_stride;
 }
 
 // exp(x) for x <= 0 (a softmax's shifted scores), in a form the compiler vectorises: glibc's
@@ -94,24 +70,13 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
   const int64_t d = D > 0 ? D : shape.head_dim, F = H * d, Wp = round_up4(W);
   std::vector<float> keys_t(static_cast<size_t>(d * Wp)), scores(static_cast<size_t>(Wp));
   std::vector<float> acc_store(static_cast<size_t>(d));
-  // Windows whose features are computed (TokenArray) are formed here, one at a time.
-  std::vector<float> q_buffer(q.computed() ? static_cast<size_t>(Q * F) : 0);
-  std::vector<float> k_buffer(k.computed() ? static_cast<size_t>(W * F) : 0);
-  std::vector<float> v_buffer(v.computed() ? static_cast<size_t>(W * F) : 0);
   const float minus_inf = -std::numeric_limits<float>::infinity();
-  for (int64_t window = 0; window < N; ++window) {
-    const bool* pad = padding ? padding + window * W : nullptr;
-    // From here on the window is window 0 of these views.
-    const TokenArray qn = window_view(q, window, Q, F, q_buffer.data());
-    const TokenArray kn = window_view(k, window, W, F, k_buffer.data());
-    const TokenArray vn = window_view(v, window, W, F, v_buffer.data());
-    const int64_t n = 0;
-    float* const context_n = context + window * Q * F;
-    float* const probs_n = probs ? probs + window * H * Q * W : nullptr;
+  for (int64_t n = 0; n < N; ++n) {
+    const bool* pad = padding ? padding + n * W : nullptr;
     for (int64_t h = 0; h < H; ++h) {
-      transpose_head(kn, n, W, Wp, h, d, keys_t.data());
+      transpose_head(k, n, W, Wp, h, d, keys_t.data());
       for (int64_t i = 0; i < Q; ++i) {
-        const float* qi = token(qn, n, i) + h * d;
+        const float* qi = token(q, n, i) + h * d;
         float* s = scores.data();
         // s_j = sum_e q_e k_je, e in order, four keys at a time in registers.
         for (int64_t j0 = 0; j0 < Wp; j0 += 4) {
@@ -134,30 +99,29 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
         int nan_scores = 0;
         for (int64_t j = 0; j < W; ++j) nan_scores |= s[j] != s[j];
         const bool nan_row = nan_scores || top == minus_inf;
-        // A NaN row is computed through, then overwritten below. exp(-inf) = 0: padding.
-        if (nan_row) top = 0.0f;
-        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);
+        if (nan_row) top = 0.0f;                                             // computed through, then overwritten below
+        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
         float sum = 0.0f;
         for (int64_t j = 0; j < W; ++j) sum += s[j];
         const float inv = 1.0f / sum;
         for (int64_t j = 0; j < W; ++j) s[j] *= inv;
-        if (probs_n) std::copy(s, s + W, probs_n + (h * Q + i) * W);
+        if (probs) std::copy(s, s + W, probs + ((n * H + h) * Q + i) * W);
         // c_e = sum_j p_j v_je, j in order; the d sums side by side.
         float acc_fixed[D > 0 ? D : 1];
         float* acc = D > 0 ? acc_fixed : acc_store.data();
         for (int64_t e = 0; e < d; ++e) acc[e] = 0.0f;
         for (int64_t j = 0; j < W; ++j) {
           const float pj = s[j];
-          const float* vj = token(vn, n, j) + h * d;
+          const float* vj = token(v, n, j) + h * d;
           for (int64_t e = 0; e < d; ++e) acc[e] += pj * vj[e];
         }
-        float* c_out = context_n + i * F + h * d;
+        float* c_out = context + (n * Q + i) * F + h * d;
         std::copy(acc, acc + d, c_out);
         if (nan_row) {
           // Every key padding (top = -inf) or a NaN score: the row's softmax and context are
           // NaN, as LibTorch's softmax of an all -inf or a NaN-holding row gives.
           const float nan = std::numeric_limits<float>::quiet_NaN();
-          if (probs_n) std::fill(probs_n + (h * Q + i) * W, probs_n + (h * Q + i + 1) * W, nan);
+          if (probs) std::fill(probs + ((n * H + h) * Q + i) * W, probs + ((n * H + h) * Q + i + 1) * W, nan);
           std::fill(c_out, c_out + d, nan);
         }
       }
@@ -218,8 +182,47 @@ void backward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v
 }
 }  // namespace
 
-void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
-                              const WindowAttentionShape& shape, float* probs, float* context) {
+namespace {
+// Windows whose features are computed (TokenArray) are formed this many at a time into buffers
+// that stay in L2 (32 windows of 17 tokens of q, k and v at 64 features: 418 KB), and the loops
+// above run on those; stored windows go to the loops as they are.
+constexpr int64_t kFormedWindows = 32;
+
+bool stored(const TokenArray& a) { return !a.computed() && a.windows_per_group <= 0; }
+
+// A stored array as forward_impl and backward_impl read it: window n at data + n * window_stride.
+TokenArray plain(const TokenArray& a) { return {a.data + a.first * a.window_stride, a.window_stride, a.token_stride}; }
+
+const float* window_base(const TokenArray& a, int64_t n) {
+  const int64_t m = a.first + n;
+  if (a.windows_per_group <= 0) return a.data + m * a.window_stride;
+  return a.data + (m / a.windows_per_group) * a.group_stride + (m % a.windows_per_group) * a.window_stride;
+}
+
+// Windows [first, first + count) of `a`, `tokens` rows of F features each, into `out` as
+// TokenArray describes: (stored + position) * scale, one rounding per operation.
+void form_windows(const TokenArray& a, int64_t first, int64_t count, int64_t tokens, int64_t F, float* out) {
+  for (int64_t n = 0; n < count; ++n) {
+    const float* base = window_base(a, first + n);
+    for (int64_t t = 0; t < tokens; ++t) {
+      const float* x = base + t * a.token_stride;
+      float* y = out + (n * tokens + t) * F;
+      if (a.position) {
+        const float* p = a.position + t * a.position_stride;
+        if (a.scale != 1.0f) {
+          for (int64_t f = 0; f < F; ++f) y[f] = (x[f] + p[f]) * a.scale;
+        } else {
+          for (int64_t f = 0; f < F; ++f) y[f] = x[f] + p[f];
+        }
+      } else {
+        for (int64_t f = 0; f < F; ++f) y[f] = x[f] * a.scale;
+      }
+    }
+  }
+}
+
+void forward_stored(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                    const WindowAttentionShape& shape, float* probs, float* context) {
   switch (shape.head_dim) {
     case 8:
       return forward_impl<8>(q, k, v, padding, shape, probs, context);
@@ -231,19 +234,42 @@ void window_attention_forward(const TokenArray& q, const TokenArray& k, const To
       return forward_impl<0>(q, k, v, padding, shape, probs, context);
   }
 }
+}  // namespace
+
+void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                              const WindowAttentionShape& shape, float* probs, float* context) {
+  if (stored(q) && stored(k) && stored(v))
+    return forward_stored(plain(q), plain(k), plain(v), padding, shape, probs, context);
+  const int64_t N = shape.windows, Q = shape.queries, W = shape.keys, H = shape.heads, F = H * shape.head_dim;
+  const int64_t block = std::min(N, kFormedWindows);
+  std::vector<float> q_formed(static_cast<size_t>(block * Q * F)), k_formed(static_cast<size_t>(block * W * F));
+  std::vector<float> v_formed(static_cast<size_t>(block * W * F));
+  for (int64_t first = 0; first < N; first += block) {
+    const int64_t count = std::min(block, N - first);
+    form_windows(q, first, count, Q, F, q_formed.data());
+    form_windows(k, first, count, W, F, k_formed.data());
+    form_windows(v, first, count, W, F, v_formed.data());
+    WindowAttentionShape part = shape;
+    part.windows = count;
+    forward_stored({q_formed.data(), Q * F, F}, {k_formed.data(), W * F, F}, {v_formed.data(), W * F, F},
+                   padding ? padding + first * W : nullptr, part, probs ? probs + first * H * Q * W : nullptr,
+                   context + first * Q * F);
+  }
+}
 
 void window_attention_backward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,
                                const float* grad_context, const WindowAttentionShape& shape, float* grad_q,
                                float* grad_k, float* grad_v) {
+  if (!stored(q) || !stored(k) || !stored(v)) throw Error("window attention's backward reads stored windows only");
   switch (shape.head_dim) {
     case 8:
-      return backward_impl<8>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+      return backward_impl<8>(plain(q), plain(k), plain(v), probs, grad_context, shape, grad_q, grad_k, grad_v);
     case 16:
-      return backward_impl<16>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+      return backward_impl<16>(plain(q), plain(k), plain(v), probs, grad_context, shape, grad_q, grad_k, grad_v);
     case 32:
-      return backward_impl<32>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+      return backward_impl<32>(plain(q), plain(k), plain(v), probs, grad_context, shape, grad_q, grad_k, grad_v);
     default:
-      return backward_impl<0>(q, k, v, probs, grad_context, shape, grad_q, grad_k, grad_v);
+      return backward_impl<0>(plain(q), plain(k), plain(v), probs, grad_context, shape, grad_q, grad_k, grad_v);
   }
 }
 

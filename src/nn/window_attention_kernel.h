@@ -29,9 +29,9 @@ struct WindowAttentionShape {
 // data + (n / windows_per_group) * group_stride + (n % windows_per_group) * window_stride (one
 // group per chunk of overlapping windows), and each token's features computed as
 // (stored + position[t]) * scale when position is given, stored * scale when only scale is.
-// Such windows are formed one at a time in a small buffer, with the same float operations as
-// LibTorch's element-wise add and multiply (one rounding each), so the result is the one of
-// the same attention over the stored sums.
+// Such windows are formed 32 at a time in buffers that stay in cache, with the same float
+// operations as LibTorch's element-wise add and multiply (one rounding each), so the result is
+// the one of the same attention over the stored sums.
 struct TokenArray {
   const float* data = nullptr;
   int64_t window_stride = 0;
@@ -52,8 +52,8 @@ struct TokenArray {
 void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
                               const WindowAttentionShape& shape, float* probs, float* context);
 
-// (window_attention_backward reads stored windows only: every TokenArray there has
-// windows_per_group 0, no position and scale 1.)
+// (window_attention_backward reads stored windows only: a TokenArray there with groups, a
+// position or a scale is a pace::Error.)
 // Backward of the same, from the forward's probs and the gradient of context ([N, Q, H * d],
 // contiguous). A NaN row of probs gives NaN gradients to its query, keys and values (LibTorch's
 // masked fill would hand the query and keys of an all-padding row zeros; the critic never

@@ -10,8 +10,10 @@
 
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include "nn/window_attention.h"
+#include "nn/window_attention_kernel.h"
 
 namespace pace::nn {
 namespace {
@@ -172,6 +174,27 @@ TEST(WindowAttention, UnfoldedProjectionsRefuseGradientsAndBadShapes) {
                std::exception);                                                                          // windows
   EXPECT_THROW(window_attention_unfolded(frames, torch::randn({11, 24}), 0.5, pad, 2), std::exception);  // W > frames
   EXPECT_THROW(window_attention_unfolded(frames, positions, 0.5, pad, 2, 5), std::exception);            // query token
+}
+
+// The backward pass reads stored windows only: a computed one (position rows, a scale, groups)
+// is refused, not read as if it were stored.
+TEST(WindowAttention, BackwardRefusesComputedWindows) {
+  const WindowAttentionShape s{1, 2, 2, 1, 4};
+  std::vector<float> x(8, 1.0f), probs(4, 0.5f), grad(8, 1.0f), gq(8), gk(8), gv(8);
+  const TokenArray plain{x.data(), 8, 4};
+  EXPECT_NO_THROW(
+      window_attention_backward(plain, plain, plain, probs.data(), grad.data(), s, gq.data(), gk.data(), gv.data()));
+  TokenArray scaled = plain;
+  scaled.scale = 0.5f;
+  EXPECT_THROW(
+      window_attention_backward(scaled, plain, plain, probs.data(), grad.data(), s, gq.data(), gk.data(), gv.data()),
+      std::exception);
+  TokenArray positioned = plain;
+  positioned.position = x.data();
+  positioned.position_stride = 4;
+  EXPECT_THROW(window_attention_backward(plain, positioned, plain, probs.data(), grad.data(), s, gq.data(), gk.data(),
+                                         gv.data()),
+               std::exception);
 }
 
 }  // namespace
