@@ -6,6 +6,7 @@ target_sources(pace_cli PRIVATE
   critic_plot_command.cpp
   data_commands.cpp
   dist_group.cpp
+  guidance_flags.cpp
   features_commands.cpp
   launch_command.cpp
   loop_commands.cpp

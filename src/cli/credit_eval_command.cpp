@@ -28,6 +28,9 @@ void add_credit_eval_command(CLI::App& app) {
   struct Args {
     std::string critic, policy, data, labels, out;
     std::string source = "cost";
+    std::string anchors = "phase";
+    std::string leaderboard_out;
+    std::string failure_end = failure_end_name(CreditConfig{}.failure_end);
     eval::CreditEvalOptions options;
     bool json = false;
   };
@@ -41,7 +44,29 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_option("--frames-per-episode", a->options.frames_per_episode,
                   "K anchor frames per episode, phase boundaries first; 0 = two per phase")
       ->capture_default_str();
-  cmd->add_option("--rollouts", a->options.rollouts, "N continuations per frame")->capture_default_str();
+  cmd->add_option("--anchors", a->anchors,
+                  "phase (phase boundaries first, then evenly spaced) or stratified (one frame drawn in each of K\n"
+                  "equal strata of an episode)")
+      ->check(CLI::IsMember({"phase", "stratified"}))
+      ->capture_default_str();
+  cmd->add_option("--rollouts", a->options.rollouts,
+                  "N continuations per frame, >= 2 (the two halves give the ground truth's reliability)")
+      ->capture_default_str();
+  cmd->add_option("--bootstrap", a->options.bootstrap,
+                  "resamples of episodes for the correlations' 95% intervals, 0 = none")
+      ->capture_default_str();
+  cmd->add_flag("--leaderboard", a->options.leaderboard,
+                "also rank every credit source (C_hat with each failure end, C_raw, the phase-progress heads, the\n"
+                "simulator's privileged progress, outcome only, random) against the same Monte-Carlo credit");
+  cmd->add_option("--leaderboard-out", a->leaderboard_out, "write the leaderboard as a markdown table here, atomically");
+  cmd->add_flag("--shared-noise", a->options.shared_noise,
+                "common random numbers: continuation n of every frame of an episode shares its seed, and the\n"
+                "policy draws noise per row by episode step, so the rollouts from t and t + H share it");
+  cmd->add_option("--failure-end", a->failure_end,
+                  "how the critic's eq (10) ends on a failure's last H frames: terminal (the paper), truncated or\n"
+                  "excluded (with --labels: the labels' own)")
+      ->check(CLI::IsMember({"terminal", "truncated", "excluded"}))
+      ->capture_default_str();
   cmd->add_option("--seed", a->options.seed, "seed of the continuations")->capture_default_str();
   cmd->add_option("--threads", a->options.num_threads,
                   "simulation threads, 0 = all cores (results do not depend on it)")
@@ -62,6 +87,9 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_flag("--json", a->json, "print JSON (per-frame values included) instead of text");
   cmd->callback([a] {
     a->options.credit.source = parse_credit_source(a->source);
+    a->options.credit.failure_end = parse_failure_end(a->failure_end);
+    a->options.anchors = eval::parse_anchor_choice(a->anchors);
+    if (!a->leaderboard_out.empty()) a->options.leaderboard = true;
     eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels};
     eval::CreditEvalResult result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
     nlohmann::json j = nlohmann::json::parse(result.to_json());
@@ -69,11 +97,13 @@ void add_credit_eval_command(CLI::App& app) {
     j["policy"] = a->policy;
     j["data"] = a->data;
     if (!a->out.empty()) write_text_file_atomically(a->out, j.dump() + "\n");
+    if (!a->leaderboard_out.empty()) write_text_file_atomically(a->leaderboard_out, result.leaderboard_markdown());
     if (a->json) {
       std::cout << j.dump() << "\n";
     } else {
       std::printf("%s on %s, critic %s:\n", a->policy.c_str(), a->data.c_str(), a->critic.c_str());
       std::cout << result.to_text();
+      if (!result.leaderboard.empty()) std::cout << "\n" << result.leaderboard_markdown();
       if (!a->out.empty()) std::printf("result written to %s\n", a->out.c_str());
     }
   });

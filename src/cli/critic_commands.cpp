@@ -149,6 +149,7 @@ void add_label(CLI::App& credit) {
     std::string critic, data, out, config_path;
     CreditConfig flags;  // the values of the flags given (defaults for the help text)
     std::string source;  // empty: the config's [credit] source
+    std::string failure_end;  // empty: the config's [credit] failure_end
     int threads = 1;
   };
   auto a = std::make_shared<Args>();
@@ -168,8 +169,14 @@ void add_label(CLI::App& credit) {
                   "and progress heads), or privileged_progress (the simulator's, a diagnostic upper bound)\n"
                   "(default: [credit] source of --config, else cost; credit/phase_progress_credit.h)")
       ->check(CLI::IsMember({"cost", "phase_progress", "privileged_progress"}));
+  auto* failure_end = cmd->add_option("--failure-end", a->failure_end,
+                                      "how eq (10) ends on a failure's last H frames: terminal (the paper), "
+                                      "truncated (bootstrap from the last frame's cost) or excluded (no condition)\n"
+                                      "(default: [credit] failure_end of --config, else " +
+                                          failure_end_name(CreditConfig{}.failure_end) + ")")
+                           ->check(CLI::IsMember({"terminal", "truncated", "excluded"}));
   cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
-  cmd->callback([a, horizon, q_pos, q_neg, rho_fail] {
+  cmd->callback([a, horizon, q_pos, q_neg, rho_fail, failure_end] {
     CreditConfig config;
     if (!a->config_path.empty()) {
       ConfigDocument doc = ConfigDocument::from_file(a->config_path);
@@ -181,6 +188,7 @@ void add_label(CLI::App& credit) {
     if (q_pos->count()) config.q_pos = a->flags.q_pos;
     if (q_neg->count()) config.q_neg = a->flags.q_neg;
     if (rho_fail->count()) config.rho_fail = a->flags.rho_fail;
+    if (failure_end->count()) config.failure_end = parse_failure_end(a->failure_end);
     const bool privileged = a->source == "privileged_progress";
     if (!a->source.empty() && !privileged) config.source = parse_credit_source(a->source);
     validate_credit_config(config);
@@ -192,19 +200,22 @@ void add_label(CLI::App& credit) {
     if (!speaks(group)) return;
     if (privileged) use_privileged_progress_credit(result, a->data, config, critic.cost_model());
     write_labels(a->out, result.labels);
-    int64_t positives = 0, negatives = 0, frames = 0;
+    int64_t positives = 0, negatives = 0, frames = 0, tail = 0, tail_positives = 0;
     for (const auto& [task, t] : result.conditions.thresholds) {
       positives += t.positives;
       negatives += t.negatives;
-      frames += t.frames;
+      tail += t.failed_tail_frames;
+      tail_positives += t.failed_tail_positives;
     }
+    for (const auto& [name, l] : result.labels.episodes) frames += static_cast<int64_t>(l.ints.at("condition").size());
     std::printf(
         "wrote %s: %zu demos, %lld frames, %lld positive, %lld negative (credit from %s, H %d, q_pos %g, q_neg %g, "
-        "rho_fail %g)\n",
+        "rho_fail %g, failure end %s); failures' last H frames: %lld of %lld positive\n",
         a->out.c_str(), result.labels.episodes.size(), static_cast<long long>(frames),
         static_cast<long long>(positives), static_cast<long long>(negatives),
         result.labels.string_attrs.at("credit_source").c_str(), config.horizon, config.q_pos,
-        config.q_neg, config.rho_fail);
+        config.q_neg, config.rho_fail, failure_end_name(config.failure_end).c_str(), static_cast<long long>(tail_positives),
+        static_cast<long long>(tail));
   });
 }
 
@@ -215,7 +226,7 @@ void add_critic_commands(CLI::App& app) {
   critic->require_subcommand(1);
   add_train(*critic);
   add_eval(*critic);
-  auto* credit = app.add_subcommand("credit", "Step-level credit: label");
+  auto* credit = app.add_subcommand("credit", "Step-level credit: label, eval (against Monte-Carlo ground truth)");
   credit->require_subcommand(1);
   add_label(*credit);
 }

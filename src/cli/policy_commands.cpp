@@ -79,6 +79,7 @@ void add_train(CLI::App& policy) {
       j["frames"] = summary.frames;
       j["positive_frames"] = summary.positive_frames;
       j["negative_frames"] = summary.negative_frames;
+      if (!summary.fallback.empty()) j["fallback"] = summary.fallback;
       j["steps"] = last.step;
       j["final_loss"] = last.loss;
       j["ranks"] = request.group ? request.group->world_size() : 1;
@@ -92,6 +93,7 @@ void add_train(CLI::App& policy) {
           a->out.c_str(), objective_name(policy.config().objective).c_str(), static_cast<long long>(summary.episodes),
           static_cast<long long>(summary.frames), static_cast<long long>(summary.positive_frames),
           static_cast<long long>(summary.negative_frames), last.step, last.loss, policy.trained().to_string().c_str());
+      if (!summary.fallback.empty()) std::printf("objective fell back: %s\n", summary.fallback.c_str());
     }
   });
 }

@@ -8,6 +8,7 @@
 
 #include "cli/commands.h"
 #include "cli/dist_group.h"
+#include "cli/guidance_flags.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/progress.h"
@@ -32,27 +33,23 @@ void add_policy_eval_command(CLI::App& app) {
       "Example: pace policy eval --policy policy.pt --tasks 0,3 --trials 10 --video videos --video-which "
       "outcomes --critic critic.pt");
   struct Args {
-    std::string policy, tasks = "all", guidance, obs = "auto", record;
+    std::string policy, tasks = "all", obs = "auto", record;
     int64_t trials = 50, first_init_state = 1000;
     uint64_t seed = 0;
-    double eta = 1.0, eta_plus = 1.0, eta_minus = 0.5;
     size_t threads = 0, envs = 0;
     int image_size = 0;
     bool json = false;
   };
   auto a = std::make_shared<Args>();
   auto video = std::make_shared<VideoFlags>();
+  auto guidance = std::make_shared<GuidanceFlags>();
   cmd->add_option("--policy", a->policy, "policy checkpoint (.pt) from `pace policy train`")->required();
   cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
   cmd->add_option("--trials", a->trials, "trials (evaluation initial states) per task")->capture_default_str();
   cmd->add_option("--seed", a->seed, "seed of the episodes' sampling noise")->capture_default_str();
   cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first trial")
       ->capture_default_str();
-  cmd->add_option("--guidance", a->guidance, "none, prcfg or facd (default: that of the policy's objective)");
-  auto* eta = cmd->add_option("--eta", a->eta, "PR-CFG guidance weight, eq (15) (default: the policy's)");
-  auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "FACD positive weight, eq (17) (default: the policy's)");
-  auto* eta_minus =
-      cmd->add_option("--eta-minus", a->eta_minus, "FACD negative weight, eq (17) (default: the policy's)");
+  add_guidance_flags(cmd, *guidance);
   cmd->add_option("--obs", a->obs, "auto (what the policy reads), state, rgb or state+rgb")->capture_default_str();
   cmd->add_option("--image-size", a->image_size, "square image size for rgb, 0 = the policy's")->capture_default_str();
   cmd->add_option("--threads", a->threads, "simulation threads, 0 = all cores (results do not depend on it)")
@@ -61,7 +58,7 @@ void add_policy_eval_command(CLI::App& app) {
   cmd->add_option("--record", a->record, "also write the rollouts to this store (.h5), atomically");
   cmd->add_flag("--json", a->json, "print the result as JSON (per-trial success and lengths included)");
   add_video_flags(cmd, *video);
-  cmd->callback([a, video, eta, eta_plus, eta_minus] {
+  cmd->callback([a, video, guidance] {
     if (a->trials <= 0) throw Error("--trials must be positive", {"", "", "--trials"});
     if (a->first_init_state < 0) throw Error("--first-init-state must be >= 0", {"", "", "--first-init-state"});
     eval::RolloutEvalOptions options;
@@ -73,14 +70,8 @@ void add_policy_eval_command(CLI::App& app) {
       filmer = std::make_unique<sim::RolloutFilmer>(std::move(vs));
     }
     auto policy = std::make_shared<const Policy>(Policy::load(a->policy));
-    GuidanceOverrides overrides;
-    overrides.kind = a->guidance;
-    if (eta->count()) overrides.eta = a->eta;
-    if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
-    if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
-    // The guidance of the policy's objective (as the loop evaluates it) unless --guidance says otherwise.
-    GuidanceRule rule =
-        override_guidance(guidance_for(policy->config().objective, policy->config().guidance), overrides, a->policy);
+    // The guidance of the policy's objective (as the loop evaluates it) unless the flags say otherwise.
+    const GuidanceRule rule = guidance->rule(policy->config().objective, policy->config().guidance, a->policy);
     options.trials_per_task = a->trials;
     options.first_init_state = a->first_init_state;
     options.seed = a->seed;
@@ -91,12 +82,9 @@ void add_policy_eval_command(CLI::App& app) {
     eval::check_policy_runs_on(*policy, options.env, a->policy);
     sim::ActionSourceFactory factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
     const auto group = join_process_group();
-    if (group && filmer) {
-      throw Error("--video is not available with several ranks: film with one process", {"", "", "--video"});
-    }
     ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials, speaks(group));
-    eval::EvalResult result = group ? eval::evaluate_rollouts_sharded(group.get(), options, factory, &bar, a->record)
-                                    : eval::evaluate_rollouts(options, factory, &bar, a->record, filmer.get());
+    eval::EvalResult result = eval::evaluate_rollouts_sharded(group.get(), options, factory, &bar, a->record,
+                                                              filmer.get());
     bar.finish();
     if (!speaks(group)) return;
     const std::vector<sim::RolloutVideo> videos = filmer ? filmer->write() : std::vector<sim::RolloutVideo>{};

@@ -6,6 +6,7 @@
 
 #include "cli/commands.h"
 #include "cli/dist_group.h"
+#include "cli/guidance_flags.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
 #include "core/log.h"
@@ -63,25 +64,22 @@ void add_collect(CLI::App& sim) {
       "Example: pace sim collect --tasks 0 --episodes 4 --policy expert --noise 0.3 --out d.h5 --video "
       "videos");
   struct Args {
-    std::string tasks = "all", policy = "expert", obs = "auto", out, guidance;
+    std::string tasks = "all", policy = "expert", obs = "auto", out;
     int64_t episodes = 10, first_init_state = 0, round = 0;
-    double noise = 0.0, eta = 1.0, eta_plus = 1.0, eta_minus = 0.5;
+    double noise = 0.0;
     uint64_t seed = 0;
     int image_size = 0;
     size_t threads = 0, envs = 0;
   };
   auto a = std::make_shared<Args>();
   auto video = std::make_shared<VideoFlags>();
+  auto guidance = std::make_shared<GuidanceFlags>();
   cmd->add_option("--tasks", a->tasks, "all, or comma-separated task ids / names")->capture_default_str();
   cmd->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
   cmd->add_option("--policy", a->policy, "expert, or a policy checkpoint (.pt) from `pace policy train`")
       ->capture_default_str();
   cmd->add_option("--noise", a->noise, "expert noise, 0 = noiseless")->capture_default_str();
-  cmd->add_option("--guidance", a->guidance,
-                  "policy only: none, prcfg or facd (default: that of the policy's objective)");
-  auto* eta = cmd->add_option("--eta", a->eta, "policy only: PR-CFG weight, eq (15) (default: the policy's)");
-  auto* eta_plus = cmd->add_option("--eta-plus", a->eta_plus, "policy only: FACD positive weight, eq (17)");
-  auto* eta_minus = cmd->add_option("--eta-minus", a->eta_minus, "policy only: FACD negative weight, eq (17)");
+  add_guidance_flags(cmd, *guidance, "policy only: ");
   cmd->add_option("--seed", a->seed, "seed of the episodes' noise")->capture_default_str();
   cmd->add_option("--obs", a->obs, "auto (state for the expert, what a policy reads), state, rgb or state+rgb")
       ->capture_default_str();
@@ -96,11 +94,11 @@ void add_collect(CLI::App& sim) {
       ->capture_default_str();
   cmd->add_option("--out", a->out, "output store (.h5), written atomically")->required();
   add_video_flags(cmd, *video);
-  cmd->callback([a, video, eta, eta_plus, eta_minus] {
+  cmd->callback([a, video, guidance] {
     const bool expert = a->policy == "expert";
     if (a->noise < 0 || !(a->noise <= 10)) throw Error("--noise must be in [0, 10]");
     if (!expert && a->noise != 0) throw Error("--noise applies to the expert only", {a->policy, "", "--noise"});
-    if (expert && (!a->guidance.empty() || eta->count() || eta_plus->count() || eta_minus->count())) {
+    if (expert && guidance->any()) {
       throw Error("--guidance and --eta* apply to a policy checkpoint, not the expert", {"", "", "--guidance"});
     }
     sim::CollectOptions options;
@@ -123,14 +121,8 @@ void add_collect(CLI::App& sim) {
       factory = sim::expert_factory(settings);
     } else {
       policy = std::make_shared<const Policy>(Policy::load(a->policy));
-      GuidanceOverrides overrides;
-      overrides.kind = a->guidance;
-      if (eta->count()) overrides.eta = a->eta;
-      if (eta_plus->count()) overrides.eta_plus = a->eta_plus;
-      if (eta_minus->count()) overrides.eta_minus = a->eta_minus;
-      // The guidance of the policy's objective unless --guidance says otherwise.
-      GuidanceRule rule =
-          override_guidance(guidance_for(policy->config().objective, policy->config().guidance), overrides, a->policy);
+      // The guidance of the policy's objective unless the flags say otherwise.
+      const GuidanceRule rule = guidance->rule(policy->config().objective, policy->config().guidance, a->policy);
       options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
       eval::check_policy_runs_on(*policy, options.env, a->policy);
       factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
@@ -140,12 +132,8 @@ void add_collect(CLI::App& sim) {
                   objective_name(policy->config().objective).c_str(), guidance_text(rule).c_str());
     }
     const auto group = join_process_group();
-    if (group && filmer) {
-      throw Error("--video is not available with several ranks: film with one process", {"", "", "--video"});
-    }
     ProgressBar bar("collect", static_cast<int64_t>(options.task_ids.size()) * a->episodes, speaks(group));
-    auto summary = group ? eval::collect_to_store_sharded(group.get(), a->out, options, factory, a->round, &bar)
-                         : sim::collect_to_store(a->out, options, factory, a->round, &bar, filmer.get());
+    auto summary = eval::collect_to_store_sharded(group.get(), a->out, options, factory, a->round, &bar, filmer.get());
     bar.finish();
     if (!speaks(group)) return;
     std::printf("%s: %lld episodes, %lld frames, %lld successful\n", a->out.c_str(),

@@ -13,7 +13,7 @@ EpisodeLabelling label_episode(const Critic& critic, const Episode& e, const std
   std::vector<double> target = costs.targets(e.info);
   // eq (10) in return units, with the critic's gamma and this task's C_fail.
   std::vector<double> credit =
-      credit_scores(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(), config.horizon);
+      episode_credit(p.cost_hat, e.info.success, costs.c_fail(e.info.task_id), costs.gamma(), config);
   EpisodeLabelling out;
   EpisodeLabels& l = out.labels;
   l.floats["cost_target"] = std::vector<float>(target.begin(), target.end());
@@ -48,7 +48,7 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
       const std::vector<double> cost =
           potential_cost(e.labels.ints.at("phase_pred"), e.labels.floats.at("progress_pred"), phases.at(info.task_id),
                          typical.at(info.task_id), info.name, "progress_pred");
-      e.credit.credit = credit_scores(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config.horizon);
+      e.credit.credit = episode_credit(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config);
       e.labels.floats["cost_phase_progress"] = std::vector<float>(cost.begin(), cost.end());
       e.labels.floats["credit"] = std::vector<float>(e.credit.credit.begin(), e.credit.credit.end());
     }
@@ -66,6 +66,7 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
   labels.number_attrs["q_pos"] = config.q_pos;
   labels.number_attrs["q_neg"] = config.q_neg;
   labels.number_attrs["rho_fail"] = config.rho_fail;
+  labels.string_attrs["failure_end"] = failure_end_name(config.failure_end);
   labels.string_attrs["thresholds"] = out.conditions.thresholds_json();
   labels.string_attrs["cost_model"] = costs.to_json();
   labels.string_attrs["critic"] = critic_path;

@@ -51,6 +51,17 @@ CreditSource parse_credit_source(const std::string& name) {
   return parse_enum_name(kCreditSourceNames, name, "credit source", "source");
 }
 
+namespace {
+const EnumNames<FailureEnd> kFailureEndNames = {
+    {FailureEnd::kTerminal, "terminal"}, {FailureEnd::kTruncated, "truncated"}, {FailureEnd::kExcluded, "excluded"}};
+}  // namespace
+
+std::string failure_end_name(FailureEnd end) { return enum_name(kFailureEndNames, end); }
+
+FailureEnd parse_failure_end(const std::string& name) {
+  return parse_enum_name(kFailureEndNames, name, "failure end", "failure_end");
+}
+
 void CreditConfig::overlay(ConfigSection& section) {
   config_fields::TomlOverlay overlay(section);
   fields(overlay);
@@ -73,6 +84,25 @@ void validate_credit_config(const CreditConfig& config) {
   }
 }
 
+CreditWindow credit_window(int64_t t, int64_t length, int horizon) {
+  CreditWindow w;
+  w.steps = std::min<int64_t>(horizon, length - t);
+  w.reaches_end = t + w.steps >= length;
+  return w;
+}
+
+double credit_score(double cost_t, double bootstrap, int64_t steps, double gamma) {
+  // sum_{i<k} gamma^i and gamma^k by repeated multiplication, in the order eq (2)'s targets use.
+  double survival = 0.0, power = 1.0;
+  for (int64_t i = 0; i < steps; ++i) {
+    survival += power;
+    power *= gamma;
+  }
+  // eq (10); a window that reaches frame T ends on the terminal cost of eq (1) instead of
+  // C_hat_{t+H}, exactly as the target of eq (2) does.
+  return cost_t - (survival + power * bootstrap);
+}
+
 std::vector<double> credit_scores_from_terminal(const std::vector<double>& cost_hat, double terminal_cost,
                                                 double gamma, int horizon) {
   if (horizon < 1) throw Error("horizon must be at least 1, got " + std::to_string(horizon), {"", "", "horizon"});
@@ -86,22 +116,11 @@ std::vector<double> credit_scores_from_terminal(const std::vector<double>& cost_
       throw Error("cost_hat is not finite at frame " + std::to_string(t), {"", "", "cost_hat"});
     }
   }
-  // Powers gamma^k and partial sums sum_{i<k} gamma^i for k = 0..H, computed once.
-  std::vector<double> power(static_cast<size_t>(horizon) + 1), survival(static_cast<size_t>(horizon) + 1);
-  power[0] = 1.0;
-  survival[0] = 0.0;
-  for (int k = 1; k <= horizon; ++k) {
-    power[static_cast<size_t>(k)] = power[static_cast<size_t>(k) - 1] * gamma;
-    survival[static_cast<size_t>(k)] = survival[static_cast<size_t>(k) - 1] + power[static_cast<size_t>(k) - 1];
-  }
   std::vector<double> s(static_cast<size_t>(T));
   for (int64_t t = 0; t < T; ++t) {
-    // eq (10); a window that reaches frame T ends on the terminal cost of eq (1) instead of
-    // C_hat_{t+H}, exactly as the target of eq (2) does.
-    const int64_t k = std::min<int64_t>(horizon, T - t);
-    const double bootstrap = t + k < T ? cost_hat[static_cast<size_t>(t + k)] : terminal_cost;
-    s[static_cast<size_t>(t)] = cost_hat[static_cast<size_t>(t)] -
-                                (survival[static_cast<size_t>(k)] + power[static_cast<size_t>(k)] * bootstrap);
+    const CreditWindow w = credit_window(t, T, horizon);
+    const double bootstrap = w.reaches_end ? terminal_cost : cost_hat[static_cast<size_t>(t + w.steps)];
+    s[static_cast<size_t>(t)] = credit_score(cost_hat[static_cast<size_t>(t)], bootstrap, w.steps, gamma);
   }
   return s;
 }
@@ -112,6 +131,25 @@ std::vector<double> credit_scores(const std::vector<double>& cost_hat, bool succ
     throw Error("C_fail must be finite and non-negative, got " + std::to_string(c_fail), {"", "", "c_fail"});
   }
   return credit_scores_from_terminal(cost_hat, terminal_cost(success, c_fail), gamma, horizon);
+}
+
+std::vector<double> episode_credit(const std::vector<double>& cost, bool success, double c_fail, double gamma,
+                                   const CreditConfig& config) {
+  std::vector<double> s = credit_scores(cost, success, c_fail, gamma, config.horizon);
+  if (success || config.failure_end != FailureEnd::kTruncated || cost.empty()) return s;
+  // Time-limit bootstrapping: the windows that pass the last frame see H steps of survival
+  // cost and then C_hat_{T-1}, the state at the cut taken to stay put.
+  const int64_t T = static_cast<int64_t>(cost.size());
+  for (int64_t t = std::max<int64_t>(0, T - config.horizon); t < T; ++t) {
+    if (!credit_window(t, T, config.horizon).reaches_end) continue;
+    s[static_cast<size_t>(t)] = credit_score(cost[static_cast<size_t>(t)], cost.back(), config.horizon, gamma);
+  }
+  return s;
+}
+
+int64_t excluded_tail_frames(const EpisodeInfo& info, int64_t length, const CreditConfig& config) {
+  if (info.success || config.failure_end != FailureEnd::kExcluded) return 0;
+  return std::min<int64_t>(config.horizon, length);
 }
 
 double linear_quantile(std::vector<double> values, double q) {
@@ -145,8 +183,11 @@ CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const
         throw Error("credit is not finite at frame " + std::to_string(t), {"", episode.name, "credit"});
       }
     }
+    // FailureEnd::kExcluded: a failure's last H frames stay out of the thresholds.
+    const int64_t kept = static_cast<int64_t>(episode.credit.size()) -
+                         excluded_tail_frames(episode.info, static_cast<int64_t>(episode.credit.size()), config);
     auto& all = task_credits[episode.info.task_id];
-    all.insert(all.end(), episode.credit.begin(), episode.credit.end());
+    all.insert(all.end(), episode.credit.begin(), episode.credit.begin() + kept);
   }
 
   for (auto& [task_id, credits] : task_credits) {
@@ -170,14 +211,16 @@ CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const
     const auto& episode = episodes[e];
     auto& cond = labels.condition[episode.name];
     cond.assign(episode.credit.size(), static_cast<int16_t>(Condition::kNone));
-    if (episode.credit.empty()) continue;
+    const size_t kept = episode.credit.size() - static_cast<size_t>(excluded_tail_frames(
+                                                    episode.info, static_cast<int64_t>(episode.credit.size()), config));
+    if (kept == 0) continue;
     const int64_t task = episode.info.task_id;
     TaskThresholds& th = labels.thresholds.at(task);
     const bool demo = episode.info.source == EpisodeSource::kDemo;
     if (demo) th.demo_frames += static_cast<int64_t>(episode.credit.size());
     const bool protected_demo = config.demos_positive && demo;
     const bool failed = is_failed_for_protection(episode.info, config);
-    for (size_t t = 0; t < episode.credit.size(); ++t) {
+    for (size_t t = 0; t < kept; ++t) {
       const double s = episode.credit[t];
       const bool candidate = s >= th.tau_pos;  // eq (13)
       if (protected_demo) {
@@ -213,11 +256,20 @@ CreditLabels assign_conditions(const std::vector<EpisodeCredit>& episodes, const
   }
 
   for (const auto& episode : episodes) {
-    if (episode.credit.empty()) continue;
-    TaskThresholds& th = labels.thresholds.at(episode.info.task_id);
-    for (int16_t c : labels.condition.at(episode.name)) {
+    auto found = labels.thresholds.find(episode.info.task_id);
+    if (episode.credit.empty() || found == labels.thresholds.end()) continue;
+    TaskThresholds& th = found->second;
+    const std::vector<int16_t>& cond = labels.condition.at(episode.name);
+    const int64_t T = static_cast<int64_t>(cond.size());
+    const int64_t tail_begin = episode.info.success ? T : T - std::min<int64_t>(config.horizon, T);
+    for (int64_t t = 0; t < T; ++t) {
+      const int16_t c = cond[static_cast<size_t>(t)];
       if (c == static_cast<int16_t>(Condition::kPositive)) ++th.positives;
       if (c == static_cast<int16_t>(Condition::kNegative)) ++th.negatives;
+      if (t >= tail_begin) {
+        ++th.failed_tail_frames;
+        th.failed_tail_positives += c == static_cast<int16_t>(Condition::kPositive) ? 1 : 0;
+      }
     }
   }
   return labels;
@@ -236,6 +288,8 @@ std::string CreditLabels::thresholds_json() const {
                                       {"negatives", th.negatives},
                                       {"failed_positive_candidates", th.failed_positive_candidates},
                                       {"failed_positives_kept", th.failed_positives_kept},
+                                      {"failed_tail_frames", th.failed_tail_frames},
+                                      {"failed_tail_positives", th.failed_tail_positives},
                                       {"demo_frames", th.demo_frames},
                                       {"demo_frames_forced_positive", th.demo_frames_forced_positive}};
   }

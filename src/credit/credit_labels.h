@@ -34,6 +34,22 @@ enum class CreditSource {
 std::string credit_source_name(CreditSource source);           // "cost", "phase_progress"
 CreditSource parse_credit_source(const std::string& name);     // pace::Error listing the valid names
 
+// Where eq (10)'s window ends on a failed episode whose last frames are within H of its end.
+// A failure here is a time-out: the step limit cut the episode, it did not end the task. The
+// paper bootstraps such a window from the terminal cost C_fail, so the credit of the last H
+// frames is the critic's residual against the realised end; a critic that does not see time
+// predicts the mean failure cost for a stalled state whose time-limited remaining cost is
+// lower, and those stalls come out positive. The alternatives (our deviation, measured in
+// docs/experiments.md):
+enum class FailureEnd {
+  kTerminal,   // the paper: B = c_term = C_fail at frame T
+  kTruncated,  // a time-out is truncated, not terminal (time-limit bootstrapping, Pardo et al. 2018):
+               // past the last frame the state is taken to stay put, B = C_hat_{T-1} after the full H steps
+  kExcluded,   // the last H frames of a failure get no condition and stay out of the thresholds
+};
+std::string failure_end_name(FailureEnd end);                  // "terminal", "truncated", "excluded"
+FailureEnd parse_failure_end(const std::string& name);         // pace::Error listing the valid names
+
 struct CreditConfig {
   int horizon = 10;          // H in eq (10); RLinf's RECAP lookahead is also 10
   double q_pos = 0.3;        // top fraction of a task's frames that is positive, in (0, 1)
@@ -44,6 +60,7 @@ struct CreditConfig {
   // without them (raw: the ReCAP critic, no_phase, no_progress) is labelled from C_hat, and the
   // labels file says which source each labelling used.
   CreditSource source = CreditSource::kCost;
+  FailureEnd failure_end = FailureEnd::kTerminal;
 
   // Every field once (core/config_fields.h), with the range a config file must respect.
   template <class V>
@@ -55,6 +72,7 @@ struct CreditConfig {
     v("rho_fail", rho_fail, InRange{0.0, 1.0});
     v("demos_positive", demos_positive);
     v("source", named(source, credit_source_name, parse_credit_source));
+    v("failure_end", named(failure_end, failure_end_name, parse_failure_end));
   }
   // Reads [credit] (`pace loop`, `pace credit label --config`); unknown keys and values out of
   // range are pace::Errors naming the file and the key.
@@ -73,6 +91,28 @@ std::vector<double> credit_scores(const std::vector<double>& cost_hat, bool succ
 // The same with the terminal cost given directly (credit_scores uses eq (1) to get it).
 std::vector<double> credit_scores_from_terminal(const std::vector<double>& cost_hat, double terminal_cost,
                                                 double gamma, int horizon);
+
+// The window of eq (10) at frame t of an episode of `length` frames: k = min(H, T - t) steps of
+// survival cost, then the bootstrap: C_{t+k} while t + k < T, the terminal cost when the window
+// reaches the end. credit_scores and any other per-frame value column (the Monte-Carlo values
+// of `pace credit eval`) go through these two functions, so eq (10) is written once.
+struct CreditWindow {
+  int64_t steps = 0;         // k
+  bool reaches_end = false;  // t + k == T: B is the terminal cost
+};
+CreditWindow credit_window(int64_t t, int64_t length, int horizon);
+// eq (10) at one frame: s_t = C_t - [sum_{i<k} gamma^i + gamma^k B].
+double credit_score(double cost_t, double bootstrap, int64_t steps, double gamma);
+
+// eq (10) over an episode under `config.failure_end`: the paper's credit_scores for successes
+// and for FailureEnd::kTerminal / kExcluded (whose frames are dropped by assign_conditions);
+// for kTruncated a failure's windows that pass the last frame bootstrap from its C_hat after
+// the full H steps. The one entry point for labelling (the critic's cost or any other cost).
+std::vector<double> episode_credit(const std::vector<double>& cost, bool success, double c_fail, double gamma,
+                                   const CreditConfig& config);
+// Frames of a failed episode that FailureEnd::kExcluded leaves without a condition: the last
+// min(H, T) (those whose window reaches the end); 0 for successes and other rules.
+int64_t excluded_tail_frames(const EpisodeInfo& info, int64_t length, const CreditConfig& config);
 
 // The q-quantile of values by linear interpolation between order statistics, numpy's default
 // ("linear", R's type 7): sort x, h = (n - 1) q, Q = x[floor h] + (h - floor h)(x[floor h + 1] - x[floor h]).
@@ -95,6 +135,10 @@ struct TaskThresholds {
   int64_t failed_positives_kept = 0;       // after the rho_fail cap
   int64_t demo_frames = 0;                 // frames of expert demonstrations (source demo)
   int64_t demo_frames_forced_positive = 0;  // demo frames with s < tau_pos made positive by protection
+  // The last min(H, T) frames of failed episodes (the windows that reach a time-out), and how
+  // many of them are positive: a stall taught as good shows here.
+  int64_t failed_tail_frames = 0;
+  int64_t failed_tail_positives = 0;
 };
 
 struct CreditLabels {

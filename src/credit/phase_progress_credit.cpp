@@ -69,7 +69,7 @@ void use_privileged_progress_credit(CreditLabelling& labelling, const std::strin
     const Episode e = reader.read(info.name, only_targets);
     const std::vector<double> cost = privileged_progress_cost(e, typical.at(info.task_id));
     std::vector<double> credit =
-        credit_scores(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config.horizon);
+        episode_credit(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config);
     auto it = labelling.labels.episodes.find(info.name);
     if (it == labelling.labels.episodes.end()) throw Error("the labelling has no such episode", {data_path, info.name, ""});
     it->second.floats["cost_privileged"] = std::vector<float>(cost.begin(), cost.end());

@@ -38,9 +38,28 @@
 
 namespace pace::eval {
 
+// Where the anchor frames of an episode lie.
+enum class AnchorChoice {
+  kPhase,       // every phase boundary, then evenly spaced frames (credit_eval_frames)
+  kStratified,  // K equal strata of the episode, one frame drawn uniformly in each (seeded)
+};
+std::string anchor_choice_name(AnchorChoice choice);      // "phase", "stratified"
+AnchorChoice parse_anchor_choice(const std::string& name);  // pace::Error naming --anchors
+
 struct CreditEvalOptions {
   int64_t frames_per_episode = 0;  // K anchor frames per episode; 0: two per phase of the task
-  int64_t rollouts = 8;            // N continuations per value frame, >= 1
+  AnchorChoice anchors = AnchorChoice::kPhase;
+  // N continuations per value frame, >= 2: its two halves (even and odd n) give the split-half
+  // reliability of the Monte-Carlo credit.
+  int64_t rollouts = 8;
+  int64_t bootstrap = 1000;  // resamples of episodes for the correlations' 95% intervals, >= 0 (0: none)
+  // Common random numbers: continuation n of every value frame of an episode gets the same seed
+  // and the policy draws its noise per row by absolute episode step (eval::RolloutNoise::kPerRow),
+  // so the continuations from t and t + H share their noise from frame t + H on.
+  bool shared_noise = false;
+  // Also rank every credit source the critic and the store offer against the same
+  // Monte-Carlo credit (CreditEvalResult::leaderboard).
+  bool leaderboard = false;
   uint64_t seed = 0;               // continuation seeds derive from (seed, task, episode, frame, n)
   size_t num_envs = 8;             // environments per task; fixed, so results do not depend on threads
   size_t num_threads = 0;          // simulation threads, 0: all cores
@@ -54,6 +73,10 @@ struct FrameCosts {
   // The cost eq (10) runs on when it is not C_hat ([credit] source = "phase_progress": the
   // critic's phase-progress cost, credit/phase_progress_credit.h); empty: C_hat.
   std::vector<double> credit_cost;
+  // For the leaderboard, where known: the critic's phase-progress cost (both heads) and the
+  // simulator's privileged one (credit/phase_progress_credit.h); empty: not offered.
+  std::vector<double> cost_phase_progress;
+  std::vector<double> cost_privileged;
 };
 using FrameCostFn = std::function<FrameCosts(const Episode&)>;
 
@@ -74,6 +97,9 @@ struct CreditEvalFrame {
   double credit_critic = 0.0;  // eq (10) from C_hat (or the credit source's cost, FrameCosts::credit_cost)
   double credit_mc = 0.0;      // eq (10) from V
   double bootstrap_mc = 0.0;   // the B of that eq (10): V(t + k), or the terminal cost when t + k = T
+  double credit_mc_a = 0.0;    // eq (10) from the even-numbered continuations' V alone
+  double credit_mc_b = 0.0;    // ... from the odd-numbered ones: the split halves
+  bool interior = false;       // t + H < T: the window ends inside the episode
   int16_t label = 0;           // Condition of the evaluated labels
   int16_t label_mc = 0;        // Condition from the V credit (task-wise quantiles, no protection)
 };
@@ -90,6 +116,23 @@ struct CreditEvalGroup {
   double mae_raw_realised = 0.0;    // mean |C_raw - y|
   double mae_realised_mc = 0.0;     // mean |y - V|: outcome noise
   double credit_spearman = 0.0;     // Spearman(credit_critic, credit_mc), NaN when undefined
+  double credit_spearman_lo = 0.0;  // its 95% percentile interval over resampled episodes (NaN: none)
+  double credit_spearman_hi = 0.0;
+  // Split-half reliability of the Monte-Carlo credit: Spearman(credit_mc_a, credit_mc_b) r,
+  // Spearman-Brown corrected to the full N, 2r / (1 + r). A correlation with MC credit cannot
+  // exceed about sqrt(reliability): read rho beside it.
+  double mc_reliability = 0.0;
+  // The same over interior anchors (t + H < T) alone: the frames whose credit does not touch
+  // the episode's end.
+  int64_t interior_frames = 0;
+  double interior_spearman = 0.0;
+  double interior_spearman_lo = 0.0;
+  double interior_spearman_hi = 0.0;
+  double interior_mc_reliability = 0.0;
+  // Anchors of failed episodes whose window reaches the end (the last H frames), and how many
+  // the evaluated labels call positive.
+  int64_t failed_tail_frames = 0;
+  int64_t failed_tail_positives = 0;
   int64_t positives = 0;            // frames labelled positive
   int64_t positives_agree = 0;      // ... that V labels positive too
   double positive_precision = 0.0;  // positives_agree / positives, NaN when no positive
@@ -98,10 +141,28 @@ struct CreditEvalGroup {
   double negative_precision = 0.0;
 };
 
+// One credit source against the Monte-Carlo credit: eq (10) on some per-frame cost (or a
+// baseline), labelled by credit/'s rule over every frame of the store.
+struct CreditLeaderboardRow {
+  std::string source;       // e.g. "C_hat (terminal)", "privileged progress", "random"
+  std::string description;  // what its credit is
+  int64_t frames = 0;
+  double spearman = 0.0, spearman_lo = 0.0, spearman_hi = 0.0;  // with MC credit, 95% interval
+  int64_t interior_frames = 0;
+  double interior_spearman = 0.0, interior_spearman_lo = 0.0, interior_spearman_hi = 0.0;
+  // Precision of its top q_pos (task-wise, no protection) against the MC credit's top q_pos.
+  double top_precision = 0.0;
+  // Its labels (credit/'s rule with protection, every frame of the store): positives in
+  // failures' last H frames, of those frames.
+  int64_t failed_tail_frames = 0;
+  int64_t failed_tail_positives = 0;
+};
+
 struct CreditEvalResult {
   std::vector<CreditEvalGroup> tasks;  // ascending task id
   CreditEvalGroup overall;
   std::vector<CreditEvalFrame> frames;  // by episode in store order, then frame
+  std::vector<CreditLeaderboardRow> leaderboard;  // with CreditEvalOptions::leaderboard
   int64_t value_frames = 0;             // frames whose V was estimated (anchors and their t + H)
   int64_t continuations = 0;            // value_frames * rollouts
   int64_t control_steps = 0;            // simulated after the restored frames, over all continuations
@@ -116,12 +177,21 @@ struct CreditEvalResult {
   std::string to_json() const;
   // One line per task and an overall line.
   std::string to_text() const;
+  // The leaderboard as a markdown table (empty without one).
+  std::string leaderboard_markdown() const;
 };
 
 // The anchor frames of an episode of length T with per-frame phases: every phase boundary
 // (the first frame of a new phase), then evenly spaced frames, K in all (K >= T: every frame),
 // ascending. K evenly chosen boundaries when there are more than K.
 std::vector<int64_t> credit_eval_frames(const std::vector<int16_t>& phase, int64_t k);
+// K stratified anchors of an episode of length T: frame floor(i T / K) + a uniform draw in its
+// stratum, i < K, from `rng` (K >= T: every frame), ascending.
+std::vector<int64_t> stratified_frames(int64_t length, int64_t k, uint64_t seed);
+
+// Spearman-Brown split-half reliability from two halves' values: r = Spearman(a, b), 2r / (1 + r);
+// NaN when r is undefined or r <= -1.
+double split_half_reliability(const std::vector<double>& a, const std::vector<double>& b);
 
 // Everything the evaluation needs about where values come from.
 struct CreditEvalSources {

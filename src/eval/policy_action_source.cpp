@@ -82,8 +82,9 @@ sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, co
 }
 
 PolicyActionSource::PolicyActionSource(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
-                                       std::vector<const sim::Env*> envs, const std::string& checkpoint)
-    : policy_(std::move(policy)), rule_(rule), envs_(std::move(envs)), checkpoint_(checkpoint) {
+                                       std::vector<const sim::Env*> envs, const std::string& checkpoint,
+                                       RolloutNoise noise)
+    : policy_(std::move(policy)), rule_(rule), noise_(noise), envs_(std::move(envs)), checkpoint_(checkpoint) {
   if (!policy_) throw Error("no policy given to the rollout action source", {checkpoint_, "", ""});
   if (envs_.empty()) throw Error("no environment given to the rollout action source", {checkpoint_, "", ""});
   check_guidance_supported(policy_->trained(), rule_, checkpoint_);
@@ -124,6 +125,7 @@ void PolicyActionSource::begin_episode(size_t slot, const sim::EpisodeStart& sta
   s.started = true;
   s.seed = start.seed;
   s.step = 0;
+  s.start_step = start.start_step;
   s.cursor = 0;
   s.chunk.clear();
 }
@@ -135,6 +137,11 @@ uint64_t PolicyActionSource::batch_seed(const std::vector<size_t>& replan_slots)
     h = Rng::mix(h ^ static_cast<uint64_t>(slots_[slot].step));
   }
   return h >> 1;
+}
+
+uint64_t PolicyActionSource::row_seed(size_t slot) const {
+  const Slot& s = slots_[slot];
+  return Rng::mix(Rng::mix(0x524F57ULL ^ s.seed) ^ static_cast<uint64_t>(s.start_step + s.step)) >> 1;  // "ROW"
 }
 
 namespace {
@@ -187,7 +194,14 @@ void PolicyActionSource::act(const std::vector<size_t>& slots, const std::vector
         put_row(array, r, key == kObsAgentviewRgb ? obs.agentview_rgb : obs.eye_in_hand_rgb, key);
       }
     }
-    std::vector<std::vector<float>> chunks = policy_->act(batch_, frames, rule_, batch_seed(replan_slots));
+    std::vector<std::vector<float>> chunks;
+    if (noise_ == RolloutNoise::kPerRow) {
+      std::vector<uint64_t> seeds;
+      for (size_t slot : replan_slots) seeds.push_back(row_seed(slot));
+      chunks = policy_->act(batch_, frames, rule_, seeds);
+    } else {
+      chunks = policy_->act(batch_, frames, rule_, batch_seed(replan_slots));
+    }
     ++policy_calls_;
     chunks_sampled_ += n;
     for (int64_t r = 0; r < n; ++r) {
@@ -213,11 +227,13 @@ void PolicyActionSource::act(const std::vector<size_t>& slots, const std::vector
 }
 
 sim::ActionSourceFactory make_policy_action_source_factory(std::shared_ptr<const Policy> policy,
-                                                           const GuidanceRule& rule, const std::string& checkpoint) {
+                                                           const GuidanceRule& rule, const std::string& checkpoint,
+                                                           RolloutNoise noise) {
   if (!policy) throw Error("no policy given to the rollout action source", {checkpoint, "", ""});
   check_guidance_supported(policy->trained(), rule, checkpoint);
-  return [policy, rule, checkpoint](const std::vector<const sim::Env*>& envs) -> std::unique_ptr<sim::ActionSource> {
-    return std::make_unique<PolicyActionSource>(policy, rule, envs, checkpoint);
+  return [policy, rule, checkpoint, noise](const std::vector<const sim::Env*>& envs)
+             -> std::unique_ptr<sim::ActionSource> {
+    return std::make_unique<PolicyActionSource>(policy, rule, envs, checkpoint, noise);
   };
 }
 

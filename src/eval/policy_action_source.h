@@ -34,13 +34,24 @@ void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, 
 // size of the policy's images, else 64. Bad text is a pace::Error naming --obs.
 sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, const Policy* policy = nullptr);
 
+// How the policy's sampling noise is drawn for a batch of replanning slots.
+enum class RolloutNoise {
+  kBatch,  // one seed per Policy::act call, from the seeds and steps of all its slots (the default)
+  // One seed per slot from its episode seed and its absolute episode step (EpisodeStart::
+  // start_step + steps taken): two slots with the same seed at the same step draw the same
+  // noise whatever their batch partners, so continuations from frames t and t + H of one
+  // episode can share it (`pace credit eval --shared-noise`).
+  kPerRow,
+};
+
 class PolicyActionSource : public sim::ActionSource {
  public:
   // envs[slot] must outlive this source; all of them run the same task with the same options.
   // The guidance rule and the observation layout are checked here (pace::Error naming
   // `checkpoint`), before any step is taken.
   PolicyActionSource(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
-                     std::vector<const sim::Env*> envs, const std::string& checkpoint = "");
+                     std::vector<const sim::Env*> envs, const std::string& checkpoint = "",
+                     RolloutNoise noise = RolloutNoise::kBatch);
 
   EpisodeSource source() const override { return EpisodeSource::kRollout; }
   void begin_episode(size_t slot, const sim::EpisodeStart& start) override;
@@ -57,15 +68,19 @@ class PolicyActionSource : public sim::ActionSource {
     bool started = false;
     uint64_t seed = 0;       // the episode's seed (EpisodeStart::seed)
     int64_t step = 0;        // control steps taken in this episode
+    int64_t start_step = 0;  // the episode step the source took over at
     int cursor = 0;          // next row of `chunk` to execute
     std::vector<float> chunk;  // [chunk_len * 7], empty: replan on the next step
   };
   // The seed of one batched Policy::act call, from the episode seeds and step counts of the
   // slots it samples for (so the same episodes at the same steps draw the same noise).
   uint64_t batch_seed(const std::vector<size_t>& replan_slots) const;
+  // RolloutNoise::kPerRow: the seed of one slot's chunk.
+  uint64_t row_seed(size_t slot) const;
 
   std::shared_ptr<const Policy> policy_;
   GuidanceRule rule_;
+  RolloutNoise noise_ = RolloutNoise::kBatch;
   std::vector<const sim::Env*> envs_;
   std::string checkpoint_;
   int chunk_len_ = 0;
@@ -81,6 +96,7 @@ class PolicyActionSource : public sim::ActionSource {
 // observation layout when the envs are known.
 sim::ActionSourceFactory make_policy_action_source_factory(std::shared_ptr<const Policy> policy,
                                                            const GuidanceRule& rule,
-                                                           const std::string& checkpoint = "");
+                                                           const std::string& checkpoint = "",
+                                                           RolloutNoise noise = RolloutNoise::kBatch);
 
 }  // namespace pace::eval

@@ -15,6 +15,14 @@ std::string collect_shard_path(const std::string& path, int rank, int world_size
 
 namespace {
 
+// Videos come from one process: with a process group a filmer is refused before anything runs.
+bool sharded(dist::ProcessGroup* group, const sim::RolloutFilmer* filmer) {
+  if (group && filmer) {
+    throw Error("--video is not available with several ranks: film with one process", {"", "", "--video"});
+  }
+  return group != nullptr;
+}
+
 // Rank 0 copies the shards of `path` in rank order into `path` (atomically) and removes them;
 // ranks whose block of `num_tasks` tasks is empty wrote none.
 void merge_shards(dist::ProcessGroup& group, const std::string& path, int64_t num_tasks, const std::string& env_args) {
@@ -37,8 +45,8 @@ void merge_shards(dist::ProcessGroup& group, const std::string& path, int64_t nu
 sim::CollectSummary collect_to_store_sharded(dist::ProcessGroup* group, const std::string& path,
                                              const sim::CollectOptions& options,
                                              const sim::ActionSourceFactory& make_source, int64_t round,
-                                             ProgressBar* progress) {
-  if (!group) return sim::collect_to_store(path, options, make_source, round, progress);
+                                             ProgressBar* progress, sim::RolloutFilmer* filmer) {
+  if (!sharded(group, filmer)) return sim::collect_to_store(path, options, make_source, round, progress, filmer);
   if (options.task_ids.empty()) throw Error("no task to collect");
   const int world = group->world_size();
   const auto [first, end] = dist::shard_range(static_cast<int64_t>(options.task_ids.size()), group->rank(), world);
@@ -74,8 +82,8 @@ sim::CollectSummary collect_to_store_sharded(dist::ProcessGroup* group, const st
 
 EvalResult evaluate_rollouts_sharded(dist::ProcessGroup* group, const RolloutEvalOptions& options,
                                      const sim::ActionSourceFactory& factory, ProgressBar* progress,
-                                     const std::string& record_path) {
-  if (!group) return evaluate_rollouts(options, factory, progress, record_path);
+                                     const std::string& record_path, sim::RolloutFilmer* filmer) {
+  if (!sharded(group, filmer)) return evaluate_rollouts(options, factory, progress, record_path, filmer);
   if (options.task_ids.empty()) throw Error("no task to evaluate", {"", "", "tasks"});
   const int world = group->world_size();
   const int64_t num_tasks = static_cast<int64_t>(options.task_ids.size());

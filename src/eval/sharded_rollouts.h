@@ -20,18 +20,20 @@ class ProcessGroup;
 
 namespace pace::eval {
 
-// Every rank returns the summary of the whole collection. A null group is collect_to_store.
+// Every rank returns the summary of the whole collection. A null group is collect_to_store, and
+// only then can a filmer be given: with a group a filmer is a pace::Error naming --video (one
+// process films), before anything runs.
 sim::CollectSummary collect_to_store_sharded(dist::ProcessGroup* group, const std::string& path,
                                              const sim::CollectOptions& options,
                                              const sim::ActionSourceFactory& make_source, int64_t round,
-                                             ProgressBar* progress = nullptr);
+                                             ProgressBar* progress = nullptr, sim::RolloutFilmer* filmer = nullptr);
 
 // evaluate_rollouts across the ranks, its tasks split as above: every rank returns the result
 // of one process with the same options; with `record_path`, the recorded rollouts are merged
-// into it like a collection. Videos are not filmed here (one process films).
+// into it like a collection. A filmer as for collect_to_store_sharded: one process films.
 EvalResult evaluate_rollouts_sharded(dist::ProcessGroup* group, const RolloutEvalOptions& options,
                                      const sim::ActionSourceFactory& factory, ProgressBar* progress = nullptr,
-                                     const std::string& record_path = "");
+                                     const std::string& record_path = "", sim::RolloutFilmer* filmer = nullptr);
 
 // The shard store rank `rank` of `world_size` writes for `path`.
 std::string collect_shard_path(const std::string& path, int rank, int world_size);

@@ -14,6 +14,8 @@
 #include "core/log.h"
 #include "core/progress.h"
 #include "credit/credit_labelling.h"
+#include "credit/outcome_credit.h"
+#include "credit/phase_progress_credit.h"
 #include "credit/sharded_labelling.h"
 #include "critic/critic.h"
 #include "critic/critic_metrics.h"
@@ -295,10 +297,19 @@ class Runner {
   }
 
   // Across ranks each labels its block of episodes (credit/sharded_labelling.h); rank 0 writes.
-  void label(const std::string& critic_path, const std::string& train_path, const std::string& labels_path) {
+  // A method whose credit comes from elsewhere (methods.h CreditOrigin) replaces the critic's.
+  void label(const MethodSpec& method, const std::string& critic_path, const std::string& train_path,
+             const std::string& labels_path) {
     const Critic critic = Critic::load(critic_path);
-    const CreditLabelling l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
-    sync_.on_root("writing " + labels_path, [&] { write_labels(labels_path, l.labels); });
+    CreditLabelling l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
+    sync_.on_root("writing " + labels_path, [&] {
+      if (method.credit_origin == CreditOrigin::kPrivileged) {
+        use_privileged_progress_credit(l, train_path, c_.credit, critic.cost_model());
+      } else if (method.credit_origin == CreditOrigin::kOutcome) {
+        use_outcome_credit(l, train_path, c_.credit);
+      }
+      write_labels(labels_path, l.labels);
+    });
   }
 
   void distill(const std::string& train_path, const std::string& labels_path, const std::string& init_path,
@@ -481,10 +492,10 @@ void Runner::build_training_set(const MethodSpec& method, const std::vector<std:
 
 void Runner::write_training_set(const MethodSpec& method, const std::vector<std::string>& buffer,
                                 const RoundPaths& p) {
-  const bool successes_only = method.training_set == TrainingSet::kSuccessfulSoFar;
+  const bool successes_only = method.training_set != TrainingSet::kLatestRound;
   Dataset out = load_dataset(buffer.front());
   out.info.masks.clear();
-  const size_t first = successes_only ? 1 : buffer.size() - 1;
+  const size_t first = method.training_set == TrainingSet::kSuccessfulSoFar ? 1 : buffer.size() - 1;
   for (size_t i = first; i < buffer.size(); ++i) {
     Dataset d = load_dataset(buffer[i]);
     for (auto& e : d.episodes) {
@@ -510,7 +521,7 @@ void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, con
     sync_.on_root("saving " + p.critic, [&] { critic.save(p.critic); });
   }
   if (!done(p.critic_metrics)) critic_metrics(p.critic, seed, p.critic_metrics, p.curves);
-  if (!done(p.labels)) label(p.critic, p.train, p.labels);
+  if (!done(p.labels)) label(method, p.critic, p.train, p.labels);
 }
 
 // 4b. `pace credit eval` on this round: the critic's credit on Delta_R against Monte-Carlo

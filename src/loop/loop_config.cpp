@@ -123,7 +123,7 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     ConfigSection s = doc.section("credit_eval");
     s.read("enabled", c.credit_eval.enabled);
     s.read_at_least("frames_per_episode", c.credit_eval.frames_per_episode, 0);
-    s.read_at_least("rollouts", c.credit_eval.rollouts, 1);
+    s.read_at_least("rollouts", c.credit_eval.rollouts, 2);  // its two halves give the reliability
     s.read("methods", c.credit_eval.methods);
     s.finish();
   }

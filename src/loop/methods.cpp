@@ -50,6 +50,24 @@ std::vector<MethodSpec> make_method_specs() {
     pace.curriculum_ablated = true;
     specs.push_back(pace);
   }
+  {
+    MethodSpec bc;  // Filtered BC like-for-like: the episodes PACE distils on, successes only
+    bc.name = "filtered-bc-latest";
+    bc.display_name = "Filtered BC (Delta_R)";
+    bc.report_order = 8;
+    bc.training_set = TrainingSet::kSuccessfulLatest;
+    specs.push_back(bc);
+  }
+  {
+    // Bounds on what credit can buy: PACE's critic, router and distillation, with its labels'
+    // credit replaced by the simulator's privileged progress, or by the outcome alone.
+    MethodSpec privileged = critic_method("pace-privileged", "PACE (privileged credit)", 9, CriticVariant::kFull);
+    privileged.credit_origin = CreditOrigin::kPrivileged;
+    specs.push_back(privileged);
+    MethodSpec outcome = critic_method("pace-outcome", "PACE (outcome credit)", 10, CriticVariant::kFull);
+    outcome.credit_origin = CreditOrigin::kOutcome;
+    specs.push_back(outcome);
+  }
   // Critic ablations: PACE with one part of the critic removed.
   specs.push_back(critic_method("pace-no-motion", "PACE w/o motion", 4, CriticVariant::kNoMotion));
   specs.push_back(critic_method("pace-no-phase", "PACE w/o phase", 5, CriticVariant::kNoPhase));

@@ -15,8 +15,17 @@ namespace pace::loop {
 
 // The episodes a round's distillation trains on.
 enum class TrainingSet {
-  kLatestRound,      // demos (protected positives) + Delta_R: the paper's rule
-  kSuccessfulSoFar,  // demos + every successful rollout of rounds 1..R: filtered BC
+  kLatestRound,        // demos (protected positives) + Delta_R: the paper's rule
+  kSuccessfulSoFar,    // demos + every successful rollout of rounds 1..R: filtered BC
+  kSuccessfulLatest,   // demos + the successful rollouts of Delta_R: filtered BC on PACE's data
+};
+
+// Where a critic method's per-frame credit comes from. Only kCritic is the method; the others
+// bound what credit can buy through the same distillation (docs/results.md).
+enum class CreditOrigin {
+  kCritic,      // eq (10) on the round's critic (the paper)
+  kPrivileged,  // eq (10) on the simulator's privileged phase and progress: the best credit here
+  kOutcome,     // +1 on every frame of a success, -1 of a failure: no step-level credit at all
 };
 
 // How a round picks the distillation objective.
@@ -34,6 +43,7 @@ struct MethodSpec {
   ObjectiveRule objective_rule = ObjectiveRule::kFixed;
   PolicyObjective objective = PolicyObjective::kSft;  // with ObjectiveRule::kFixed
   TrainingSet training_set = TrainingSet::kLatestRound;
+  CreditOrigin credit_origin = CreditOrigin::kCritic;
   std::vector<std::string> compared_with;  // the report's exact tests: this method against these
   bool critic_figure = false;              // the report draws its critic's Figure-1 curves
   // [run] curriculum_ablation distils both PR-CFG and FACD every round for this method (paper

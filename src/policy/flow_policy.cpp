@@ -156,6 +156,18 @@ torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& r
   return denormalize_actions(sample_from_noise(features, noise, rule, steps));
 }
 
+torch::Tensor FlowPolicyImpl::act_from_noise(const nn::ObsBatch& obs, const torch::Tensor& noise,
+                                             const GuidanceRule& rule, int steps) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor features = encode(obs);
+  if (noise.dim() != 3 || noise.size(0) != features.size(0) || noise.size(1) != config_.chunk_len ||
+      noise.size(2) != config_.action_dim) {
+    throw Error("act: noise must be [" + std::to_string(features.size(0)) + ", " + std::to_string(config_.chunk_len) +
+                ", " + std::to_string(config_.action_dim) + "]");
+  }
+  return denormalize_actions(sample_from_noise(features, noise, rule, steps));
+}
+
 void FlowPolicyImpl::fit_action_normalization(const torch::Tensor& actions) {
   if (actions.dim() != 2 || actions.size(1) != config_.action_dim || actions.size(0) == 0) {
     throw Error("action statistics need a non-empty [M, " + std::to_string(config_.action_dim) + "] tensor",

@@ -43,6 +43,9 @@ class FlowPolicyImpl : public torch::nn::Module {
                                   int steps);
   // Draws the noise from `generator` and returns chunks in action units [N, H, A].
   torch::Tensor act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps, at::Generator& generator);
+  // The same from given noise [N, H, A] (standardised), e.g. one generator per row.
+  torch::Tensor act_from_noise(const nn::ObsBatch& obs, const torch::Tensor& noise, const GuidanceRule& rule,
+                               int steps);
 
   // Action standardisation (buffers). fit_action_normalization reads actions [M, A].
   void fit_action_normalization(const torch::Tensor& actions);

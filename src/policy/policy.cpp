@@ -11,6 +11,7 @@
 #include <set>
 
 #include "core/error.h"
+#include "core/log.h"
 #include "core/progress.h"
 #include "core/rng.h"
 #include "dist/process_group.h"
@@ -106,24 +107,90 @@ PolicyTrainRequest policy_train_request(const PolicyConfig& config, const std::s
   return r;
 }
 
-Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, const LabelsFile* labels,
-                     const Policy* init, PolicyTrainSummary* summary) {
-  const std::string& data_file = request.data_path;
-  const std::string& labels_file = request.labels_path;
-  const bool progress_bar = request.progress_bar;
-  const int log_every = request.log_every;
-  PolicyConfig config = request.config;
-  if (init) config.keep_architecture_of(init->config());
-  config.validate();
-  if (objective_needs_labels(config.objective) && !labels) {
+namespace {
+
+// A guided branch trained on a handful of frames is noise that guidance then amplifies (FACD
+// trained with 17 negative frames of 7,005 sampled at 56% where its incoming policy scored 73%):
+// a branch with fewer than max(1, min_branch_fraction * frames) frames is not trained. FACD
+// falls back to PR-CFG (or to SFT when the positive branch is thin too), PR-CFG to SFT, with a
+// warning; the returned text says what happened (empty: nothing). Our deviation: the paper
+// does not say what a round with (almost) no negatives or positives does.
+std::string fall_back_from_thin_branches(PolicyConfig& config, int64_t frames, int64_t positives, int64_t negatives,
+                                         const std::string& labels_file) {
+  const int64_t least = std::max<int64_t>(
+      1, static_cast<int64_t>(std::ceil(config.min_branch_fraction * static_cast<double>(frames))));
+  const PolicyObjective asked = config.objective;
+  if (config.objective == PolicyObjective::kFacd && negatives < least) config.objective = PolicyObjective::kPrcfg;
+  if (config.objective == PolicyObjective::kPrcfg && positives < least) config.objective = PolicyObjective::kSft;
+  if (config.objective == asked) return "";
+  const std::string text = objective_name(asked) + " -> " + objective_name(config.objective) + ": " +
+                           std::to_string(positives) + " positive and " + std::to_string(negatives) +
+                           " negative frames of " + std::to_string(frames) + " (a branch needs " +
+                           std::to_string(least) + ", min_branch_fraction " +
+                           std::to_string(config.min_branch_fraction) + ")";
+  log().warn("{}: {}", labels_file.empty() ? "policy" : labels_file, text);
+  return text;
+}
+
+void check_train_inputs(const PolicyConfig& config, const Dataset& data, bool has_labels, bool has_init,
+                        const std::string& data_file) {
+  if (objective_needs_labels(config.objective) && !has_labels) {
     throw Error("objective '" + objective_name(config.objective) + "' needs credit labels", {data_file, "", "labels"});
   }
   if (config.action_dim != kActionDim) {
     throw Error("the policy's action_dim is " + std::to_string(config.action_dim) + ", the data's actions have " +
                     std::to_string(kActionDim),
-                {init ? std::string("--init") : data_file, "", "action_dim"});
+                {has_init ? std::string("--init") : data_file, "", "action_dim"});
   }
   if (data.episodes.empty()) throw Error("no episodes to train the policy on", {data_file, "", ""});
+}
+
+// A fresh policy's observation layout: the config's keys, checked against every episode.
+nn::ObservationLayout choose_layout(const std::vector<const Episode*>& episodes, const PolicyConfig& config,
+                                    const std::string& data_file) {
+  nn::ObservationLayout layout =
+      nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.encoder.obs_keys,
+                                    config.encoder.instruction, {data_file, episodes.front()->info.name, ""});
+  for (const Episode* e : episodes)
+    nn::check_observation_layout(layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
+  return layout;
+}
+
+// The labels' `condition` column of every episode.
+std::map<std::string, std::vector<int16_t>> label_conditions(const std::vector<const Episode*>& episodes,
+                                                             const LabelsFile& labels, const std::string& labels_file) {
+  std::map<std::string, std::vector<int16_t>> conditions;
+  for (const Episode* e : episodes) {
+    auto it = labels.episodes.find(e->info.name);
+    if (it == labels.episodes.end()) throw Error("labels have no entry for this demo", {labels_file, e->info.name, ""});
+    auto col = it->second.ints.find("condition");
+    if (col == it->second.ints.end()) {
+      throw Error("labels have no condition column (run `pace credit label`)", {labels_file, e->info.name, "condition"});
+    }
+    conditions[e->info.name] = col->second;
+  }
+  return conditions;
+}
+
+// Start from the incoming policy: every parameter and buffer, normalisation included.
+void copy_weights(FlowPolicy& from, FlowPolicy& to) {
+  torch::NoGradGuard no_grad;
+  auto src_params = from->named_parameters();
+  for (auto& p : to->named_parameters()) p.value().copy_(src_params[p.key()]);
+  auto src_buffers = from->named_buffers();
+  for (auto& b : to->named_buffers()) b.value().copy_(src_buffers[b.key()]);
+}
+
+}  // namespace
+
+Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, const LabelsFile* labels,
+                     const Policy* init, PolicyTrainSummary* summary) {
+  const std::string& data_file = request.data_path;
+  const std::string& labels_file = request.labels_path;
+  PolicyConfig config = request.config;
+  if (init) config.keep_architecture_of(init->config());
+  config.validate();
+  check_train_inputs(config, data, labels != nullptr, init != nullptr, data_file);
   set_torch_threads(config.threads);
 
   auto impl = std::make_shared<Impl>();
@@ -133,40 +200,23 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     impl->layout = init->layout();
     for (const Episode* e : episodes) init->check_compatible(*e, data_file);
   } else {
-    impl->layout =
-        nn::choose_observation_layout(episode_obs_keys(*episodes.front()), config.encoder.obs_keys,
-                                      config.encoder.instruction, {data_file, episodes.front()->info.name, ""});
-    for (const Episode* e : episodes)
-      nn::check_observation_layout(impl->layout, episode_obs_keys(*e), {data_file, e->info.name, ""});
+    impl->layout = choose_layout(episodes, config, data_file);
   }
 
-  // Conditions from the labels' `condition` column; sft ignores labels.
-  std::map<std::string, std::vector<int16_t>> conditions;
-  if (labels && config.objective != PolicyObjective::kSft) {
-    for (const Episode* e : episodes) {
-      auto it = labels->episodes.find(e->info.name);
-      if (it == labels->episodes.end())
-        throw Error("labels have no entry for this demo", {labels_file, e->info.name, ""});
-      auto col = it->second.ints.find("condition");
-      if (col == it->second.ints.end()) {
-        throw Error("labels have no condition column (run `pace credit label`)",
-                    {labels_file, e->info.name, "condition"});
-      }
-      conditions[e->info.name] = col->second;
-    }
-  }
+  const std::map<std::string, std::vector<int16_t>> conditions =
+      labels && config.objective != PolicyObjective::kSft ? label_conditions(episodes, *labels, labels_file)
+                                                          : std::map<std::string, std::vector<int16_t>>{};
   PolicyChunks chunks(episodes, impl->layout, config.chunk_len, config.encoder.instruction_vocab,
                       config.encoder.max_words, conditions, labels_file.empty() ? data_file : labels_file);
+  const int64_t positive_frames = chunks.count_condition(kBranchPositive);
+  const int64_t negative_frames = chunks.count_condition(kBranchNegative);
+  const std::string fallback = fall_back_from_thin_branches(config, chunks.num_frames(), positive_frames,
+                                                            negative_frames, labels_file);
 
   torch::manual_seed(static_cast<uint64_t>(config.seed));
   impl->model = FlowPolicy(config, impl->layout);
   if (init) {
-    // Start from the incoming policy: every parameter and buffer, normalisation included.
-    torch::NoGradGuard no_grad;
-    auto src_params = init->impl_->model->named_parameters();
-    for (auto& p : impl->model->named_parameters()) p.value().copy_(src_params[p.key()]);
-    auto src_buffers = init->impl_->model->named_buffers();
-    for (auto& b : impl->model->named_buffers()) b.value().copy_(src_buffers[b.key()]);
+    copy_weights(init->impl_->model, impl->model);
     impl->trained = init->trained();
     impl->history = init->objective_history();
   } else {
@@ -186,11 +236,9 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   sum = PolicyTrainSummary{};
   sum.frames = chunks.num_frames();
   sum.episodes = static_cast<int64_t>(episodes.size());
-  sum.positive_frames = chunks.count_condition(kBranchPositive);
-  sum.negative_frames = chunks.count_condition(kBranchNegative);
-  if (config.objective == PolicyObjective::kPrcfg && sum.positive_frames == 0) {
-    throw Error("PR-CFG needs positive frames (eq (13)), the labels have none", {labels_file, "", "condition"});
-  }
+  sum.positive_frames = positive_frames;
+  sum.negative_frames = negative_frames;
+  sum.fallback = fallback;
 
   dist::ProcessGroup* group = request.group.get();
   if (group) {
@@ -224,7 +272,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
   nn::WeightAverage average(impl->model->trainable_parameters(), config.ema_decay);
   impl->model->train();
   const auto train_start = std::chrono::steady_clock::now();
-  ProgressBar bar("policy " + objective_name(config.objective), config.steps, progress_bar);
+  ProgressBar bar("policy " + objective_name(config.objective), config.steps, request.progress_bar);
   for (int step = 1; step <= config.steps; ++step) {
     const double lr =
         nn::scheduled_lr(config.lr_schedule, config.lr, step, config.steps, config.warmup_steps, config.lr_min_ratio);
@@ -269,7 +317,7 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     if (!std::isfinite(value))
       throw Error("policy loss is not finite at step " + std::to_string(step), {data_file, "", "lr"});
     average.update();
-    if (step % std::max(log_every, 1) == 0 || step == config.steps) {
+    if (step % std::max(request.log_every, 1) == 0 || step == config.steps) {
       sum.log.push_back({step, value, loss.unconditional, loss.conditional});
     }
     char postfix[64];
@@ -339,10 +387,9 @@ void Policy::check_compatible(const Episode& episode, const std::string& file) c
   nn::check_observation_layout(impl_->layout, episode_obs_keys(episode), {file, episode.info.name, ""});
 }
 
-std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::vector<int64_t>& frames,
-                                            const GuidanceRule& rule, uint64_t seed) const {
-  check_guidance_supported(impl_->trained, rule, "");
-  check_compatible(episode);
+namespace {
+// The checks every act() makes before sampling.
+void check_act_frames(const Episode& episode, const std::vector<int64_t>& frames) {
   for (int64_t f : frames) {
     if (f < 0 || f >= episode.length()) {
       throw Error(
@@ -350,16 +397,51 @@ std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::v
           {"", episode.info.name, ""});
     }
   }
+}
+
+std::vector<std::vector<float>> chunk_rows(torch::Tensor actions, size_t frames) {
+  actions = actions.reshape({static_cast<int64_t>(frames), -1}).contiguous();
   std::vector<std::vector<float>> out;
-  if (frames.empty()) return out;
+  for (int64_t i = 0; i < actions.size(0); ++i) out.push_back(tensor_values(actions[i]));
+  return out;
+}
+}  // namespace
+
+std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::vector<int64_t>& frames,
+                                            const GuidanceRule& rule, uint64_t seed) const {
+  check_guidance_supported(impl_->trained, rule, "");
+  check_compatible(episode);
+  check_act_frames(episode, frames);
+  if (frames.empty()) return {};
   PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.encoder.instruction_vocab,
                       impl_->config.encoder.max_words, {});
   at::Generator generator = at::detail::createCPUGenerator(seed);
   torch::Tensor actions = impl_->model->act(chunks.observations(torch::tensor(frames, torch::kInt64)), rule,
                                             impl_->config.flow_steps, generator);
-  actions = actions.reshape({static_cast<int64_t>(frames.size()), -1}).contiguous();
-  for (int64_t i = 0; i < actions.size(0); ++i) out.push_back(tensor_values(actions[i]));
-  return out;
+  return chunk_rows(actions, frames.size());
+}
+
+std::vector<std::vector<float>> Policy::act(const Episode& episode, const std::vector<int64_t>& frames,
+                                            const GuidanceRule& rule, const std::vector<uint64_t>& row_seeds) const {
+  check_guidance_supported(impl_->trained, rule, "");
+  check_compatible(episode);
+  check_act_frames(episode, frames);
+  if (row_seeds.size() != frames.size()) {
+    throw Error("act: " + std::to_string(row_seeds.size()) + " row seeds for " + std::to_string(frames.size()) +
+                " frames");
+  }
+  if (frames.empty()) return {};
+  PolicyChunks chunks({&episode}, impl_->layout, impl_->config.chunk_len, impl_->config.encoder.instruction_vocab,
+                      impl_->config.encoder.max_words, {});
+  std::vector<torch::Tensor> rows;
+  for (uint64_t seed : row_seeds) {
+    at::Generator generator = at::detail::createCPUGenerator(seed);
+    rows.push_back(torch::randn({impl_->config.chunk_len, impl_->config.action_dim}, generator,
+                                torch::TensorOptions().dtype(torch::kFloat32)));
+  }
+  torch::Tensor actions = impl_->model->act_from_noise(chunks.observations(torch::tensor(frames, torch::kInt64)),
+                                                       torch::stack(rows), rule, impl_->config.flow_steps);
+  return chunk_rows(actions, frames.size());
 }
 
 }  // namespace pace

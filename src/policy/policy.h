@@ -39,6 +39,9 @@ struct PolicyTrainSummary {
   int64_t episodes = 0;
   int64_t positive_frames = 0;  // labels' condition == positive
   int64_t negative_frames = 0;
+  // Non-empty when a thin branch made the objective fall back (PolicyConfig::min_branch_fraction):
+  // e.g. "facd -> prcfg: 612 positive and 17 negative frames of 7005 (...)".
+  std::string fallback;
   std::vector<PolicyTrainLog> log;  // every log_every steps and the last
   double train_s = 0.0;             // wall time of the optimiser steps
   double all_reduce_s = 0.0;        // of which in the gradient all-reduce (0 in one process)
@@ -96,6 +99,11 @@ class Policy {
   // action units. The guidance rule must only need trained branches (else a pace::Error).
   std::vector<std::vector<float>> act(const Episode& episode, const std::vector<int64_t>& frames,
                                       const GuidanceRule& rule, uint64_t seed) const;
+  // The same with one seed per frame: row i's noise depends on row_seeds[i] alone, so a row
+  // samples the same chunk whatever else is in the batch (up to the BLAS's rounding for
+  // another batch size). Used where two rollouts should share their noise (`pace credit eval`).
+  std::vector<std::vector<float>> act(const Episode& episode, const std::vector<int64_t>& frames,
+                                      const GuidanceRule& rule, const std::vector<uint64_t>& row_seeds) const;
 
   struct Impl;
 

@@ -44,8 +44,14 @@ GuidanceRule override_guidance(GuidanceRule rule, const GuidanceOverrides& overr
   if (overrides.eta) rule.eta = *overrides.eta;
   if (overrides.eta_plus) rule.eta_plus = *overrides.eta_plus;
   if (overrides.eta_minus) rule.eta_minus = *overrides.eta_minus;
-  if (!(rule.eta >= 0) || !(rule.eta_plus >= 0) || !(rule.eta_minus >= 0)) {
-    throw Error("guidance weights must be >= 0", {checkpoint, "", "--eta"});
+  const std::pair<const char*, double> weights[] = {
+      {"--eta", rule.eta}, {"--eta-plus", rule.eta_plus}, {"--eta-minus", rule.eta_minus}};
+  for (const auto& [flag, w] : weights) {
+    if (!(w >= 0.0 && w <= kMaxGuidanceWeight)) {
+      throw Error(std::string("guidance weights must be in [0, ") + std::to_string(static_cast<int>(kMaxGuidanceWeight)) +
+                      "], " + flag + " is " + std::to_string(w),
+                  {checkpoint, "", flag});
+    }
   }
   return rule;
 }

@@ -47,11 +47,15 @@ struct GuidanceRule {
 // Condition branches g of v_theta, a bit set over {none, positive, negative}.
 // Command-line overrides of a policy's stored guidance: empty / absent fields keep the
 // stored value. Used by `pace policy eval` and `pace sim collect --policy`.
+// The largest guidance weight a config or a command line may set (eq (15) / (17)).
+inline constexpr double kMaxGuidanceWeight = 1e3;
+
 struct GuidanceOverrides {
   std::string kind;  // "", "none", "prcfg", "facd", "recap"
   std::optional<double> eta, eta_plus, eta_minus;
 };
-// Applies them; a negative weight is a pace::Error naming `checkpoint` and --eta.
+// Applies them; a weight outside [0, kMaxGuidanceWeight] (the config's range) is a pace::Error
+// naming `checkpoint` and the flag.
 GuidanceRule override_guidance(GuidanceRule rule, const GuidanceOverrides& overrides, const std::string& checkpoint);
 
 // The guidance a policy trained with `objective` is sampled with (sft: none; prcfg and recap:
@@ -99,6 +103,9 @@ struct PolicyConfig {
   double beta_pos = 1.0;       // eq (14); the paper does not state it
   double drop_prob = 0.3;      // eq (16) and ReCAP's condition dropout (RLinf's code: 0.3)
   double facd_w = 1.0;         // eq (16)
+  // A condition branch (positive, negative) with fewer frames than this fraction of the
+  // training frames is not trained: FACD falls back to PR-CFG, PR-CFG to SFT (policy.cpp).
+  double min_branch_fraction = 0.01;
 
   // Guidance weights stored with the policy (the CLI may override them). The kind a trained
   // policy is sampled with follows its objective (guidance_for); `kind` is kept for the record.
@@ -147,10 +154,11 @@ struct PolicyConfig {
     v("beta_pos", beta_pos, InRange{0.0, 1e6});
     v("drop_prob", drop_prob, InRange{0.0, 1.0, false, true});
     v("facd_w", facd_w, InRange{0.0, 1e6});
+    v("min_branch_fraction", min_branch_fraction, InRange{0.0, 1.0});
     v("guidance", named(guidance.kind, guidance_name, parse_guidance));
-    v("eta", guidance.eta, InRange{0.0, 1e3});
-    v("eta_plus", guidance.eta_plus, InRange{0.0, 1e3});
-    v("eta_minus", guidance.eta_minus, InRange{0.0, 1e3});
+    v("eta", guidance.eta, InRange{0.0, kMaxGuidanceWeight});
+    v("eta_plus", guidance.eta_plus, InRange{0.0, kMaxGuidanceWeight});
+    v("eta_minus", guidance.eta_minus, InRange{0.0, kMaxGuidanceWeight});
     v("steps", steps, Positive{});
     v("batch_size", batch_size, Positive{});
     v("lr", lr, Positive{});

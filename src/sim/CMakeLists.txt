@@ -3,7 +3,8 @@ target_link_libraries(pace_base PUBLIC ZLIB::ZLIB)
 target_sources(pace_base PRIVATE
   action_source.cpp
   collect.cpp
-  continuation.cpp
+  episode_recorder.cpp
+  episode_runner.cpp
   env.cpp
   expert.cpp
   png.cpp

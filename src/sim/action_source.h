@@ -18,6 +18,7 @@ struct EpisodeStart {
   std::string instruction;
   int64_t init_state = -1;
   uint64_t seed = 0;  // the episode's own seed (noise, sampling)
+  int64_t start_step = 0;  // the episode's step the source takes over at (a restored frame; 0 otherwise)
 };
 
 class ActionSource {

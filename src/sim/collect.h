@@ -1,7 +1,8 @@
 #pragma once
-// Episode recording and batched collection: runs an ActionSource on a VecEnv per task and
-// writes pace::Episode records (phase from the task's predicates, progress from
-// pace::progress_labels, progress_external from the task's privileged estimate).
+// Collection: every task's episodes from consecutive initial states, run by the episode runner
+// (sim/episode_runner.h) with recording on, handed over as pace::Episode records (phase from
+// the task's predicates, progress from pace::progress_labels, progress_external from the
+// task's privileged estimate).
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -11,6 +12,7 @@
 #include "data/episode.h"
 #include "sim/action_source.h"
 #include "sim/env.h"
+#include "sim/episode_runner.h"
 
 namespace pace {
 class EpisodeWriter;
@@ -20,21 +22,6 @@ class ProgressBar;
 namespace pace::sim {
 
 class RolloutFilmer;
-
-// Accumulates one episode frame by frame.
-class EpisodeRecorder {
- public:
-  // Starts an episode of env's task; call after env.reset().
-  void begin(const Env& env, EpisodeSource source, int64_t seed);
-  // Records the current observation of env with the action about to be applied.
-  void record(const Env& env, const float* action);
-  // Finishes with env's success; fills phase-derived progress.
-  Episode finish(const Env& env);
-  int64_t length() const { return static_cast<int64_t>(episode_.actions.rows()); }
-
- private:
-  Episode episode_;
-};
 
 struct CollectOptions {
   std::vector<int64_t> task_ids;
@@ -52,9 +39,6 @@ struct CollectSummary {
   int64_t frames = 0;
   std::vector<int64_t> task_successes;  // per entry of CollectOptions::task_ids
 };
-
-// Builds the action source for one task's VecEnv (envs[slot] stays valid while it runs).
-using ActionSourceFactory = std::function<std::unique_ptr<ActionSource>(const std::vector<const Env*>& envs)>;
 
 // Episode seed for (seed, task, episode): the same numbers always give the same episode.
 uint64_t episode_seed(uint64_t seed, int64_t task_id, int64_t episode);

@@ -464,5 +464,130 @@ TEST(AssignConditions, BadInput) {
   }
 }
 
+// A time-limited failure that stalls at the end. The critic (time-unaware) predicts the same
+// cost for the stalled state on every frame, above the realised k + C_fail; the paper's
+// terminal bootstrap makes those stalls the best frames of the task. Worked by hand, H = 2,
+// gamma = 1, C_fail = 100: a success whose cost falls by 1 per step (credit 0 on every frame
+// but its last, which ends on c_term = 0), and a failure of 6 frames whose cost is 120 flat.
+struct StallCase {
+  std::vector<double> success_cost = {6, 5, 4, 3, 2, 1};
+  std::vector<double> failure_cost = std::vector<double>(6, 120.0);
+  CreditConfig config;
+  StallCase() {
+    config.horizon = 2;
+    config.q_pos = 0.3;
+    config.q_neg = 0.3;
+    config.rho_fail = 1.0;  // no cap: what the credit says is what the labels say
+  }
+  CreditLabels label(FailureEnd end) {
+    config.failure_end = end;
+    const auto s = episode_credit(success_cost, true, 100.0, 1.0, config);
+    const auto f = episode_credit(failure_cost, false, 100.0, 1.0, config);
+    return assign_conditions({make_episode("ok", 0, true, EpisodeSource::kRollout, s),
+                              make_episode("stall", 0, false, EpisodeSource::kRollout, f)},
+                             config);
+  }
+};
+
+TEST(FailureEnd, TerminalBootstrapTeachesTheStallAsGood) {
+  StallCase c;
+  c.config.failure_end = FailureEnd::kTerminal;
+  // Last two frames of the failure: 120 - (2 + 100) = 18 and 120 - (1 + 100) = 19; inside: 120 - 2 - 120 = -2.
+  expect_all_near(episode_credit(c.failure_cost, false, 100.0, 1.0, c.config), {-2, -2, -2, -2, 18, 19}, 1e-12);
+  const CreditLabels l = c.label(FailureEnd::kTerminal);
+  EXPECT_EQ(l.condition.at("stall")[4], kPos);
+  EXPECT_EQ(l.condition.at("stall")[5], kPos);
+  EXPECT_EQ(l.thresholds.at(0).failed_tail_frames, 2);
+  EXPECT_EQ(l.thresholds.at(0).failed_tail_positives, 2);
+}
+
+TEST(FailureEnd, TruncatedBootstrapsFromTheLastFrameAfterTheFullWindow) {
+  StallCase c;
+  c.config.failure_end = FailureEnd::kTruncated;
+  // Past the cut the state stays put: every stalled frame is 120 - (2 + 120) = -2, the tail too.
+  expect_all_near(episode_credit(c.failure_cost, false, 100.0, 1.0, c.config), std::vector<double>(6, -2.0), 1e-12);
+  // A success keeps the paper's credit: its end is a true terminal state.
+  expect_all_near(episode_credit(c.success_cost, true, 100.0, 1.0, c.config),
+                  credit_scores(c.success_cost, true, 100.0, 1.0, 2), 0.0);
+  // With gamma < 1 the window is discounted as eq (10) is: 120 - (1 + 0.9) - 0.81 * 120.
+  const auto g = episode_credit(c.failure_cost, false, 100.0, 0.9, c.config);
+  EXPECT_NEAR(g[5], 120 - 1.9 - 0.81 * 120, 1e-12);
+  const CreditLabels l = c.label(FailureEnd::kTruncated);
+  EXPECT_EQ(l.thresholds.at(0).failed_tail_positives, 0);
+  EXPECT_NE(l.condition.at("stall")[5], kPos);
+}
+
+TEST(FailureEnd, ExcludedLeavesTheTailWithoutConditionAndOutOfTheThresholds) {
+  StallCase c;
+  const CreditLabels l = c.label(FailureEnd::kExcluded);
+  EXPECT_EQ(l.condition.at("stall")[4], kNone);
+  EXPECT_EQ(l.condition.at("stall")[5], kNone);
+  EXPECT_EQ(l.thresholds.at(0).failed_tail_positives, 0);
+  EXPECT_EQ(l.thresholds.at(0).frames, 12 - 2);  // the two tail frames are not in the quantiles
+  // A failure no longer than H leaves nothing to label, and nothing breaks.
+  c.config.failure_end = FailureEnd::kExcluded;
+  const CreditLabels short_only =
+      assign_conditions({make_episode("short", 1, false, EpisodeSource::kRollout, {1.0, 2.0})}, c.config);
+  EXPECT_EQ(short_only.condition.at("short"), (std::vector<int16_t>{kNone, kNone}));
+}
+
+// Random failures of random length under either fix: a failure's last H frames are never
+// positive when the critic's cost is flat there (a stall), whatever comes before.
+TEST(FailureEnd, StallsAtTheEndAreNeverPositiveUnderEitherFix) {
+  std::mt19937_64 gen(5);
+  for (FailureEnd end : {FailureEnd::kTruncated, FailureEnd::kExcluded}) {
+    for (int trial = 0; trial < 50; ++trial) {
+      CreditConfig config;
+      config.horizon = 1 + static_cast<int>(gen() % 10);
+      config.rho_fail = 1.0;
+      config.failure_end = end;
+      std::vector<EpisodeCredit> episodes;
+      for (int e = 0; e < 4; ++e) {
+        // Long enough that the stalled frames are well under the top q_pos of the task.
+        const int64_t T = config.horizon + 41 + static_cast<int64_t>(gen() % 30);
+        std::vector<double> cost(static_cast<size_t>(T));
+        double c = 300.0;
+        for (int64_t t = 0; t < T; ++t) {
+          if (t < T - config.horizon) c -= std::uniform_real_distribution<double>(0.5, 3.0)(gen);  // progress
+          cost[static_cast<size_t>(t)] = c;  // flat over the last H + 1 frames: a stall
+        }
+        const bool success = e == 0;
+        episodes.push_back(make_episode("e" + std::to_string(e), 0, success, EpisodeSource::kRollout,
+                                        episode_credit(cost, success, 200.0, 1.0, config)));
+      }
+      const CreditLabels l = assign_conditions(episodes, config);
+      EXPECT_EQ(l.thresholds.at(0).failed_tail_positives, 0) << failure_end_name(end) << " trial " << trial;
+    }
+  }
+}
+
+TEST(FailureEnd, NamesRoundTripAndUnknownIsAnError) {
+  for (FailureEnd end : {FailureEnd::kTerminal, FailureEnd::kTruncated, FailureEnd::kExcluded}) {
+    EXPECT_EQ(parse_failure_end(failure_end_name(end)), end);
+  }
+  EXPECT_THROW(parse_failure_end("cut"), Error);
+}
+
+// credit_window and credit_score are eq (10) for every caller: they equal a literal window sum.
+TEST(CreditScores, OneFrameFormulaIsTheLiteralWindowSum) {
+  std::mt19937_64 gen(3);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int64_t T = 1 + static_cast<int64_t>(gen() % 40);
+    const int H = 1 + static_cast<int>(gen() % 12);
+    const double gamma = trial % 2 ? 1.0 : 0.97;
+    std::vector<double> cost(static_cast<size_t>(T));
+    for (double& c : cost) c = std::uniform_real_distribution<double>(0.0, 500.0)(gen);
+    const double c_term = trial % 3 ? 0.0 : 350.0;
+    const auto s = credit_scores_from_terminal(cost, c_term, gamma, H);
+    for (int64_t t = 0; t < T; ++t) {
+      double window = 0.0, g = 1.0;
+      int64_t i = t;
+      for (; i < std::min<int64_t>(T, t + H); ++i, g *= gamma) window += g;
+      window += g * (i < T ? cost[static_cast<size_t>(i)] : c_term);
+      EXPECT_NEAR(s[static_cast<size_t>(t)], cost[static_cast<size_t>(t)] - window, 1e-9);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace pace

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <random>
 
 #include "core/error.h"
 #include "critic/critic.h"
@@ -20,7 +21,6 @@
 #include "rollout_test_policy.h"
 #include "sim/action_source.h"
 #include "sim/collect.h"
-#include "sim/continuation.h"
 #include "sim/env.h"
 #include "sim/tasks/tasks.h"
 #include "support/run_command.h"
@@ -110,24 +110,49 @@ TEST(CreditEval, RestoreReplaysRecordedObservationsBitForBitOnEveryTask) {
   }
 }
 
-TEST(CreditEval, ContinuationsCheckTheRestoredStateAndFailOnAForeignOne) {
-  const std::string path = path_of("foreign.h5");
-  collect_store(path, {kRolloutTask}, 1, 1.0, 5);
-  const Episode e = load_dataset(path).episodes.at(0);
-  const int64_t t = e.length() / 2;
-  std::vector<float> state(e.float_obs.at(kObsState).row(t), e.float_obs.at(kObsState).row(t) + sim::kStateSize);
-  sim::ContinuationStart start{e.info.init_state, e.actions.row(0), t, 1, state.data(), e.info.name};
-  auto outcomes = sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
-  ASSERT_EQ(outcomes.size(), 1u);
-  EXPECT_EQ(outcomes[0].end_step, t + outcomes[0].steps);
-  state[sim::kProprioSize] += 1e-6f;  // an object moved by a micrometre
-  try {
-    sim::run_continuations(kRolloutTask, {}, {start}, expert_factory(0.0), {1, 1});
-    FAIL() << "a state that does not replay must be an error";
-  } catch (const Error& err) {
-    EXPECT_NE(std::string(err.what()).find("does not reproduce the recorded obs/state"), std::string::npos)
-        << err.what();
+// Two halves of a measurement with known noise: x ~ N(0, 1) true values, each half x + e with
+// e ~ N(0, sigma^2). A half's Pearson reliability is 1 / (1 + sigma^2), the mean of both
+// halves' 1 / (1 + sigma^2 / 2); for normal pairs Spearman's rho_s = (6 / pi) asin(r / 2)
+// (Pearson 1907), so the Spearman-Brown figure is 2 rho_s / (1 + rho_s) with that rho_s.
+TEST(CreditEval, SplitHalfReliabilityOfAKnownNoiseIsWhatTheorySays) {
+  std::mt19937_64 gen(11);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  for (double sigma : {0.5, 1.0, 2.0}) {
+    std::vector<double> a, b;
+    for (int i = 0; i < 40000; ++i) {
+      const double x = normal(gen);
+      a.push_back(x + sigma * normal(gen));
+      b.push_back(x + sigma * normal(gen));
+    }
+    const double r_half = 1.0 / (1.0 + sigma * sigma);
+    const double rho_s = 6.0 / M_PI * std::asin(r_half / 2.0);
+    EXPECT_NEAR(eval::split_half_reliability(a, b), 2.0 * rho_s / (1.0 + rho_s), 0.01) << "sigma " << sigma;
+    // And close to the full measurement's Pearson reliability (ranks lose a little).
+    EXPECT_NEAR(eval::split_half_reliability(a, b), 1.0 / (1.0 + sigma * sigma / 2.0), 0.03) << "sigma " << sigma;
   }
+  // Pure noise: reliability about 0; identical halves: 1; undefined on constants.
+  std::vector<double> u, v;
+  for (int i = 0; i < 40000; ++i) {
+    u.push_back(normal(gen));
+    v.push_back(normal(gen));
+  }
+  EXPECT_NEAR(eval::split_half_reliability(u, v), 0.0, 0.03);
+  EXPECT_DOUBLE_EQ(eval::split_half_reliability(u, u), 1.0);
+  EXPECT_TRUE(std::isnan(eval::split_half_reliability({1, 1, 1}, {1, 2, 3})));
+}
+
+TEST(CreditEval, StratifiedAnchorsFallOneInEachStratumAndAreSeeded) {
+  const auto f = eval::stratified_frames(100, 7, 3);
+  ASSERT_EQ(f.size(), 7u);
+  for (int64_t i = 0; i < 7; ++i) {
+    EXPECT_GE(f[static_cast<size_t>(i)], i * 100 / 7);
+    EXPECT_LT(f[static_cast<size_t>(i)], (i + 1) * 100 / 7);
+  }
+  EXPECT_EQ(eval::stratified_frames(100, 7, 3), f);
+  EXPECT_NE(eval::stratified_frames(100, 7, 4), f);
+  EXPECT_EQ(eval::stratified_frames(3, 5, 1), (std::vector<int64_t>{0, 1, 2}));
+  EXPECT_EQ(eval::parse_anchor_choice("stratified"), eval::AnchorChoice::kStratified);
+  EXPECT_THROW(eval::parse_anchor_choice("random"), Error);
 }
 
 TEST(CreditEval, FramesIncludePhaseBoundariesAndAreEvenlySpread) {
@@ -218,7 +243,7 @@ TEST(CreditEval, CriticThatReturnsVGetsMaeZeroAndPrecisionOne) {
   s.model = cost_model_of(*s.reader);
   eval::CreditEvalOptions options;
   options.frames_per_episode = 100000;  // all frames
-  options.rollouts = 1;
+  options.rollouts = 2;
   options.seed = 9;
   options.credit.demos_positive = false;  // expert episodes: protection would make every frame positive
   options.credit.rho_fail = 1.0;
@@ -238,6 +263,14 @@ TEST(CreditEval, CriticThatReturnsVGetsMaeZeroAndPrecisionOne) {
   EXPECT_DOUBLE_EQ(r2.overall.mae_hat_mc, 0.0);
   EXPECT_DOUBLE_EQ(r2.overall.mae_raw_mc, 0.0);
   EXPECT_NEAR(r2.overall.credit_spearman, 1.0, 1e-12);
+  // One episode: no resampling of episodes, no interval; the interior frames are exact too.
+  EXPECT_TRUE(std::isnan(r2.overall.credit_spearman_lo));
+  EXPECT_GT(r2.overall.interior_frames, 0);
+  EXPECT_LT(r2.overall.interior_frames, r2.overall.frames);
+  EXPECT_NEAR(r2.overall.interior_spearman, 1.0, 1e-12);
+  int64_t interior = 0;
+  for (const eval::CreditEvalFrame& f : r2.frames) interior += f.interior ? 1 : 0;
+  EXPECT_EQ(interior, r2.overall.interior_frames);
   EXPECT_GT(r2.overall.positives, 0);
   EXPECT_GT(r2.overall.negatives, 0);
   EXPECT_DOUBLE_EQ(r2.overall.positive_precision, 1.0);
@@ -257,7 +290,7 @@ TEST(CreditEval, CreditCostReplacesCHatInTheCreditOnly) {
   s.model = cost_model_of(*s.reader);
   eval::CreditEvalOptions options;
   options.frames_per_episode = 20;  // V is known at each anchor t and at t + H, all eq (10) needs there
-  options.rollouts = 1;
+  options.rollouts = 2;
   options.seed = 9;
   options.credit.demos_positive = false;
   options.credit.rho_fail = 1.0;
@@ -319,12 +352,12 @@ TEST(CreditEval, BadInputIsOneClearError) {
   TableCosts costs;
   costs.model = &s.model;
   eval::CreditEvalOptions options;
-  options.rollouts = 0;
+  options.rollouts = 1;  // N < 2: no split halves
   try {
     eval::evaluate_credit(*s.reader, expert_sources(s.model, costs, 1.0), options);
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("--rollouts must be at least 1"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--rollouts must be at least 2"), std::string::npos) << e.what();
   }
   // A store without init states (as an imported LIBERO file).
   Dataset d = load_dataset(s.path);
@@ -457,7 +490,7 @@ TEST(CreditEvalCli, BadInputIsOneLineExitOneAndNothingWritten) {
     return std::string(PACE_BINARY) + " credit eval --critic " + f.critic + " --policy " + policy + " --data " + data +
            " --frames-per-episode 2 --out " + out + " " + extra;
   };
-  expect_one_error_line(run_command(cmd(f.policy, f.data, "--rollouts 0")), "--rollouts must be at least 1");
+  expect_one_error_line(run_command(cmd(f.policy, f.data, "--rollouts 1")), "--rollouts must be at least 2");
   expect_one_error_line(run_command(cmd(f.wrong_policy, f.data, "--rollouts 2")), "the policy reads obs/");
   const std::string bare = path_of("cli_no_init.h5");
   {

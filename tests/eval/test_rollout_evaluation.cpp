@@ -282,6 +282,48 @@ TEST(PolicyActionSource, SameSeedsSameActions) {
   EXPECT_NE(run(7), run(8));
 }
 
+// Per-row noise: two slots of one batch in the same state with the same seed at the same
+// episode step sample the same actions (a deterministic segment, continued twice, stays one);
+// with batch noise they do not; the absolute step (start_step + steps taken) keys the noise.
+TEST(PolicyActionSource, SharedPerRowNoiseMakesTwoContinuationsOfOneStateEqual) {
+  const auto& p = policies();
+  HandEnvs h(2);
+  h.owned[1]->reset(0);  // both slots in init state 0
+  const std::vector<const sim::Observation*> both = {&h.envs[0]->observation(), &h.envs[1]->observation()};
+  auto run = [&](RolloutNoise noise, int64_t start0, int64_t start1) {
+    PolicyActionSource source(p.sft, GuidanceRule{}, h.envs, "", noise);
+    sim::EpisodeStart a = h.start(7), b = h.start(7);
+    a.start_step = start0;
+    b.start_step = start1;
+    source.begin_episode(0, a);
+    source.begin_episode(1, b);
+    std::vector<float> actions;
+    std::vector<std::vector<float>> rows(2);
+    for (int step = 0; step < 6; ++step) {
+      source.act({0, 1}, both, actions);
+      rows[0].insert(rows[0].end(), actions.begin(), actions.begin() + sim::kActionSize);
+      rows[1].insert(rows[1].end(), actions.begin() + sim::kActionSize, actions.end());
+    }
+    return rows;
+  };
+  const auto shared = run(RolloutNoise::kPerRow, 40, 40);
+  EXPECT_EQ(shared[0], shared[1]);
+  const auto batch = run(RolloutNoise::kBatch, 40, 40);
+  EXPECT_NE(batch[0], batch[1]) << "batch noise is one draw for the whole batch: its rows differ";
+  // Another absolute step draws other noise, although both slots took the same steps.
+  const auto shifted = run(RolloutNoise::kPerRow, 40, 45);
+  EXPECT_NE(shifted[0], shifted[1]);
+  // And a slot's chunk does not depend on its partner: slot 0 alone draws what it drew beside slot 1.
+  PolicyActionSource alone(p.sft, GuidanceRule{}, h.envs, "", RolloutNoise::kPerRow);
+  sim::EpisodeStart a = h.start(7);
+  a.start_step = 40;
+  alone.begin_episode(0, a);
+  std::vector<float> actions;
+  alone.act({0}, {&h.envs[0]->observation()}, actions);
+  ASSERT_EQ(actions.size(), static_cast<size_t>(sim::kActionSize));
+  for (int i = 0; i < sim::kActionSize; ++i) EXPECT_NEAR(actions[i], shared[0][i], 1e-5) << i;
+}
+
 TEST(PolicyActionSource, RefusesUntrainedGuidanceAndMissingObservations) {
   const auto& p = policies();
   HandEnvs h(1);

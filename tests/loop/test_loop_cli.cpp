@@ -337,7 +337,7 @@ TEST(LoopCli, LastRoundOnlyEvaluationAndCreditEvalMethods) {
   replace("rounds = 1", "rounds = 2");
   replace("methods = [\"sft\", \"recap\", \"pace\"]", "methods = [\"recap\", \"pace\"]\ncurriculum_ablation = true");
   replace("[eval]\n", "[eval]\nevery_round = false\n");
-  text += "\n[credit_eval]\nenabled = true\nframes_per_episode = 1\nrollouts = 1\nmethods = [\"pace\"]\n";
+  text += "\n[credit_eval]\nenabled = true\nframes_per_episode = 1\nrollouts = 2\nmethods = [\"pace\"]\n";
   {
     std::ofstream f(dir / "last.toml");
     f << text;

@@ -64,7 +64,7 @@ steps = 30
 [credit_eval]
 enabled = true
 frames_per_episode = 1
-rollouts = 1
+rollouts = 2
 [observations]
 image_size = 16
 [features]

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "data/labels_store.h"
 #include "nn/checkpoint.h"
 #include "policy/flow_policy.h"
 #include "support/synthetic_episode.h"
@@ -122,6 +123,50 @@ TEST_F(PolicyTraining, TheDemoShareReachesTheBatches) {
   EXPECT_TRUE(same(demos_uniform, weights(mixed, "demos_mixed")));
   data_.episodes[2].info.source = EpisodeSource::kRollout;
   EXPECT_FALSE(same(weights(uniform, "set_uniform"), weights(mixed, "set_mixed")));
+}
+
+// Labels with a given number of negative and positive frames (the rest none), in frame order.
+LabelsFile labels_with(const Dataset& data, int64_t positives, int64_t negatives) {
+  LabelsFile labels;
+  for (const Episode& e : data.episodes) {
+    std::vector<int16_t> c(static_cast<size_t>(e.length()), 0);
+    for (int16_t& v : c) {
+      if (positives > 0) {
+        v = 1;
+        --positives;
+      } else if (negatives > 0) {
+        v = 2;
+        --negatives;
+      }
+    }
+    labels.episodes[e.info.name].ints["condition"] = c;
+  }
+  return labels;
+}
+
+// A branch with (almost) no frames is never trained: FACD with 1 negative frame of 90 falls
+// back to PR-CFG, PR-CFG with no positive to SFT, each said in the summary; enough frames keep
+// the objective asked for.
+TEST_F(PolicyTraining, AThinBranchFallsBackInsteadOfBeingTrained) {
+  auto train = [&](PolicyObjective objective, const LabelsFile& labels, PolicyTrainSummary& summary) {
+    PolicyConfig c = config(2);
+    c.objective = objective;
+    c.min_branch_fraction = 0.05;  // 90 frames: a branch needs 5
+    return Policy::train(data_, policy_train_request(c, "demos.h5", "labels.h5"), &labels, nullptr, &summary);
+  };
+  PolicyTrainSummary s;
+  const Policy facd = train(PolicyObjective::kFacd, labels_with(data_, 40, 1), s);
+  EXPECT_EQ(facd.config().objective, PolicyObjective::kPrcfg);
+  EXPECT_FALSE(facd.trained().negative);
+  EXPECT_NE(s.fallback.find("facd -> prcfg"), std::string::npos) << s.fallback;
+  const Policy prcfg = train(PolicyObjective::kPrcfg, labels_with(data_, 0, 30), s);
+  EXPECT_EQ(prcfg.config().objective, PolicyObjective::kSft);
+  EXPECT_FALSE(prcfg.trained().positive);
+  EXPECT_NE(s.fallback.find("prcfg -> sft"), std::string::npos) << s.fallback;
+  const Policy kept = train(PolicyObjective::kFacd, labels_with(data_, 30, 30), s);
+  EXPECT_EQ(kept.config().objective, PolicyObjective::kFacd);
+  EXPECT_TRUE(kept.trained().negative);
+  EXPECT_TRUE(s.fallback.empty()) << s.fallback;
 }
 
 }  // namespace

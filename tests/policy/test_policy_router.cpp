@@ -123,8 +123,14 @@ TEST(GuidanceOverrides, KeepStoredValuesUnlessGiven) {
     override_guidance(stored, negative, "p.pt");
     FAIL();
   } catch (const Error& e) {
-    EXPECT_STREQ(e.what(), "p.pt:--eta: guidance weights must be >= 0");
+    EXPECT_STREQ(e.what(), "p.pt:--eta: guidance weights must be in [0, 1000], --eta is -1.000000");
   }
+  // The command line's range is the config's: what a config refuses, a flag refuses too.
+  GuidanceOverrides huge;
+  huge.eta_minus = kMaxGuidanceWeight * 2;
+  EXPECT_THROW(override_guidance(stored, huge, "p.pt"), Error);
+  huge.eta_minus = kMaxGuidanceWeight;
+  EXPECT_DOUBLE_EQ(override_guidance(stored, huge, "p.pt").eta_minus, kMaxGuidanceWeight);
   GuidanceOverrides bad_kind;
   bad_kind.kind = "cfg";
   try {

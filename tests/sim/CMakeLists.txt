@@ -1,6 +1,7 @@
 pace_add_test(test_sim_expert test_sim_expert.cpp)
 pace_add_test(test_sim_env test_sim_env.cpp)
 pace_add_test(test_sim_collect test_sim_collect.cpp)
+pace_add_test(test_episode_runner test_episode_runner.cpp)
 pace_add_test(test_sim_render test_sim_render.cpp)
 pace_add_test(test_rollout_video test_rollout_video.cpp)
 target_include_directories(test_rollout_video PRIVATE ${CMAKE_SOURCE_DIR}/tests)
