@@ -1,6 +1,7 @@
 // Labelling a store with a critic: see credit_labelling.h.
 #include "credit/credit_labelling.h"
 
+#include "core/error.h"
 #include "credit/phase_progress_credit.h"
 #include "data/episode_store.h"
 
@@ -74,6 +75,19 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
   labels.string_attrs["credit_source"] = credit_source_name(phase_progress ? CreditSource::kPhaseProgress : CreditSource::kCost);
   labels.string_attrs["source_data"] = data_path;
   return out;
+}
+
+void replace_credit(CreditLabelling& labelling, std::vector<EpisodeCredit> credits, const CreditConfig& config,
+                    const std::string& credit_source, const std::string& data_path) {
+  for (const EpisodeCredit& c : credits) {
+    auto it = labelling.labels.episodes.find(c.name);
+    if (it == labelling.labels.episodes.end()) throw Error("the labelling has no such episode", {data_path, c.name, ""});
+    it->second.floats["credit"] = std::vector<float>(c.credit.begin(), c.credit.end());
+  }
+  labelling.conditions = assign_conditions(credits, config);
+  for (auto& [name, l] : labelling.labels.episodes) l.ints["condition"] = labelling.conditions.condition.at(name);
+  labelling.labels.string_attrs["thresholds"] = labelling.conditions.thresholds_json();
+  labelling.labels.string_attrs["credit_source"] = credit_source;
 }
 
 CreditLabelling label_episodes(const Critic& critic, const std::string& critic_path, const std::string& data_path,

@@ -42,4 +42,11 @@ CreditLabelling assemble_labelling(std::vector<EpisodeLabelling> episodes, const
                                    const std::string& critic_path, const std::string& data_path,
                                    const CreditConfig& config);
 
+// Replaces the credit of every episode of `labelling` by `credits` (one per episode, in any
+// order) and the conditions and thresholds by those credit/'s rule gives them; the other
+// columns stay; the attribute credit_source names where the credit came from. The one way a
+// credit that is not the critic's enters a labels file (privileged progress, outcome only).
+void replace_credit(CreditLabelling& labelling, std::vector<EpisodeCredit> credits, const CreditConfig& config,
+                    const std::string& credit_source, const std::string& data_path);
+
 }  // namespace pace

@@ -68,18 +68,12 @@ void use_privileged_progress_credit(CreditLabelling& labelling, const std::strin
   for (const EpisodeInfo& info : reader.episodes()) {
     const Episode e = reader.read(info.name, only_targets);
     const std::vector<double> cost = privileged_progress_cost(e, typical.at(info.task_id));
-    std::vector<double> credit =
-        episode_credit(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config);
     auto it = labelling.labels.episodes.find(info.name);
     if (it == labelling.labels.episodes.end()) throw Error("the labelling has no such episode", {data_path, info.name, ""});
     it->second.floats["cost_privileged"] = std::vector<float>(cost.begin(), cost.end());
-    it->second.floats["credit"] = std::vector<float>(credit.begin(), credit.end());
-    credits.push_back({info.name, info, std::move(credit)});
+    credits.push_back({info.name, info, episode_credit(cost, info.success, costs.c_fail(info.task_id), costs.gamma(), config)});
   }
-  labelling.conditions = assign_conditions(credits, config);
-  for (auto& [name, l] : labelling.labels.episodes) l.ints["condition"] = labelling.conditions.condition.at(name);
-  labelling.labels.string_attrs["thresholds"] = labelling.conditions.thresholds_json();
-  labelling.labels.string_attrs["credit_source"] = "privileged_progress";
+  replace_credit(labelling, std::move(credits), config, "privileged_progress", data_path);
 }
 
 }  // namespace pace

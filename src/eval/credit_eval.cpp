@@ -148,7 +148,31 @@ void check_restorable(const EpisodeInfo& info, const std::string& file) {
 // One correlation with its 95% interval over resampled episodes and the MC credit's reliability.
 struct Correlation {
   double rho = kNaN, lo = kNaN, hi = kNaN, reliability = kNaN;
+  // The same within episodes: each episode's credits minus their episode mean (episodes with
+  // one anchor left out), so that an outcome-level difference between episodes does not count.
+  double within = kNaN, within_lo = kNaN, within_hi = kNaN, within_reliability = kNaN;
 };
+
+// Values minus their episode's mean, for the frames of episodes with at least two of them.
+void within_episode(const std::vector<std::vector<size_t>>& frames_of, const std::vector<double>& a,
+                    const std::vector<double>& b, const std::vector<size_t>& pick, std::vector<double>& out_a,
+                    std::vector<double>& out_b) {
+  for (size_t e : pick) {
+    const std::vector<size_t>& f = frames_of[e];
+    if (f.size() < 2) continue;
+    double ma = 0.0, mb = 0.0;
+    for (size_t i : f) {
+      ma += a[i];
+      mb += b[i];
+    }
+    ma /= static_cast<double>(f.size());
+    mb /= static_cast<double>(f.size());
+    for (size_t i : f) {
+      out_a.push_back(a[i] - ma);
+      out_b.push_back(b[i] - mb);
+    }
+  }
+}
 
 // Frames of one group with the episode each belongs to (the bootstrap's unit).
 struct CorrelationPool {
@@ -172,28 +196,48 @@ struct CorrelationPool {
     if (critic.empty()) return c;
     c.rho = spearman_correlation(critic, mc);
     c.reliability = split_half_reliability(mc_a, mc_b);
-    if (resamples <= 0 || index.size() < 2) return c;
     std::vector<std::vector<size_t>> frames_of(index.size());
     for (size_t i = 0; i < episode.size(); ++i) frames_of[episode[i]].push_back(i);
-    Rng rng(seed);
-    std::vector<double> rhos;
+    std::vector<size_t> every(frames_of.size());
+    for (size_t e = 0; e < every.size(); ++e) every[e] = e;
     std::vector<double> a, b;
+    within_episode(frames_of, critic, mc, every, a, b);
+    c.within = spearman_correlation(a, b);
+    a.clear();
+    b.clear();
+    within_episode(frames_of, mc_a, mc_b, every, a, b);
+    c.within_reliability = split_half_reliability(a, b);
+    if (resamples <= 0 || index.size() < 2) return c;
+    Rng rng(seed);
+    std::vector<double> rhos, withins;
+    std::vector<size_t> pick(frames_of.size());
     for (int64_t r = 0; r < resamples; ++r) {
+      for (size_t& e : pick) e = static_cast<size_t>(rng.integer(0, static_cast<int64_t>(frames_of.size()) - 1));
       a.clear();
       b.clear();
-      for (size_t k = 0; k < frames_of.size(); ++k) {
-        const auto& pick = frames_of[static_cast<size_t>(rng.integer(0, static_cast<int64_t>(frames_of.size()) - 1))];
-        for (size_t i : pick) {
+      for (size_t e : pick) {
+        for (size_t i : frames_of[e]) {
           a.push_back(critic[i]);
           b.push_back(mc[i]);
         }
       }
       const double rho = spearman_correlation(a, b);
       if (std::isfinite(rho)) rhos.push_back(rho);
+      a.clear();
+      b.clear();
+      within_episode(frames_of, critic, mc, pick, a, b);
+      const double w = spearman_correlation(a, b);
+      if (std::isfinite(w)) withins.push_back(w);
     }
-    if (rhos.size() * 2 < static_cast<size_t>(resamples)) return c;  // mostly undefined: no interval
-    c.lo = linear_quantile(rhos, 0.025);
-    c.hi = linear_quantile(rhos, 0.975);
+    // Mostly undefined resamples: no interval.
+    if (rhos.size() * 2 >= static_cast<size_t>(resamples)) {
+      c.lo = linear_quantile(rhos, 0.025);
+      c.hi = linear_quantile(rhos, 0.975);
+    }
+    if (withins.size() * 2 >= static_cast<size_t>(resamples)) {
+      c.within_lo = linear_quantile(withins, 0.025);
+      c.within_hi = linear_quantile(withins, 0.975);
+    }
     return c;
   }
 };
@@ -253,6 +297,10 @@ struct Pool {
     g.credit_spearman_lo = c.lo;
     g.credit_spearman_hi = c.hi;
     g.mc_reliability = c.reliability;
+    g.within_spearman = c.within;
+    g.within_spearman_lo = c.within_lo;
+    g.within_spearman_hi = c.within_hi;
+    g.within_mc_reliability = c.within_reliability;
     const Correlation ci = interior.correlate(options.bootstrap, Rng::mix(seed));
     g.interior_frames = static_cast<int64_t>(interior.critic.size());
     g.interior_spearman = ci.rho;
@@ -285,6 +333,10 @@ nlohmann::json group_json(const CreditEvalGroup& g) {
           {"credit_spearman_lo", number_or_null(g.credit_spearman_lo)},
           {"credit_spearman_hi", number_or_null(g.credit_spearman_hi)},
           {"mc_reliability", number_or_null(g.mc_reliability)},
+          {"within_spearman", number_or_null(g.within_spearman)},
+          {"within_spearman_lo", number_or_null(g.within_spearman_lo)},
+          {"within_spearman_hi", number_or_null(g.within_spearman_hi)},
+          {"within_mc_reliability", number_or_null(g.within_mc_reliability)},
           {"interior_frames", g.interior_frames},
           {"interior_spearman", number_or_null(g.interior_spearman)},
           {"interior_spearman_lo", number_or_null(g.interior_spearman_lo)},
@@ -637,6 +689,9 @@ std::vector<CreditLeaderboardRow> rank_sources(const std::vector<EpisodeWork>& w
     row.interior_spearman = ci.rho;
     row.interior_spearman_lo = ci.lo;
     row.interior_spearman_hi = ci.hi;
+    row.within_spearman = c.within;
+    row.within_spearman_lo = c.within_lo;
+    row.within_spearman_hi = c.within_hi;
     int64_t top = 0, agree = 0;
     for (const auto& [task, pairs] : by_task) {
       std::vector<double> s;
@@ -857,6 +912,9 @@ std::string CreditEvalResult::to_json() const {
                       {"interior_spearman", number_or_null(r.interior_spearman)},
                       {"interior_spearman_lo", number_or_null(r.interior_spearman_lo)},
                       {"interior_spearman_hi", number_or_null(r.interior_spearman_hi)},
+                      {"within_spearman", number_or_null(r.within_spearman)},
+                      {"within_spearman_lo", number_or_null(r.within_spearman_lo)},
+                      {"within_spearman_hi", number_or_null(r.within_spearman_hi)},
                       {"top_precision", number_or_null(r.top_precision)},
                       {"failed_tail_frames", r.failed_tail_frames},
                       {"failed_tail_positives", r.failed_tail_positives}});
@@ -877,20 +935,23 @@ std::string CreditEvalResult::leaderboard_markdown() const {
     return num(rho, "%.3f") + " [" + num(lo, "%.2f") + ", " + num(hi, "%.2f") + "]";
   };
   std::ostringstream out;
-  out << "| credit source | Spearman with MC credit [95%] | interior [95%] | top-" << static_cast<int>(100 * options.credit.q_pos + 0.5)
-      << "% precision | failures' last H positive | what |\n|---|---|---|---|---|---|\n";
+  out << "| credit source | Spearman with MC credit [95%] | interior [95%] | within episodes [95%] | top-"
+      << static_cast<int>(100 * options.credit.q_pos + 0.5)
+      << "% precision | failures' last H positive | what |\n|---|---|---|---|---|---|---|\n";
   for (const CreditLeaderboardRow& r : leaderboard) {
     const double tail = r.failed_tail_frames > 0 ? 100.0 * static_cast<double>(r.failed_tail_positives) /
                                                        static_cast<double>(r.failed_tail_frames)
                                                  : std::numeric_limits<double>::quiet_NaN();
     out << "| " << r.source << " | " << interval(r.spearman, r.spearman_lo, r.spearman_hi) << " | "
         << interval(r.interior_spearman, r.interior_spearman_lo, r.interior_spearman_hi) << " | "
+        << interval(r.within_spearman, r.within_spearman_lo, r.within_spearman_hi) << " | "
         << num(100.0 * r.top_precision, "%.0f%%") << " | " << num(tail, "%.1f%%") << " (" << r.failed_tail_positives
         << "/" << r.failed_tail_frames << ") | " << r.description << " |\n";
   }
   out << "\nMC reliability (split-half, Spearman-Brown): " << num(overall.mc_reliability, "%.2f") << " over "
       << overall.frames << " anchors, " << num(overall.interior_mc_reliability, "%.2f") << " over the "
-      << overall.interior_frames << " interior ones; top-q precision by chance is q.\n";
+      << overall.interior_frames << " interior ones, " << num(overall.within_mc_reliability, "%.2f")
+      << " within episodes; top-q precision by chance is q.\n";
   return out.str();
 }
 
@@ -935,20 +996,22 @@ std::string CreditEvalResult::to_text() const {
   out << "MAE in return units against the Monte-Carlo value V and the realised return y; rho: Spearman of the\n"
          "critic's eq (10) credit with V's; P: precision of the labels against V-based labels.\n\n";
   // The correlations with their intervals and the ground truth's own reliability.
-  std::snprintf(line, sizeof line, "%-34s | %6s %-22s %5s | %6s %-22s %5s | %s\n", "", "frames", "rho [95%]", "rel",
-                "inter", "rho interior [95%]", "rel", "tail pos");
+  std::snprintf(line, sizeof line, "%-34s | %6s %-22s %5s | %6s %-22s %5s | %-22s %5s | %s\n", "", "frames",
+                "rho [95%]", "rel", "inter", "rho interior [95%]", "rel", "rho within [95%]", "rel", "tail pos");
   out << line;
   auto interval = [&](double rho, double lo, double hi) {
     return num(rho, "%.3f") + " [" + num(lo, "%.2f") + ", " + num(hi, "%.2f") + "]";
   };
   auto correlations = [&](const CreditEvalGroup& g, const std::string& name) {
     const std::string tail = std::to_string(g.failed_tail_positives) + "/" + std::to_string(g.failed_tail_frames);
-    std::snprintf(line, sizeof line, "%-34s | %6lld %-22s %5s | %6lld %-22s %5s | %s\n", name.c_str(),
+    std::snprintf(line, sizeof line, "%-34s | %6lld %-22s %5s | %6lld %-22s %5s | %-22s %5s | %s\n", name.c_str(),
                   static_cast<long long>(g.frames),
                   interval(g.credit_spearman, g.credit_spearman_lo, g.credit_spearman_hi).c_str(),
                   num(g.mc_reliability, "%.2f").c_str(), static_cast<long long>(g.interior_frames),
                   interval(g.interior_spearman, g.interior_spearman_lo, g.interior_spearman_hi).c_str(),
-                  num(g.interior_mc_reliability, "%.2f").c_str(), tail.c_str());
+                  num(g.interior_mc_reliability, "%.2f").c_str(),
+                  interval(g.within_spearman, g.within_spearman_lo, g.within_spearman_hi).c_str(),
+                  num(g.within_mc_reliability, "%.2f").c_str(), tail.c_str());
     out << line;
   };
   for (const CreditEvalGroup& g : tasks) {
@@ -959,7 +1022,8 @@ std::string CreditEvalResult::to_text() const {
   correlations(overall, "overall");
   out << "[95%]: percentile interval over " << options.bootstrap
       << " resamples of episodes; rel: split-half reliability of the MC credit (Spearman-Brown), a ceiling\n"
-         "on rho of about sqrt(rel); interior: anchors whose window ends inside the episode; tail pos: failed\n"
+         "on rho of about sqrt(rel); interior: anchors whose window ends inside the episode; within: credits\n"
+         "minus their episode's mean (outcome differences between episodes left out); tail pos: failed\n"
          "episodes' anchors within H of the end that the labels call positive.\n";
   return out.str();
 }

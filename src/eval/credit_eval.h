@@ -122,6 +122,10 @@ struct CreditEvalGroup {
   // Spearman-Brown corrected to the full N, 2r / (1 + r). A correlation with MC credit cannot
   // exceed about sqrt(reliability): read rho beside it.
   double mc_reliability = 0.0;
+  // Within episodes: each episode's credits (critic's and MC's) minus their episode mean, so
+  // that what differs between episodes (their outcome) does not count; the step-level question.
+  double within_spearman = 0.0, within_spearman_lo = 0.0, within_spearman_hi = 0.0;
+  double within_mc_reliability = 0.0;
   // The same over interior anchors (t + H < T) alone: the frames whose credit does not touch
   // the episode's end.
   int64_t interior_frames = 0;
@@ -150,6 +154,7 @@ struct CreditLeaderboardRow {
   double spearman = 0.0, spearman_lo = 0.0, spearman_hi = 0.0;  // with MC credit, 95% interval
   int64_t interior_frames = 0;
   double interior_spearman = 0.0, interior_spearman_lo = 0.0, interior_spearman_hi = 0.0;
+  double within_spearman = 0.0, within_spearman_lo = 0.0, within_spearman_hi = 0.0;  // within episodes
   // Precision of its top q_pos (task-wise, no protection) against the MC credit's top q_pos.
   double top_precision = 0.0;
   // Its labels (credit/'s rule with protection, every frame of the store): positives in

@@ -7,13 +7,24 @@ namespace pace::loop {
 
 namespace {
 
-MethodSpec critic_method(std::string name, std::string display, int order, CriticVariant variant) {
+MethodSpec named_method(std::string name, std::string display, int order) {
   MethodSpec m;
   m.name = std::move(name);
   m.display_name = std::move(display);
   m.report_order = order;
+  return m;
+}
+
+MethodSpec critic_method(std::string name, std::string display, int order, CriticVariant variant) {
+  MethodSpec m = named_method(std::move(name), std::move(display), order);
   m.critic = variant;
   m.objective_rule = ObjectiveRule::kRouter;
+  return m;
+}
+
+MethodSpec filtered_bc(std::string name, std::string display, int order, TrainingSet set) {
+  MethodSpec m = named_method(std::move(name), std::move(display), order);
+  m.training_set = set;
   return m;
 }
 
@@ -27,14 +38,8 @@ std::vector<MethodSpec> make_method_specs() {
     sft.round0_only = true;
     specs.push_back(sft);
   }
-  {
-    MethodSpec bc;  // behaviour cloning on the demos and every successful rollout so far
-    bc.name = "filtered-bc";
-    bc.display_name = "Filtered BC";
-    bc.report_order = 1;
-    bc.training_set = TrainingSet::kSuccessfulSoFar;
-    specs.push_back(bc);
-  }
+  // Behaviour cloning on the demos and every successful rollout so far.
+  specs.push_back(filtered_bc("filtered-bc", "Filtered BC", 1, TrainingSet::kSuccessfulSoFar));
   {
     // ReCAP: the base critic alone (the paper's "Raw Critic"), its indicator objective.
     MethodSpec recap = critic_method("recap", "ReCAP", 2, CriticVariant::kRaw);
@@ -50,14 +55,8 @@ std::vector<MethodSpec> make_method_specs() {
     pace.curriculum_ablated = true;
     specs.push_back(pace);
   }
-  {
-    MethodSpec bc;  // Filtered BC like-for-like: the episodes PACE distils on, successes only
-    bc.name = "filtered-bc-latest";
-    bc.display_name = "Filtered BC (Delta_R)";
-    bc.report_order = 8;
-    bc.training_set = TrainingSet::kSuccessfulLatest;
-    specs.push_back(bc);
-  }
+  // Filtered BC like-for-like: the episodes PACE distils on (demos + Delta_R), successes only.
+  specs.push_back(filtered_bc("filtered-bc-latest", "Filtered BC (Delta_R)", 8, TrainingSet::kSuccessfulLatest));
   {
     // Bounds on what credit can buy: PACE's critic, router and distillation, with its labels'
     // credit replaced by the simulator's privileged progress, or by the outcome alone.

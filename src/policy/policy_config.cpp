@@ -184,7 +184,9 @@ PolicyConfig PolicyConfig::from_json(const std::string& json) {
     // them was trained at a constant rate and keeps its last iterate.
     const nlohmann::json before_schedules = {
         {"lr_schedule", "constant"}, {"warmup_steps", 0}, {"lr_min_ratio", 0.1}, {"ema_decay", 0.0},
-        {"demo_fraction", 0.0}};
+        {"demo_fraction", 0.0},
+        // Trained before thin branches fell back: it had no fallback.
+        {"min_branch_fraction", 0.0}};
     for (const auto& [key, value] : before_schedules.items()) {
       if (j.is_object() && !j.contains(key)) j[key] = value;
     }
