@@ -55,6 +55,11 @@ std::vector<MethodSpec> make_method_specs() {
     pace.curriculum_ablated = true;
     specs.push_back(pace);
   }
+  // Critic ablations: PACE with one part of the critic removed.
+  specs.push_back(critic_method("pace-no-motion", "PACE w/o motion", 4, CriticVariant::kNoMotion));
+  specs.push_back(critic_method("pace-no-phase", "PACE w/o phase", 5, CriticVariant::kNoPhase));
+  specs.push_back(critic_method("pace-no-progress", "PACE w/o progress", 6, CriticVariant::kNoProgress));
+  specs.push_back(critic_method("pace-no-temporal", "PACE w/o temporal", 7, CriticVariant::kNoTemporal));
   // Filtered BC like-for-like: the episodes PACE distils on (demos + Delta_R), successes only.
   specs.push_back(filtered_bc("filtered-bc-latest", "Filtered BC (Delta_R)", 8, TrainingSet::kSuccessfulLatest));
   {
@@ -67,11 +72,6 @@ std::vector<MethodSpec> make_method_specs() {
     outcome.credit_origin = CreditOrigin::kOutcome;
     specs.push_back(outcome);
   }
-  // Critic ablations: PACE with one part of the critic removed.
-  specs.push_back(critic_method("pace-no-motion", "PACE w/o motion", 4, CriticVariant::kNoMotion));
-  specs.push_back(critic_method("pace-no-phase", "PACE w/o phase", 5, CriticVariant::kNoPhase));
-  specs.push_back(critic_method("pace-no-progress", "PACE w/o progress", 6, CriticVariant::kNoProgress));
-  specs.push_back(critic_method("pace-no-temporal", "PACE w/o temporal", 7, CriticVariant::kNoTemporal));
   return specs;
 }
 

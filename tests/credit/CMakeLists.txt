@@ -1,3 +1,5 @@
 pace_add_test(test_credit_labels test_credit_labels.cpp)
 pace_add_test(test_phase_progress_credit test_phase_progress_credit.cpp)
 target_include_directories(test_phase_progress_credit PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_outcome_credit test_outcome_credit.cpp)
+target_include_directories(test_outcome_credit PRIVATE ${CMAKE_SOURCE_DIR}/tests)

@@ -147,6 +147,24 @@ TEST(MethodRegistry, SpecsSayWhatEachMethodDoes) {
   for (const auto& m : method_specs()) EXPECT_EQ(m.curriculum_ablated, m.name == "pace") << m.name;
 }
 
+// The bound methods: PACE's loop with the credit from elsewhere, and Filtered BC on Delta_R.
+TEST(MethodRegistry, BoundMethodsChangeOneThingEach) {
+  const MethodSpec& pace = method_spec("pace");
+  for (const char* name : {"pace-privileged", "pace-outcome"}) {
+    const MethodSpec& m = method_spec(name);
+    EXPECT_EQ(m.critic, pace.critic) << name;
+    EXPECT_TRUE(m.uses_router()) << name;
+    EXPECT_EQ(m.training_set, pace.training_set) << name;
+  }
+  EXPECT_EQ(pace.credit_origin, CreditOrigin::kCritic);
+  EXPECT_EQ(method_spec("pace-privileged").credit_origin, CreditOrigin::kPrivileged);
+  EXPECT_EQ(method_spec("pace-outcome").credit_origin, CreditOrigin::kOutcome);
+  const MethodSpec& latest = method_spec("filtered-bc-latest");
+  EXPECT_FALSE(latest.critic.has_value());
+  EXPECT_EQ(latest.training_set, TrainingSet::kSuccessfulLatest);
+  EXPECT_EQ(method_spec("filtered-bc").training_set, TrainingSet::kSuccessfulSoFar);
+}
+
 TEST(MethodRegistry, NamesAreUniqueAndInReportOrder) {
   const auto& specs = method_specs();
   ASSERT_GE(specs.size(), 8u);

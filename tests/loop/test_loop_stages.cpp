@@ -181,8 +181,8 @@ TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReporte
     const fs::path file = run / "pace" / seed / "round_1" / "credit_eval.json";
     ASSERT_TRUE(fs::exists(file)) << file;
     const nlohmann::json j = nlohmann::json::parse(read(file));
-    // One anchor frame per Delta_R episode (2 tasks x 2 rollouts), one continuation each.
-    EXPECT_EQ(j.at("options").at("rollouts").get<int>(), 1);
+    // One anchor frame per Delta_R episode (2 tasks x 2 rollouts), two continuations each.
+    EXPECT_EQ(j.at("options").at("rollouts").get<int>(), 2);
     EXPECT_EQ(j.at("overall").at("frames").get<int>(), 4);
     EXPECT_EQ(j.at("labels_source").get<std::string>(), "recomputed");
     EXPECT_GE(j.at("continuations").get<int>(), 4);
