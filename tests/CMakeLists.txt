@@ -20,3 +20,6 @@ foreach(layer core data targets sim nn critic credit policy eval loop dist cli)
     add_subdirectory(${layer})
   endif()
 endforeach()
+
+# Not a layer: README.md and docs/ checked against the repository they document.
+add_subdirectory(docs)
