@@ -693,7 +693,8 @@ void machine_md(const std::string& run_dir, std::ostream& md) {
   md << "\n## Machine\n\nComputed on " << describe(starts.front())
      << ". A seed repeats these figures bit for bit on the same kernels; other kernels round differently and "
         "training amplifies the difference, so the same config and seeds on other kernels give other figures "
-        "(`pace` pins portable ones unless PACE_KERNELS=native; docs/experiments.md, session 8).\n";
+        "(`pace` pins portable ones unless PACE_KERNELS=native; docs/results.md, \"Same config, same seed, same "
+        "figures\").\n";
   // A resume on another CPU with the same kernels rounds alike: only changes of kernels count.
   std::vector<std::string> changes;
   for (size_t i = 1; i < starts.size(); ++i) {

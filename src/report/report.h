@@ -1,5 +1,5 @@
 #pragma once
-// The run report (issue 6, "Report"), rebuilt from the artefacts of a `pace loop` run folder
+// The run report, rebuilt from the artefacts of a `pace loop` run folder
 // alone (eval.json, critic_metrics.json, router.json, curves.json): the main table, task-wise
 // SR and Boundary MAE, the critic and curriculum ablations when run, the router's decisions
 // per round, and the exact statistics (src/eval/statistics.h). It sits above src/loop, whose
