@@ -2,6 +2,7 @@ target_sources(pace_cli PRIVATE
   annotate_command.cpp
   annotate_server.cpp
   credit_eval_command.cpp
+  credit_export_command.cpp
   critic_commands.cpp
   critic_plot_command.cpp
   data_commands.cpp

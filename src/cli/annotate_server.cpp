@@ -28,7 +28,8 @@ class AnnotationSession {
   explicit AnnotationSession(AnnotateServeOptions options) : options_(std::move(options)) {
     reader_ = std::make_unique<EpisodeReader>(options_.store);
     if (std::filesystem::exists(options_.boundaries)) {
-      PhaseAnnotations saved = read_phase_annotations(options_.boundaries);
+      PhaseAnnotations saved =
+          resolve_episode_names(*reader_, read_phase_annotations(options_.boundaries), options_.boundaries);
       check_phase_annotations(*reader_, saved, options_.boundaries);
       for (auto& e : saved.episodes) saved_[e.episode] = std::move(e);
       loaded_from_file_ = true;

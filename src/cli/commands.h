@@ -12,6 +12,7 @@ void add_critic_commands(CLI::App& app);
 void add_policy_commands(CLI::App& app);
 void add_policy_eval_command(CLI::App& app);  // after add_policy_commands: adds `policy eval`
 void add_credit_eval_command(CLI::App& app);  // after add_critic_commands: adds `credit eval`
+void add_credit_export_command(CLI::App& app);  // after add_critic_commands: adds `credit export`
 void add_features_commands(CLI::App& app);    // after add_data_commands: adds `data features`, `encoder`
 void add_critic_plot_command(CLI::App& app);  // after add_critic_commands: adds `critic plot`
 void add_stats_commands(CLI::App& app);

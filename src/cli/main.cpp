@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
   pace::cli::add_sim_commands(app);
   pace::cli::add_critic_commands(app);
   pace::cli::add_credit_eval_command(app);
+  pace::cli::add_credit_export_command(app);
   pace::cli::add_critic_plot_command(app);
   pace::cli::add_policy_commands(app);
   pace::cli::add_policy_eval_command(app);

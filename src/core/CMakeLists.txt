@@ -2,6 +2,7 @@ target_sources(pace_base PRIVATE
   atomic_file.cpp
   child_process.cpp
   config.cpp
+  csv.cpp
   error.cpp
   kernel_choice.cpp
   log.cpp

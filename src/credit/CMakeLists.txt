@@ -1,4 +1,5 @@
 target_sources(pace_base PRIVATE
+  credit_export.cpp
   credit_labels.cpp
   credit_labelling.cpp
   phase_progress_credit.cpp)

@@ -1,5 +1,6 @@
 #include "data/dataset_summary.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -8,6 +9,10 @@
 #include "data/hdf5_io.h"
 
 namespace pace {
+
+std::string EpisodeSummary::origin() const {
+  return info.origin_file.empty() ? "" : info.origin_file + ":" + info.origin_demo;
+}
 
 DatasetSummary summarize_store(const std::string& path) {
   EpisodeReader reader(path);
@@ -31,7 +36,10 @@ DatasetSummary summarize_store(const std::string& path) {
     summary.sources[source_name(info.source)] += 1;
     summary.rounds[info.round] += 1;
     Episode episode = reader.read(info.name, phase_only);
-    for (int16_t p : episode.phase) summary.frames_with_phase += p >= 0 ? 1 : 0;
+    EpisodeSummary one{info, 0};
+    for (int16_t p : episode.phase) one.frames_with_phase += p >= 0 ? 1 : 0;
+    summary.frames_with_phase += one.frames_with_phase;
+    summary.episode_list.push_back(std::move(one));
     for (float p : episode.progress) summary.frames_with_progress += std::isnan(p) ? 0 : 1;
   }
   for (auto& [id, task] : tasks) summary.tasks.push_back(task);
@@ -41,7 +49,7 @@ DatasetSummary summarize_store(const std::string& path) {
   return summary;
 }
 
-std::string DatasetSummary::to_json() const {
+std::string DatasetSummary::to_json(bool with_episodes) const {
   nlohmann::json j;
   j["path"] = path;
   j["episodes"] = episodes;
@@ -65,10 +73,25 @@ std::string DatasetSummary::to_json() const {
   j["phase_coverage"] = frames ? static_cast<double>(frames_with_phase) / frames : 0.0;
   j["progress_coverage"] = frames ? static_cast<double>(frames_with_progress) / frames : 0.0;
   j["masks"] = mask_sizes;
+  if (with_episodes) {
+    j["episodes_list"] = nlohmann::json::array();
+    for (const auto& e : episode_list) {
+      j["episodes_list"].push_back({{"name", e.info.name},
+                                    {"origin", e.origin()},
+                                    {"origin_file", e.info.origin_file},
+                                    {"origin_demo", e.info.origin_demo},
+                                    {"task_id", e.info.task_id},
+                                    {"frames", e.info.num_samples},
+                                    {"success", e.info.success},
+                                    {"source", source_name(e.info.source)},
+                                    {"round", e.info.round},
+                                    {"frames_with_phase", e.frames_with_phase}});
+    }
+  }
   return j.dump(2);
 }
 
-std::string DatasetSummary::to_text() const {
+std::string DatasetSummary::to_text(bool with_episodes) const {
   std::ostringstream out;
   char line[512];
   out << path << "\n";
@@ -101,6 +124,22 @@ std::string DatasetSummary::to_text() const {
     out << "  masks:";
     for (const auto& [m, n] : mask_sizes) out << " " << m << "=" << n;
     out << "\n";
+  }
+  if (with_episodes) {
+    size_t width = 6;  // "origin"
+    for (const auto& e : episode_list) width = std::max(width, e.origin().size());
+    std::snprintf(line, sizeof line, "  episodes:\n    %-10s %-*s %4s %7s %-8s %-10s %5s %7s\n", "name",
+                  static_cast<int>(width), "origin", "task", "frames", "outcome", "source", "round", "phased");
+    out << line;
+    for (const auto& e : episode_list) {
+      const std::string origin = e.origin().empty() ? "-" : e.origin();
+      std::snprintf(line, sizeof line, "    %-10s %-*s %4lld %7lld %-8s %-10s %5lld %7lld\n", e.info.name.c_str(),
+                    static_cast<int>(width), origin.c_str(), static_cast<long long>(e.info.task_id),
+                    static_cast<long long>(e.info.num_samples), e.info.success ? "success" : "failure",
+                    source_name(e.info.source).c_str(), static_cast<long long>(e.info.round),
+                    static_cast<long long>(e.frames_with_phase));
+      out << line;
+    }
   }
   return out.str();
 }

@@ -1,5 +1,7 @@
 #include "data/labels_store.h"
 
+#include <set>
+
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "data/episode_store.h"
@@ -15,16 +17,28 @@ int64_t EpisodeLabels::length() const {
   return 0;
 }
 
-void write_labels(const std::string& path, const LabelsFile& labels) {
+namespace {
+
+// Where one episode's columns go: the group path below the root, and attributes for it.
+struct LabelsPlace {
+  std::vector<std::string> groups;  // e.g. {"data", "demo_3"} or {"KITCHEN.hdf5", "demo_0"}
+  std::string pace_demo;            // written as an attribute when not empty
+};
+
+void write_labels_at(const std::string& path, const LabelsFile& labels, const std::string& attrs_group,
+                     const std::map<std::string, LabelsPlace>& places) {
   AtomicFile target(path);
   // Outlives the file: the driver reports a failed write (a full disk) into it.
   hdf5::WriteFailure failure;
   try {
     H5::H5File file = hdf5::create_truncate(target.temp_path(), &failure);
-    H5::Group data = file.createGroup("data");
+    H5::Group data = attrs_group.empty() ? file.openGroup("/") : file.createGroup(attrs_group);
     for (const auto& [key, value] : labels.number_attrs) hdf5::write_double_attr(data, key, value);
     for (const auto& [key, value] : labels.string_attrs) hdf5::write_string_attr(data, key, value);
+    std::set<std::string> created;  // group paths made so far
+    if (!attrs_group.empty()) created.insert("/" + attrs_group);
     for (const auto& [name, episode] : labels.episodes) {
+      const LabelsPlace& place = places.at(name);
       const int64_t T = episode.length();
       for (const auto& [key, column] : episode.floats) {
         if (static_cast<int64_t>(column.size()) != T) throw Error("label columns differ in length", {path, name, key});
@@ -32,8 +46,14 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
       for (const auto& [key, column] : episode.ints) {
         if (static_cast<int64_t>(column.size()) != T) throw Error("label columns differ in length", {path, name, key});
       }
-      H5::Group demo = data.createGroup(name);
+      std::string group_path;
+      for (const auto& g : place.groups) {
+        group_path += "/" + g;
+        if (created.insert(group_path).second) file.createGroup(group_path);
+      }
+      H5::Group demo = file.openGroup(group_path);
       hdf5::write_int_attr(demo, "num_samples", T);
+      if (!place.pace_demo.empty()) hdf5::write_string_attr(demo, "pace_demo", place.pace_demo);
       for (const auto& [key, column] : episode.floats) hdf5::write_float_vector(demo, key, column);
       for (const auto& [key, column] : episode.ints) hdf5::write_i16_vector(demo, key, column);
       // Once an episode, as the store writer: after a failed write the driver holds what
@@ -52,6 +72,29 @@ void write_labels(const std::string& path, const LabelsFile& labels) {
   }
   hdf5::throw_if_failed(failure, path, "the labels file");
   target.commit();
+}
+
+}  // namespace
+
+void write_labels(const std::string& path, const LabelsFile& labels) {
+  std::map<std::string, LabelsPlace> places;
+  for (const auto& [name, episode] : labels.episodes) places[name] = LabelsPlace{{"data", name}, ""};
+  write_labels_at(path, labels, "data", places);
+}
+
+void write_labels_by_origin(const std::string& path, const LabelsFile& labels, const EpisodeReader& data) {
+  std::map<std::string, LabelsPlace> places;
+  for (const auto& info : data.episodes()) {
+    if (!labels.episodes.count(info.name)) continue;
+    if (info.origin_file.empty()) {
+      throw Error("has no origin (not imported by `pace data import`): nothing to key its labels by", {data.path(), info.name, ""});
+    }
+    places[info.name] = LabelsPlace{{info.origin_file, info.origin_demo}, info.name};
+  }
+  for (const auto& [name, episode] : labels.episodes) {
+    if (!places.count(name)) throw Error("labels a demo that " + data.path() + " does not have", {path, name, ""});
+  }
+  write_labels_at(path, labels, "", places);
 }
 
 LabelsFile read_labels(const std::string& path) {

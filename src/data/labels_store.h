@@ -25,6 +25,11 @@ struct LabelsFile {
 };
 
 void write_labels(const std::string& path, const LabelsFile& labels);
+// The same columns keyed by where each episode was imported from, the layout of the user's
+// own source files: attributes on the root, /<origin_file>/<origin_demo>/<column>, and on
+// each demo group `pace_demo` (the store's name) and `num_samples`. An episode of `data`
+// without an origin (not imported) is a pace::Error naming it.
+void write_labels_by_origin(const std::string& path, const LabelsFile& labels, const EpisodeReader& data);
 LabelsFile read_labels(const std::string& path);
 // Every demo of the data must have labels of its exact length, and vice versa; otherwise a
 // pace::Error naming the labels file, the demo and the column.

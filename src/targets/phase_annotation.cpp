@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "core/atomic_file.h"
+#include "core/csv.h"
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "targets/phase_progress.h"
@@ -16,22 +17,6 @@
 namespace pace {
 
 namespace {
-
-std::string trim(const std::string& s) {
-  const auto begin = s.find_first_not_of(" \t\r");
-  if (begin == std::string::npos) return "";
-  const auto end = s.find_last_not_of(" \t\r");
-  return s.substr(begin, end - begin + 1);
-}
-
-std::vector<std::string> split_commas(const std::string& line) {
-  std::vector<std::string> cells;
-  std::string cell;
-  std::istringstream in(line);
-  while (std::getline(in, cell, ',')) cells.push_back(trim(cell));
-  if (!line.empty() && line.back() == ',') cells.push_back("");
-  return cells;
-}
 
 int64_t parse_int_cell(const std::string& cell, const ErrorContext& where, const std::string& what) {
   size_t used = 0;
@@ -133,17 +118,11 @@ std::string format_progress(double p) {
 }  // namespace
 
 PhaseAnnotations parse_phase_annotations_csv(const std::string& text, const std::string& file) {
-  std::istringstream in(text);
-  std::string line;
-  int64_t line_number = 0;
   std::map<std::string, size_t> column;
   std::vector<RawBoundary> raw;
-  while (std::getline(in, line)) {
-    ++line_number;
-    const std::string stripped = trim(line);
-    if (stripped.empty() || stripped[0] == '#') continue;
-    const std::string row = "row " + std::to_string(line_number);
-    std::vector<std::string> cells = split_commas(stripped);
+  for (const CsvRow& line : csv_rows(text)) {
+    const std::string& row = line.row;
+    const std::vector<std::string>& cells = line.cells;
     if (column.empty()) {
       for (size_t i = 0; i < cells.size(); ++i) {
         const std::string& name = cells[i];
@@ -311,10 +290,58 @@ std::vector<int64_t> first_frames_from_phase(const std::vector<int16_t>& phase) 
   return first;
 }
 
+namespace {
+
+// The store's episodes under every name a boundaries file may use.
+std::map<std::string, const EpisodeInfo*> episodes_by_any_name(const EpisodeReader& store) {
+  std::map<std::string, const EpisodeInfo*> by_name;
+  for (const auto& info : store.episodes()) {
+    by_name[info.name] = &info;
+    if (!info.origin_file.empty()) by_name[info.origin_file + ":" + info.origin_demo] = &info;
+  }
+  return by_name;
+}
+
+Error no_such_episode(const EpisodeReader& store, const std::string& annotations_file, const std::string& name,
+                      const std::string& row) {
+  std::string names;
+  const auto& episodes = store.episodes();
+  if (!episodes.empty()) {
+    names = episodes.front().name + (episodes.size() > 1 ? ".." + episodes.back().name : "");
+    const auto& first = episodes.front();
+    if (!first.origin_file.empty()) names += ", or as imported, e.g. " + first.origin_file + ":" + first.origin_demo;
+  }
+  return Error("no such episode in " + store.path() + " (its names: " + (names.empty() ? "none" : names) +
+                   "; `pace data inspect " + store.path() + " --episodes` lists them)",
+               {annotations_file, name, row});
+}
+
+}  // namespace
+
+PhaseAnnotations resolve_episode_names(const EpisodeReader& store, PhaseAnnotations annotations,
+                                       const std::string& annotations_file) {
+  const auto by_name = episodes_by_any_name(store);
+  std::map<std::string, const EpisodeBoundaries*> seen;  // store name -> first entry naming it
+  for (auto& e : annotations.episodes) {
+    const std::string first_row = e.rows.empty() ? "" : e.rows.front();
+    auto it = by_name.find(e.episode);
+    if (it == by_name.end()) throw no_such_episode(store, annotations_file, e.episode, first_row);
+    auto [previous, inserted] = seen.emplace(it->second->name, &e);
+    if (!inserted) {
+      throw Error("is " + it->second->name + ", already annotated as " + previous->second->episode + " (" +
+                      (previous->second->rows.empty() ? "" : previous->second->rows.front()) + ")",
+                  {annotations_file, e.episode, first_row});
+    }
+    e.episode = it->second->name;
+  }
+  return annotations;
+}
+
 std::map<int64_t, int64_t> check_phase_annotations(const EpisodeReader& store, const PhaseAnnotations& annotations,
                                                    const std::string& annotations_file) {
-  std::map<std::string, const EpisodeInfo*> by_name;
-  for (const auto& info : store.episodes()) by_name[info.name] = &info;
+  const auto by_name = episodes_by_any_name(store);
+  // Two names for one episode would be two annotations of it.
+  resolve_episode_names(store, annotations, annotations_file);
   // Per task: the phase count of successful episodes (which must agree) and the largest of
   // failures (which may stop in any phase).
   struct TaskCount {
@@ -327,9 +354,7 @@ std::map<int64_t, int64_t> check_phase_annotations(const EpisodeReader& store, c
   for (const auto& e : annotations.episodes) {
     auto it = by_name.find(e.episode);
     const std::string first_row = e.rows.empty() ? "" : e.rows.front();
-    if (it == by_name.end()) {
-      throw Error("no such episode in " + store.path(), {annotations_file, e.episode, first_row});
-    }
+    if (it == by_name.end()) throw no_such_episode(store, annotations_file, e.episode, first_row);
     const EpisodeInfo& info = *it->second;
     for (size_t k = 0; k < e.first_frames.size(); ++k) {
       if (e.first_frames[k] >= info.num_samples) {
@@ -384,10 +409,11 @@ std::map<int64_t, int64_t> check_phase_annotations(const EpisodeReader& store, c
 AnnotateResult annotate_store(const std::string& store_path, const PhaseAnnotations& annotations,
                               const std::string& annotations_file, const std::string& out_path) {
   AnnotateResult result;
-  std::map<std::string, const EpisodeBoundaries*> by_name;
-  for (const auto& e : annotations.episodes) by_name[e.episode] = &e;
   EpisodeReader reader(store_path);
-  result.task_phases = check_phase_annotations(reader, annotations, annotations_file);
+  const PhaseAnnotations resolved = resolve_episode_names(reader, annotations, annotations_file);
+  std::map<std::string, const EpisodeBoundaries*> by_name;
+  for (const auto& e : resolved.episodes) by_name[e.episode] = &e;
+  result.task_phases = check_phase_annotations(reader, resolved, annotations_file);
   // Every episode is read once and written once: a store larger than memory is fine.
   EpisodeWriter writer = EpisodeWriter::create(out_path, reader.dataset_info().env_args);
   std::map<std::string, std::string> renamed;

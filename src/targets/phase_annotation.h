@@ -3,7 +3,7 @@
 // boundaries are annotated by hand; intra-phase progress follows normalised elapsed time,
 // except in the final incomplete phase of a failure, where a reviewed estimate is used).
 //
-// An annotation gives, per episode, the first frame of each phase (phase 0, 1, ...), and
+// An annotation gives, per episode (the store's demo_i, or FILE:DEMO of an imported one), the first frame of each phase (phase 0, 1, ...), and
 // optionally the progress that a failed episode reached at its last frame. Two file forms:
 //
 //   CSV (header required; blank lines and lines starting with '#' are ignored):
@@ -66,7 +66,14 @@ EpisodePhaseLabels phase_labels_from_boundaries(const EpisodeBoundaries& boundar
 // read as consecutive phases (e.g. a benchmark rollout that slipped back a phase).
 std::vector<int64_t> first_frames_from_phase(const std::vector<int16_t>& phase);
 
-// Checks the annotations against the store: every episode exists, boundaries lie inside it,
+// Rewrites every episode name to the store's: a boundaries file may name an imported episode
+// by the store's `demo_i` or by its origin `FILE:DEMO` (the input file's name and its demo
+// name there, as `pace data inspect --episodes` lists it). An unknown name, or one episode
+// named twice, is a pace::Error naming the file, the name and its row.
+PhaseAnnotations resolve_episode_names(const EpisodeReader& store, PhaseAnnotations annotations,
+                                       const std::string& annotations_file);
+
+// Checks the annotations against the store (names as resolve_episode_names accepts them): every episode exists, boundaries lie inside it,
 // final_progress only on failures, and the successful episodes of a task agree on the number
 // of phases (failures may stop earlier). Returns num_phases per task_id of every annotated
 // task. `annotations_file` names the file in errors.

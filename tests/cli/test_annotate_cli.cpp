@@ -65,7 +65,9 @@ TEST_F(AnnotateCli, BadBoundariesAreOneLineExitOneAndNoStore) {
                              " --out " + out);
   EXPECT_EQ(unknown.exit_code, 1);
   EXPECT_EQ(unknown.output,
-            "pace: error: " + path("unknown.csv") + ":demo_42:row 3: no such episode in " + path("libero.h5") + "\n");
+            "pace: error: " + path("unknown.csv") + ":demo_42:row 3: no such episode in " + path("libero.h5") +
+                " (its names: demo_0..demo_7, or as imported, e.g. KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5:demo_0; "
+                "`pace data inspect " + path("libero.h5") + " --episodes` lists them)\n");
   write_text_file_atomically(path("late.json"),
                              R"({"episodes": [{"episode": "demo_1", "first_frames": [0, 12, 31]}]})");
   auto late = run_command(bin() + " data annotate " + path("libero.h5") + " --boundaries " + path("late.json") +

@@ -1,3 +1,5 @@
 pace_add_test(test_credit_labels test_credit_labels.cpp)
 pace_add_test(test_phase_progress_credit test_phase_progress_credit.cpp)
 target_include_directories(test_phase_progress_credit PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+pace_add_test(test_credit_export test_credit_export.cpp)
+target_include_directories(test_credit_export PRIVATE ${CMAKE_SOURCE_DIR}/tests)

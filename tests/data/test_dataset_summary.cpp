@@ -38,5 +38,39 @@ TEST(DatasetSummary, CountsTasksSourcesAndCoverage) {
   EXPECT_EQ(j["tasks"][0]["instruction"], "put the red block in the basket");
 }
 
+TEST(DatasetSummary, ListsEveryEpisodeWithItsOriginFramesAndOutcome) {
+  const std::string path = (testing_support::scratch_dir("summary") / "episodes.h5").string();
+  {
+    EpisodeWriter writer = EpisodeWriter::create(path);
+    Episode demo = testing_support::make_episode(10, 1, true, 0, 0);
+    demo.info.origin_file = "KITCHEN_demo.hdf5";
+    demo.info.origin_demo = "demo_7";
+    writer.add(demo);
+    Episode rollout = testing_support::make_episode(12, 2, false, 0, 0);
+    rollout.info.source = EpisodeSource::kRollout;
+    rollout.info.round = 2;
+    writer.add(rollout);
+    writer.commit();
+  }
+  DatasetSummary s = summarize_store(path);
+  ASSERT_EQ(s.episode_list.size(), 2u);
+  EXPECT_EQ(s.to_text().find("episodes:\n"), std::string::npos);  // only when asked
+  const std::string text = s.to_text(true);
+  EXPECT_NE(text.find("    name       origin                   task  frames outcome  source     round  phased\n"
+                      "    demo_0     KITCHEN_demo.hdf5:demo_7    0      10 success  demo           1      10\n"
+                      "    demo_1     -                           0      12 failure  rollout        2      12\n"),
+            std::string::npos)
+      << text;
+  auto j = nlohmann::json::parse(s.to_json(true));
+  EXPECT_EQ(j["episodes_list"][0]["origin"], "KITCHEN_demo.hdf5:demo_7");
+  EXPECT_EQ(j["episodes_list"][0]["origin_demo"], "demo_7");
+  EXPECT_EQ(j["episodes_list"][1]["origin"], "");
+  EXPECT_EQ(j["episodes_list"][1]["frames"], 12);
+  EXPECT_EQ(j["episodes_list"][1]["success"], false);
+  EXPECT_EQ(j["episodes_list"][1]["source"], "rollout");
+  EXPECT_EQ(j["episodes_list"][1]["round"], 2);
+  EXPECT_FALSE(nlohmann::json::parse(s.to_json()).contains("episodes_list"));
+}
+
 }  // namespace
 }  // namespace pace

@@ -5,10 +5,12 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "core/atomic_file.h"
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "data/hdf5_io.h"
 #include "data/validation.h"
+#include "support/error_of.h"
 #include "support/synthetic_episode.h"
 
 namespace pace {
@@ -34,8 +36,12 @@ void write_images(H5::Group& g, const std::string& name, int64_t rows, int64_t s
 }
 
 // A file in the layout of LIBERO's scripts/create_dataset.py.
+// How a rollout file records its outcomes: not at all, a `success` attribute, or sparse rewards.
+enum class Recorded { kNothing, kAttribute, kRewards, kDemoRewards };
+
 std::string write_libero_file(const std::string& name, const std::string& instruction, int demos,
-                              bool drop_ee_states = false) {
+                              bool drop_ee_states = false, Recorded recorded = Recorded::kDemoRewards,
+                              const std::vector<bool>& success = {}) {
   const std::string path = (dir / name).string();
   H5::H5File file(path, H5F_ACC_TRUNC);
   H5::Group data = file.createGroup("data");
@@ -55,14 +61,20 @@ std::string write_libero_file(const std::string& name, const std::string& instru
     if (!drop_ee_states) write_double_matrix(obs, "ee_states", T, 6, 2.0);
     write_double_matrix(demo, "actions", T, 7, -0.5);
     write_double_matrix(demo, "states", T, 40, 0.0);
-    std::vector<uint8_t> dones(static_cast<size_t>(T), 0), rewards(static_cast<size_t>(T), 0);
-    dones.back() = 1;
-    rewards.back() = 1;
-    hdf5::write_u8_vector(demo, "dones", dones);
-    hdf5::write_u8_vector(demo, "rewards", rewards);
+    const bool ok = success.empty() || success[static_cast<size_t>(d)];
+    if (recorded == Recorded::kAttribute) hdf5::write_int_attr(demo, "success", ok ? 1 : 0);
+    if (recorded == Recorded::kDemoRewards || recorded == Recorded::kRewards) {
+      std::vector<uint8_t> dones(static_cast<size_t>(T), 0), rewards(static_cast<size_t>(T), 0);
+      dones.back() = 1;
+      rewards.back() = ok ? 1 : 0;
+      hdf5::write_u8_vector(demo, "dones", dones);
+      hdf5::write_u8_vector(demo, "rewards", rewards);
+    }
   }
   return path;
 }
+
+using testing_support::error_of;
 
 TEST(Import, LiberoFilesBecomeOneStoreOfSuccessfulDemos) {
   auto a = write_libero_file("KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5", "turn on the stove and put the moka pot on it", 2);
@@ -153,6 +165,161 @@ TEST(Import, RobomimicFileWithMasks) {
   EXPECT_EQ(e.float_obs.at(kObsState).shape, (std::vector<int64_t>{10, 19}));
   EXPECT_EQ(e.float_obs.at(kObsProprio).shape, (std::vector<int64_t>{10, 9}));
   EXPECT_EQ(e.image_obs.count(kObsAgentviewRgb), 1u);
+}
+
+TEST(Import, RolloutOutcomesFromTheFileGiveAStoreWithTheirSuccessAndSource) {
+  const std::vector<bool> outcome = {true, false, false, true};
+  auto by_attr = write_libero_file("ROLLOUTS_attr.hdf5", "stack the cups", 4, false, Recorded::kAttribute, outcome);
+  auto by_rewards = write_libero_file("ROLLOUTS_rewards.hdf5", "stack the cups", 4, false, Recorded::kRewards,
+                                      {false, false, true, true});
+  const std::string out = (dir / "rollouts.h5").string();
+  ImportOptions options;
+  options.source = EpisodeSource::kRollout;
+  options.round = 2;
+  ImportResult result = import_files({by_attr, by_rewards}, out, options);
+  EXPECT_EQ(result.episodes, 8);
+  EXPECT_EQ(result.successes, 4);
+  EXPECT_EQ(result.outcomes_from_attr, 4);
+  EXPECT_EQ(result.outcomes_from_rewards, 4);
+  EXPECT_EQ(result.outcomes_from_file, 0);
+  EpisodeReader reader(out);
+  const std::vector<bool> expected = {true, false, false, true, false, false, true, true};
+  for (size_t i = 0; i < 8; ++i) {
+    const EpisodeInfo& info = reader.episodes()[i];
+    EXPECT_EQ(info.success, expected[i]) << info.name;
+    EXPECT_EQ(info.source, EpisodeSource::kRollout);
+    EXPECT_EQ(info.round, 2);
+    EXPECT_EQ(info.origin_file, i < 4 ? "ROLLOUTS_attr.hdf5" : "ROLLOUTS_rewards.hdf5");
+    EXPECT_EQ(info.origin_demo, "demo_" + std::to_string(i % 4));
+  }
+  EXPECT_TRUE(validate_store(out).ok());
+}
+
+TEST(Import, ARolloutWithoutAnOutcomeIsRefusedAndNothingIsWritten) {
+  auto silent = write_libero_file("ROLLOUTS_silent.hdf5", "stack the cups", 2, false, Recorded::kNothing);
+  const std::string out = (dir / "never_rollouts.h5").string();
+  ImportOptions options;
+  options.source = EpisodeSource::kRollout;
+  EXPECT_EQ(error_of([&] { import_files({silent}, out, options); }),
+            silent + ":demo_0: rollout without an outcome: the file records none (no success attribute, no sparse "
+                     "0/1 rewards) and no --outcomes file names it (CSV episode,success)");
+  EXPECT_FALSE(fs::exists(out));
+  // As demonstrations the same file is fine: demonstrations succeed.
+  ImportResult demos = import_files({silent}, out, ImportOptions{});
+  EXPECT_EQ(demos.successes, 2);
+}
+
+TEST(Import, AnOutcomesFileNamesDemosOrFileColonDemo) {
+  auto a = write_libero_file("ROUND1_a.hdf5", "stack the cups", 2, false, Recorded::kNothing);
+  auto b = write_libero_file("ROUND1_b.hdf5", "stack the cups", 2, false, Recorded::kNothing);
+  const std::string csv = (dir / "outcomes.csv").string();
+  write_text_file_atomically(csv, "# from the evaluation log\nepisode,success\nROUND1_a.hdf5:demo_0,1\n"
+                                  "ROUND1_a.hdf5:demo_1, false\nROUND1_b.hdf5:demo_0,failure\nROUND1_b.hdf5:demo_1,true\n");
+  const std::string out = (dir / "round1.h5").string();
+  ImportOptions options;
+  options.source = EpisodeSource::kRollout;
+  options.outcomes_path = csv;
+  ImportResult result = import_files({a, b}, out, options);
+  EXPECT_EQ(result.outcomes_from_file, 4);
+  EpisodeReader reader(out);
+  std::vector<bool> got;
+  for (const auto& info : reader.episodes()) got.push_back(info.success);
+  EXPECT_EQ(got, (std::vector<bool>{true, false, false, true}));
+
+  // A bare demo name in two input files is ambiguous; a name of no input is a typo.
+  write_text_file_atomically(csv, "episode,success\ndemo_0,1\n");
+  EXPECT_EQ(error_of([&] { import_files({a, b}, (dir / "x.h5").string(), options); }),
+            csv + ":demo_0:row 2: names demo_0, which is in several input files (ROUND1_a.hdf5, ROUND1_b.hdf5): write "
+                  "FILE:demo_0");
+  write_text_file_atomically(csv, "episode,success\ndemo_0,1\ndemo_1,0\ndemo_7,1\n");
+  EXPECT_EQ(error_of([&] { import_files({a}, (dir / "x.h5").string(), options); }),
+            csv + ":demo_7:row 4: names no episode of the input files (demo names as in the input file, or FILE:DEMO)");
+  write_text_file_atomically(csv, "episode,success\ndemo_0,maybe\n");
+  EXPECT_EQ(error_of([&] { read_episode_outcomes(csv); }),
+            csv + ":demo_0:row 2: success 'maybe' is not 1/0, true/false or success/failure");
+  EXPECT_FALSE(fs::exists(dir / "x.h5"));
+
+  // JSON, both forms.
+  const std::string json = (dir / "outcomes.json").string();
+  write_text_file_atomically(json, R"({"demo_0": true, "demo_1": 0})");
+  auto object = read_episode_outcomes(json);
+  EXPECT_TRUE(object.at("demo_0").success);
+  EXPECT_FALSE(object.at("demo_1").success);
+  write_text_file_atomically(json, R"([{"episode": "demo_0", "success": "failure"}, {"episode": "demo_0", "success": 1}])");
+  EXPECT_EQ(error_of([&] { read_episode_outcomes(json); }), json + ":demo_0:[1]: given twice (first at [0])");
+}
+
+TEST(Import, AnOutcomesFileThatContradictsTheFileIsRefused) {
+  auto recorded = write_libero_file("ROLLOUTS_recorded.hdf5", "stack the cups", 1, false, Recorded::kAttribute, {true});
+  const std::string csv = (dir / "contradicts.csv").string();
+  write_text_file_atomically(csv, "episode,success\ndemo_0,0\n");
+  ImportOptions options;
+  options.source = EpisodeSource::kRollout;
+  options.outcomes_path = csv;
+  EXPECT_EQ(error_of([&] { import_files({recorded}, (dir / "y.h5").string(), options); }),
+            recorded + ":demo_0: the outcomes file says failure but the file's success attribute says success");
+}
+
+TEST(Import, DemonstrationsAndRolloutsOfSeveralFilesLandInOneStoreWithTheirOrigin) {
+  auto demos = write_libero_file("TASK_A_demo.hdf5", "open the drawer", 2);
+  auto other = write_libero_file("TASK_B_demo.hdf5", "close the drawer", 1);
+  auto rollouts = write_libero_file("TASK_A_rollouts.hdf5", "open the drawer", 3, false, Recorded::kAttribute,
+                                    {false, true, false});
+  const std::string out = (dir / "mixed.h5").string();
+  import_files({demos, other}, out, ImportOptions{});
+  ImportOptions as_rollouts;
+  as_rollouts.source = EpisodeSource::kRollout;
+  as_rollouts.round = 1;
+  as_rollouts.append = true;
+  ImportResult appended = import_files({rollouts}, out, as_rollouts);
+  EXPECT_EQ(appended.episodes, 3);
+  EXPECT_EQ(appended.tasks, 1);
+  EpisodeReader reader(out);
+  ASSERT_EQ(reader.episodes().size(), 6u);
+  const EpisodeInfo& last = reader.episodes()[5];
+  EXPECT_EQ(last.name, "demo_5");
+  EXPECT_EQ(last.origin_file, "TASK_A_rollouts.hdf5");
+  EXPECT_EQ(last.origin_demo, "demo_2");
+  EXPECT_EQ(last.task_id, reader.episodes()[0].task_id);  // the same task as its demonstrations
+  EXPECT_EQ(last.source, EpisodeSource::kRollout);
+  EXPECT_FALSE(last.success);
+  EXPECT_EQ(reader.episodes()[2].task_id, 1);
+  EXPECT_TRUE(validate_store(out).ok());
+  auto env_args = nlohmann::json::parse(reader.dataset_info().env_args);
+  EXPECT_TRUE(env_args.contains("TASK_A_demo") && env_args.contains("TASK_B_demo"));
+
+  // The same demos again: refused, the store unchanged.
+  const auto size_before = fs::file_size(out);
+  EXPECT_EQ(error_of([&] { import_files({rollouts}, out, as_rollouts); }),
+            rollouts + ":demo_0: already in the store as demo_3 (the same file imported twice?)");
+  EXPECT_EQ(fs::file_size(out), size_before);
+  EXPECT_EQ(EpisodeReader(out).episodes().size(), 6u);
+  as_rollouts.append = true;
+  EXPECT_EQ(error_of([&] { import_files({rollouts}, (dir / "none.h5").string(), as_rollouts); }),
+            (dir / "none.h5").string() + ":--out: no store to append to (drop --append to write a new one)");
+}
+
+TEST(Import, TheFormatIsCheckedAgainstTheFile) {
+  auto libero = write_libero_file("FORMAT_demo.hdf5", "x", 1);
+  ImportOptions robomimic;
+  robomimic.format = ImportFormat::kRobomimic;
+  EXPECT_EQ(error_of([&] { import_files({libero}, (dir / "f.h5").string(), robomimic); }),
+            libero + ":data:problem_info: this is a LIBERO file (data has problem_info, its language instruction): "
+                     "import it with --format libero");
+  const std::string plain = (dir / "plain_robomimic.hdf5").string();
+  {
+    H5::H5File file(plain, H5F_ACC_TRUNC);
+    H5::Group data = file.createGroup("data");
+    H5::Group demo = data.createGroup("demo_0");
+    H5::Group obs = demo.createGroup("obs");
+    write_double_matrix(obs, "robot0_eef_pos", 5, 3, 0.0);
+    write_double_matrix(demo, "actions", 5, 7, 0.0);
+  }
+  EXPECT_EQ(error_of([&] { import_files({plain}, (dir / "f.h5").string(), ImportOptions{}); }),
+            plain + ":data:problem_info: missing attribute: not a LIBERO file (a robomimic file has no problem_info: "
+                    "--format robomimic)");
+  EXPECT_FALSE(fs::exists(dir / "f.h5"));
+  EXPECT_EQ(source_frame_counts(libero), (std::map<std::string, int64_t>{{"demo_0", 20}}));
 }
 
 TEST(Import, NonHdf5InputIsAnError) {

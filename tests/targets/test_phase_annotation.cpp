@@ -188,7 +188,9 @@ TEST(PhaseAnnotation, BadBoundariesAreOneLineAndWriteNothing) {
     return error_of(
         [&] { annotate_store(store_path(), parse_phase_annotations_csv(head + body, "b.csv"), "b.csv", out); });
   };
-  EXPECT_EQ(attempt("demo_0,0,0,\ndemo_9,0,0,\n"), "b.csv:demo_9:row 3: no such episode in " + store_path());
+  EXPECT_EQ(attempt("demo_0,0,0,\ndemo_9,0,0,\n"), "b.csv:demo_9:row 3: no such episode in " + store_path() +
+                                                     " (its names: demo_0..demo_2; `pace data inspect " + store_path() +
+                                                     " --episodes` lists them)");
   EXPECT_EQ(attempt("demo_0,0,0,\ndemo_0,1,20,\n"),
             "b.csv:demo_0:row 3: phase 1 starts at frame 20, past the end of the episode (20 frames)");
   EXPECT_EQ(attempt("demo_0,0,0,0.5\n"),
@@ -221,6 +223,51 @@ TEST(PhaseAnnotation, BadBoundariesAreOneLineAndWriteNothing) {
   for (const auto& entry : fs::directory_iterator(dir)) {
     EXPECT_EQ(entry.path().string().find(".tmp."), std::string::npos) << entry.path();
   }
+}
+
+TEST(PhaseAnnotation, EpisodesMayBeNamedByTheirOriginFileAndDemo) {
+  // Imported episodes: the user's own names FILE:DEMO, as `pace data import` records them.
+  const std::string store = (dir / "imported.h5").string();
+  {
+    EpisodeWriter w = EpisodeWriter::create(store);
+    for (int i = 0; i < 3; ++i) {
+      Episode e = unlabelled(20, i + 1, i != 1, 0);
+      e.info.origin_file = "my_robot_demo.hdf5";
+      e.info.origin_demo = "demo_" + std::to_string(i + 40);
+      w.add(e);
+    }
+    w.commit();
+  }
+  const std::string head = "episode,phase,first_frame,final_progress\n";
+  const std::string out = (dir / "imported_annotated.h5").string();
+  AnnotateResult result = annotate_store(
+      store,
+      parse_phase_annotations_csv(head + "my_robot_demo.hdf5:demo_40,0,0,\nmy_robot_demo.hdf5:demo_40,1,9,\n"
+                                         "demo_2,0,0,\ndemo_2,1,11,\n",
+                                  "b.csv"),
+      "b.csv", out);
+  EXPECT_EQ(result.episodes_annotated, 2);
+  EpisodeReader reader(out);
+  EXPECT_EQ(reader.read("demo_0").phase[9], 1);
+  EXPECT_EQ(reader.read("demo_0").phase[8], 0);
+  EXPECT_EQ(reader.read("demo_2").phase[11], 1);
+  EXPECT_EQ(reader.read("demo_1").phase[0], -1);
+  // One episode under both of its names is two annotations of it.
+  EXPECT_EQ(error_of([&] {
+              annotate_store(store,
+                             parse_phase_annotations_csv(head + "demo_0,0,0,\nmy_robot_demo.hdf5:demo_40,0,0,\n", "b.csv"),
+                             "b.csv", (dir / "never2.h5").string());
+            }),
+            "b.csv:my_robot_demo.hdf5:demo_40:row 3: is demo_0, already annotated as demo_0 (row 2)");
+  // An unknown name lists both kinds of names.
+  EXPECT_EQ(error_of([&] {
+              annotate_store(store, parse_phase_annotations_csv(head + "my_robot_demo.hdf5:demo_0,0,0,\n", "b.csv"),
+                             "b.csv", (dir / "never2.h5").string());
+            }),
+            "b.csv:my_robot_demo.hdf5:demo_0:row 2: no such episode in " + store +
+                " (its names: demo_0..demo_2, or as imported, e.g. my_robot_demo.hdf5:demo_40; `pace data inspect " +
+                store + " --episodes` lists them)");
+  EXPECT_FALSE(fs::exists(dir / "never2.h5"));
 }
 
 TEST(PhaseAnnotation, WritesInPlaceAndFromFiles) {
