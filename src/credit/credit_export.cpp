@@ -83,6 +83,11 @@ CreditExportResult export_credit(const std::string& store_path, const std::strin
   for (const auto& out : outputs) {
     format_of(out);
     if (!seen_outputs.insert(out).second) throw Error("given twice", {out, "", "--out"});
+    for (const auto& input : {store_path, labels_path}) {
+      if (fs::exists(out) && fs::exists(input) && fs::equivalent(out, input)) {
+        throw Error("would overwrite an input", {out, "", "--out"});
+      }
+    }
   }
   EpisodeReader store(store_path);
   const LabelsFile labels = read_labels(labels_path);
@@ -172,7 +177,7 @@ CreditExportResult export_credit(const std::string& store_path, const std::strin
         auto json_number = [](double v) { return std::isfinite(v) ? number(v) : std::string("null"); };
         jsonl += json_number((*credit)[i]);
         for (const auto& [k, is_float] : extra) {
-          jsonl += ",\"" + k + "\":";
+          jsonl += "," + nlohmann::json(k).dump() + ":";
           jsonl += is_float ? json_number(columns.floats.at(k)[i]) : std::to_string(columns.ints.at(k)[i]);
         }
         jsonl += "}\n";

@@ -139,6 +139,8 @@ TEST(CreditExport, ASourceOfAnotherLengthOrMissingIsRefusedAndNothingIsWritten) 
   EXPECT_EQ(export_credit(f.store, f.labels, {csv}, elsewhere).rows, 7);
   EXPECT_EQ(error_of([&] { export_credit(f.store, f.labels, {(dir / "t.parquet").string()}, elsewhere); }),
             (dir / "t.parquet").string() + ":--out: unknown table format (by extension: .csv, .jsonl, .h5)");
+  EXPECT_EQ(error_of([&] { export_credit(f.store, f.labels, {f.labels}, elsewhere); }),
+            f.labels + ":--out: would overwrite an input");
 }
 
 TEST(CreditExport, LabelsOfAnotherStoreAreRefused) {
