@@ -41,13 +41,15 @@ enum class Recorded { kNothing, kAttribute, kRewards, kDemoRewards };
 
 std::string write_libero_file(const std::string& name, const std::string& instruction, int demos,
                               bool drop_ee_states = false, Recorded recorded = Recorded::kDemoRewards,
-                              const std::vector<bool>& success = {}) {
+                              const std::vector<bool>& success = {}, const std::string& task_stem = "") {
   const std::string path = (dir / name).string();
   H5::H5File file(path, H5F_ACC_TRUNC);
   H5::Group data = file.createGroup("data");
   hdf5::write_string_attr(data, "problem_info", nlohmann::json{{"language_instruction", instruction}}.dump());
   hdf5::write_string_attr(data, "env_args", R"({"env_name": "Libero_Kitchen_Tabletop_Manipulation"})");
-  hdf5::write_string_attr(data, "bddl_file_name", "libero/bddl_files/libero_10/" + name.substr(0, name.size() - 5) + ".bddl");
+  hdf5::write_string_attr(data, "bddl_file_name", "libero/bddl_files/libero_10/" +
+                                                      (task_stem.empty() ? name.substr(0, name.size() - 5) : task_stem) +
+                                                      ".bddl");
   hdf5::write_int_attr(data, "num_demos", demos);
   for (int d = 0; d < demos; ++d) {
     const int64_t T = 20 + d;
@@ -263,8 +265,9 @@ TEST(Import, AnOutcomesFileThatContradictsTheFileIsRefused) {
 TEST(Import, DemonstrationsAndRolloutsOfSeveralFilesLandInOneStoreWithTheirOrigin) {
   auto demos = write_libero_file("TASK_A_demo.hdf5", "open the drawer", 2);
   auto other = write_libero_file("TASK_B_demo.hdf5", "close the drawer", 1);
+  // The policy's rollouts of task A: the same task (its BDDL file), another file.
   auto rollouts = write_libero_file("TASK_A_rollouts.hdf5", "open the drawer", 3, false, Recorded::kAttribute,
-                                    {false, true, false});
+                                    {false, true, false}, "TASK_A_demo");
   const std::string out = (dir / "mixed.h5").string();
   import_files({demos, other}, out, ImportOptions{});
   ImportOptions as_rollouts;
