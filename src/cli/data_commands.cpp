@@ -88,9 +88,10 @@ void add_import(CLI::App& data) {
     options.outcomes_path = *outcomes;
     options.append = *append;
     ImportResult result = import_files(*inputs, *out, options);
-    std::printf("imported %lld %ss (%lld frames, %lld tasks; %lld successes, %lld failures) %s %s\n",
+    std::printf("imported %lld %ss (%lld frames, %lld task%s; %lld successes, %lld failures) %s %s\n",
                 static_cast<long long>(result.episodes), source->c_str(), static_cast<long long>(result.frames),
-                static_cast<long long>(result.tasks), static_cast<long long>(result.successes),
+                static_cast<long long>(result.tasks), result.tasks == 1 ? "" : "s",
+                static_cast<long long>(result.successes),
                 static_cast<long long>(result.episodes - result.successes), *append ? "appended to" : "into",
                 out->c_str());
     if (result.outcomes_from_file + result.outcomes_from_attr + result.outcomes_from_rewards > 0) {

@@ -41,7 +41,7 @@ int64_t check_sources(const EpisodeReader& store, const std::string& source_dir)
     if (!info.origin_file.empty()) by_file[info.origin_file].push_back(&info);
   }
   for (const auto& [file, episodes] : by_file) {
-    const std::string path = (fs::path(source_dir) / file).string();
+    const std::string path = source_dir.empty() ? file : (fs::path(source_dir) / file).string();
     if (!fs::exists(path)) {
       throw Error("source file not found (the store's " + episodes.front()->name +
                       " was imported from it): give --source-dir FOLDER where it is, or --no-source-check",
@@ -94,10 +94,9 @@ CreditExportResult export_credit(const std::string& store_path, const std::strin
   check_labels_match(labels, labels_path, store);
   CreditExportResult result;
   if (options.check_sources) {
-    const std::string dir = !options.source_dir.empty() ? options.source_dir
-                            : fs::path(store_path).parent_path().empty()
-                                ? std::string(".")
-                                : fs::path(store_path).parent_path().string();
+    // "" is the current folder (messages then name the file as the user would).
+    const std::string dir =
+        !options.source_dir.empty() ? options.source_dir : fs::path(store_path).parent_path().string();
     result.sources_checked = check_sources(store, dir);
   }
 

@@ -141,7 +141,7 @@ TEST_F(OwnDataDoc, EveryCommandOfThePageRuns) {
     EXPECT_NE(page_.find(step), std::string::npos) << step;
   }
   EXPECT_NE(run_.output.find("imported 6 demos (363 frames"), std::string::npos) << run_.output;
-  EXPECT_NE(run_.output.find("imported 8 rollouts (599 frames, 1 tasks; 4 successes, 4 failures) appended to store.h5"),
+  EXPECT_NE(run_.output.find("imported 8 rollouts (599 frames, 1 task; 4 successes, 4 failures) appended to store.h5"),
             std::string::npos)
       << run_.output;
   EXPECT_NE(run_.output.find("annotated 14 of 14 episodes"), std::string::npos) << run_.output;
