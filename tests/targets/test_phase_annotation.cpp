@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "data/episode_store.h"
 #include "data/validation.h"
+#include "support/error_of.h"
 #include "support/synthetic_episode.h"
 #include "targets/phase_annotation.h"
 
@@ -16,16 +17,7 @@ namespace {
 namespace fs = std::filesystem;
 const fs::path dir = testing_support::scratch_dir("phase_annotation");
 
-// The error text of `f`, or "" when it does not throw.
-template <class F>
-std::string error_of(F f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using testing_support::error_of;
 
 Episode unlabelled(int64_t T, int64_t seed, bool success, int64_t task_id) {
   Episode e = testing_support::make_episode(T, seed, success, /*image_size=*/0, task_id);
