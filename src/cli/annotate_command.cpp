@@ -34,7 +34,9 @@ void add_annotate_command(CLI::App& app) {
       "  demo_0,1,41,\n"
       "  demo_1,0,0,\n"
       "  demo_1,1,50,0.4\n"
-      "--serve opens a local page (http://127.0.0.1:PORT/) to mark them on the camera frames instead.\n"
+      "--serve opens a page to mark them on the camera frames instead. It is served on this machine only\n"
+      "(127.0.0.1) and only to the address it prints, http://127.0.0.1:PORT/?token=...: the token is new on\n"
+      "every run, and requests without it (from other web pages, say) are refused.\n"
       "Example: pace data annotate libero10.h5 --boundaries boundaries.csv --out annotated.h5\n"
       "         pace data annotate libero10.h5 --serve --port 8080 --boundaries boundaries.csv");
   struct Args {
@@ -50,8 +52,8 @@ void add_annotate_command(CLI::App& app) {
   cmd->add_option("--out", a->out,
                   "annotated store to write; with --serve, where the page's 'write store' goes (default: FILE, "
                   "replaced atomically)");
-  cmd->add_flag("--serve", a->serve, "serve the annotation page on 127.0.0.1");
-  cmd->add_option("--port", a->port, "port of the page (0: any free port)")->capture_default_str();
+  cmd->add_flag("--serve", a->serve, "serve the annotation page on 127.0.0.1 (this machine only)");
+  cmd->add_option("--port", a->port, "port of the page on 127.0.0.1 (0: any free port)")->capture_default_str();
   cmd->callback([a] {
     if (a->port < 0 || a->port > 65535) throw Error("must be in 0..65535", {"", "", "--port"});
     if (a->serve) {
@@ -59,6 +61,7 @@ void add_annotate_command(CLI::App& app) {
       options.store = a->store;
       options.boundaries = a->boundaries.empty() ? default_boundaries_path(a->store) : a->boundaries;
       options.out = a->out.empty() ? a->store : a->out;
+      options.port = a->port;
       serve_annotation_page(options);
       return;
     }

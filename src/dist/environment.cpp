@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <string>
 
 #include "core/error.h"
 
@@ -63,7 +65,36 @@ std::optional<DistEnvironment> read_dist_environment(const EnvLookup& lookup) {
   env.master_addr = addr;
   if (const char* port = get("MASTER_PORT"))
     env.master_port = static_cast<int>(parse_integer("MASTER_PORT", port, 1, 65535));
+  const char* trusted = get(kTrustedNetworkVariable);
+  if (trusted != nullptr && std::string(trusted) != "0" && std::string(trusted) != "1") {
+    throw Error(std::string("environment variable ") + kTrustedNetworkVariable + "='" + trusted + "' must be 0 or 1",
+                {"", "", kTrustedNetworkVariable});
+  }
+  if (!is_loopback_host(env.master_addr) && (trusted == nullptr || std::string(trusted) != "1")) {
+    throw Error("MASTER_ADDR=" + env.master_addr +
+                    " is not a loopback address: rank 0's rendezvous store and the ranks' connections accept whoever "
+                    "reaches them, so a job across machines must run on a network you trust; say so with " +
+                    kTrustedNetworkVariable + "=1",
+                {"", "", "MASTER_ADDR"});
+  }
   return env;
+}
+
+bool is_loopback_host(const std::string& host) {
+  if (host == "localhost" || host == "::1" || host == "[::1]") return true;
+  // 127.a.b.c with a, b, c decimal octets.
+  if (host.rfind("127.", 0) != 0) return false;
+  int parts = 0;
+  size_t i = 0;
+  while (i <= host.size()) {
+    const size_t dot = std::min(host.find('.', i), host.size());
+    const std::string part = host.substr(i, dot - i);
+    if (part.empty() || part.size() > 3 || !std::all_of(part.begin(), part.end(), ::isdigit) || std::stoi(part) > 255)
+      return false;
+    ++parts;
+    i = dot + 1;
+  }
+  return parts == 4;
 }
 
 std::pair<int64_t, int64_t> shard_range(int64_t n, int rank, int world_size) {

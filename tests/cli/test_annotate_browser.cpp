@@ -1,6 +1,8 @@
 // `pace data annotate --serve` in a real browser: headless Chromium loads the page, a person's
 // clicks and key presses mark two boundaries on a stored episode, save, and write the store;
-// the saved file and the store are then read back. Skipped where Chromium is not installed.
+// the saved file and the store are then read back. First a page of another local origin, open
+// in the same browser, tries to save and to stop the server, and is refused. Skipped where
+// Chromium is not installed.
 // PACE_ANNOTATE_SCREENSHOT=path.png also keeps a screenshot of the page (README's).
 #include <gtest/gtest.h>
 
@@ -12,6 +14,7 @@
 #include "data/episode_store.h"
 #include "data/validation.h"
 #include "support/browser.h"
+#include "support/local_http.h"
 #include "support/synthetic_episode.h"
 
 namespace pace {
@@ -62,12 +65,41 @@ TEST(AnnotateBrowser, MarkTwoBoundariesSaveAndWriteTheStore) {
   ChildProcess server = ChildProcess::start({PACE_BINARY, "data", "annotate", store, "--serve", "--port", "0",
                                              "--boundaries", boundaries, "--out", annotated});
   const std::string banner = server.read_line(30.0);
-  const auto at = banner.find("http://127.0.0.1:");
-  ASSERT_NE(at, std::string::npos) << "server printed: " << banner;
-  const std::string url = banner.substr(at, banner.find('/', at + 17) + 1 - at);
+  const testing_support::ServedAddress address = testing_support::served_address(banner);
+  ASSERT_GT(address.port, 0) << "server printed: " << banner;
+  ASSERT_FALSE(address.token.empty()) << "server printed: " << banner;
+  const std::string url = address.url;
+  const std::string store_before = read_text_file(store);
+
+  // Another page on this machine (another port is another origin) that posts to the server:
+  // the attack of a text/plain POST, which needs no CORS preflight, with the token and
+  // without it; the page's own kind of request, whose preflight is refused; and Quit.
+  const std::string target = "http://127.0.0.1:" + std::to_string(address.port);
+  const std::string marks = R"({\"episodes\": [{\"episode\": \"demo_0\", \"first_frames\": [0, 3]}], \"write_store\": true})";
+  testing_support::OnePageServer other(
+      "<!DOCTYPE html><html><body><script>\n"
+      "const body = \"" + marks + "\";\n"
+      "const simple = (path) => fetch(\"" + target + "\" + path, {method: 'POST', mode: 'no-cors', "
+      "headers: {'Content-Type': 'text/plain'}, body: body});\n"
+      "Promise.allSettled([simple('/api/save'), simple('/api/save?token=" + address.token + "'),\n"
+      "  fetch('" + target + "/api/save', {method: 'POST', headers: {'Content-Type': 'application/json', "
+      "'X-Pace-Token': '" + address.token + "'}, body: body}),\n"
+      "  simple('/api/quit?token=" + address.token + "')])\n"
+      "  .then((r) => { document.body.dataset.done = r.map((x) => x.status).join(','); });\n"
+      "</script></body></html>");
 
   {
     HeadlessBrowser browser(chromium, dir / "profile");
+    browser.open("http://127.0.0.1:" + std::to_string(other.port()) + "/");
+    ASSERT_TRUE(browser.wait_for("document.body && document.body.dataset.done", 30.0));
+    // no-cors requests resolve whatever the answer; the CORS one fails at its preflight.
+    EXPECT_EQ(browser.evaluate("document.body.dataset.done"), "fulfilled,fulfilled,rejected,fulfilled");
+    EXPECT_TRUE(read_text_file(store) == store_before) << "a page of another origin changed the store";
+    EXPECT_FALSE(fs::exists(boundaries)) << "a page of another origin saved boundaries";
+    EXPECT_FALSE(fs::exists(annotated)) << "a page of another origin wrote the store";
+    EXPECT_EQ(::waitpid(server.pid, nullptr, WNOHANG), 0) << "a page of another origin stopped the server";
+
+    // The page itself, at the address printed (its token in the query).
     browser.open(url);
     ASSERT_TRUE(browser.wait_for("document.body && document.body.dataset.ready === '1'", 30.0))
         << browser.evaluate("document.getElementById('status') && document.getElementById('status').textContent");

@@ -1,6 +1,9 @@
 // `pace data annotate` from a boundaries file, and README's walkthrough on a LIBERO-layout file:
 // import, annotate from a CSV, `pace critic train --variant full`, `pace credit label`, and the
-// labels re-keyed by the user's own demo names (scripts/labels_by_origin.py).
+// labels re-keyed by the user's own demo names (scripts/labels_by_origin.py). And the server of
+// `--serve` as a hostile client meets it: requests without the token, from another Host or
+// Origin, of another Content-Type or too large, all refused with nothing changed; --port; a
+// save whose store write fails.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -10,14 +13,24 @@
 #include "core/atomic_file.h"
 #include "data/episode_store.h"
 #include "data/labels_store.h"
+#include "support/browser.h"
 #include "support/libero_file.h"
+#include "support/local_http.h"
 #include "support/run_command.h"
 
 namespace pace {
 namespace {
 
 namespace fs = std::filesystem;
+using testing_support::ChildProcess;
+using testing_support::http_exchange;
+using testing_support::http_request_text;
 using testing_support::run_command;
+using testing_support::served_address;
+using testing_support::ServedAddress;
+
+// A file's bytes ("" when it does not exist), to say that a refused request changed nothing.
+std::string bytes_of(const std::string& path) { return fs::exists(path) ? read_text_file(path) : ""; }
 
 class AnnotateCli : public ::testing::Test {
  protected:
@@ -151,6 +164,195 @@ TEST_F(AnnotateCli, WalkthroughFromLiberoFilesToLabelsUnderTheUsersDemoNames) {
   H5::Group demo = by_origin.openGroup("LIVING_ROOM_SCENE2_put_both_demo.hdf5/demo_2");
   EXPECT_EQ(hdf5::read_string_attr(demo, "pace_demo").value_or(""), "demo_6");
   EXPECT_EQ(hdf5::read_float_vector(demo, "credit"), labels.episodes.at("demo_6").floats.at("credit"));
+}
+
+
+// The page's own requests, as it sends them: token header, own Host and Origin, JSON.
+std::string page_post(const ServedAddress& a, const std::string& target, const std::string& body) {
+  const std::string host = "127.0.0.1:" + std::to_string(a.port);
+  return http_request_text("POST", target,
+                           {"Host: " + host, "Origin: http://" + host, "X-Pace-Token: " + a.token,
+                            "Content-Type: application/json"},
+                           &body);
+}
+std::string page_get(const ServedAddress& a, const std::string& target) {
+  return http_request_text("GET", target, {"Host: 127.0.0.1:" + std::to_string(a.port), "X-Pace-Token: " + a.token});
+}
+
+TEST_F(AnnotateCli, ServeRefusesEveryRequestWithoutTokenHostOriginOrJsonAndChangesNothing) {
+  ASSERT_EQ(import_exit_, 0) << import_output_;
+  // The default outputs: the boundaries beside the store, 'write store' into the store itself.
+  const std::string store = path("served.h5"), boundaries = path("served.boundaries.csv");
+  fs::copy_file(path("libero.h5"), store, fs::copy_options::overwrite_existing);
+  fs::copy_file(path("boundaries.csv"), boundaries, fs::copy_options::overwrite_existing);
+  ChildProcess server = ChildProcess::start({PACE_BINARY, "data", "annotate", store, "--serve", "--port", "0"});
+  const std::string banner = server.read_line(30.0);
+  const ServedAddress a = served_address(banner);
+  ASSERT_GT(a.port, 0) << "server printed: " << banner;
+  // 256 bits from the OS, in hex; a new one on every run.
+  ASSERT_EQ(a.token.size(), 64u) << banner;
+  EXPECT_EQ(a.token.find_first_not_of("0123456789abcdef"), std::string::npos) << a.token;
+  const std::string store_before = bytes_of(store), boundaries_before = bytes_of(boundaries);
+
+  const std::string own = "127.0.0.1:" + std::to_string(a.port);
+  const std::string other_local = "127.0.0.1:" + std::to_string(a.port == 65535 ? 1 : a.port + 1);
+  const std::string token = "X-Pace-Token: " + a.token;
+  std::string wrong_token = a.token;
+  wrong_token.back() = wrong_token.back() == '0' ? '1' : '0';
+  // Marks that differ from the file's, written into the store: what an attacker would send.
+  const std::string save = R"({"episodes": [{"episode": "demo_0", "first_frames": [0, 5, 20]}], "write_store": true})";
+  const std::string json = "Content-Type: application/json";
+  struct Attempt {
+    std::string what, request;
+    int status;
+  };
+  const std::string big_head = "POST /api/save HTTP/1.1\r\nHost: " + own + "\r\n" + token + "\r\n" + json +
+                               "\r\nContent-Length: " + std::to_string(9 << 20) + "\r\nConnection: close\r\n\r\n";
+  const std::vector<Attempt> attempts{
+      {"no token", http_request_text("POST", "/api/save", {"Host: " + own, json}, &save), 403},
+      {"wrong token", http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + wrong_token, json}, &save),
+       403},
+      {"short token", http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + a.token.substr(0, 32), json},
+                                        &save),
+       403},
+      {"wrong token in the query", http_request_text("POST", "/api/save?token=" + wrong_token, {"Host: " + own, json}, &save),
+       403},
+      {"foreign Host", http_request_text("POST", "/api/save", {"Host: evil.example:" + std::to_string(a.port), token, json},
+                                         &save),
+       403},
+      {"Host of another port", http_request_text("POST", "/api/save", {"Host: " + other_local, token, json}, &save), 403},
+      {"no Host", http_request_text("POST", "/api/save", {token, json}, &save), 403},
+      {"foreign Origin", http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://evil.example", token, json},
+                                           &save),
+       403},
+      {"Origin of another local page",
+       http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://" + other_local, token, json}, &save), 403},
+      {"Origin null", http_request_text("POST", "/api/save", {"Host: " + own, "Origin: null", token, json}, &save), 403},
+      {"text/plain body", http_request_text("POST", "/api/save", {"Host: " + own, token, "Content-Type: text/plain"}, &save),
+       403},
+      {"form body",
+       http_request_text("POST", "/api/save", {"Host: " + own, token, "Content-Type: application/x-www-form-urlencoded"},
+                         &save),
+       403},
+      {"no Content-Type", http_request_text("POST", "/api/save", {"Host: " + own, token}, &save), 403},
+      {"body over 8 MiB", big_head + std::string(4096, ' '), 413},
+      {"chunked body", "POST /api/save HTTP/1.1\r\nHost: " + own + "\r\n" + token + "\r\n" + json +
+                           "\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n5\r\n{\"a\":\r\n0\r\n\r\n",
+       403},
+      {"gzip body", http_request_text("POST", "/api/save", {"Host: " + own, token, json, "Content-Encoding: gzip"}, &save),
+       403},
+      {"quit without token", http_request_text("POST", "/api/quit", {"Host: " + own, json}, &save), 403},
+      {"quit from a foreign Origin",
+       http_request_text("POST", "/api/quit", {"Host: " + own, "Origin: http://evil.example", token, json}, &save), 403},
+      {"quit as text/plain", http_request_text("POST", "/api/quit", {"Host: " + own, token, "Content-Type: text/plain"}, &save),
+       403},
+      {"session without token", http_request_text("GET", "/api/session", {"Host: " + own}), 403},
+      {"session by a rebinding page", http_request_text("GET", "/api/session", {"Host: evil.example", token}), 403},
+      {"frame without token",
+       http_request_text("GET", "/api/frame?episode=demo_0&t=0&camera=agentview_rgb", {"Host: " + own}), 403},
+      {"page without token", http_request_text("GET", "/", {"Host: " + own}), 403},
+      {"PUT", http_request_text("PUT", "/api/save", {"Host: " + own, token, json}, &save), 403},
+  };
+  for (const Attempt& attempt : attempts) {
+    const testing_support::HttpReply reply = http_exchange(a.port, attempt.request);
+    EXPECT_EQ(reply.status, attempt.status) << attempt.what << ": " << reply.head << "\n" << reply.body;
+    EXPECT_NE(reply.body.find("\"error\""), std::string::npos) << attempt.what << ": " << reply.body;
+    EXPECT_EQ(reply.body.find("saved"), std::string::npos) << attempt.what << ": " << reply.body;
+    EXPECT_TRUE(bytes_of(store) == store_before) << attempt.what << " changed the store";
+    EXPECT_EQ(bytes_of(boundaries), boundaries_before) << attempt.what << " changed the boundaries file";
+  }
+  // Still serving, to the page's own requests: the session, a frame, the page (by the token in
+  // its query string, as the address and the <img> frames carry it).
+  const testing_support::HttpReply session = http_exchange(a.port, page_get(a, "/api/session"));
+  ASSERT_EQ(session.status, 200) << session.body;
+  EXPECT_NE(session.body.find("\"demo_7\""), std::string::npos);
+  const testing_support::HttpReply frame = http_exchange(
+      a.port, http_request_text("GET", "/api/frame?episode=demo_0&t=0&camera=agentview_rgb&token=" + a.token,
+                                {"Host: localhost:" + std::to_string(a.port)}));
+  EXPECT_EQ(frame.status, 200) << frame.body;
+  EXPECT_EQ(frame.body.size() > 8 ? frame.body.substr(1, 3) : frame.body, "PNG");
+  const testing_support::HttpReply page =
+      http_exchange(a.port, http_request_text("GET", "/?token=" + a.token, {"Host: " + own}));
+  EXPECT_EQ(page.status, 200);
+  EXPECT_NE(page.body.find("X-Pace-Token"), std::string::npos);
+  EXPECT_NE(page.head.find("X-Frame-Options: DENY"), std::string::npos) << page.head;
+  // The same save, sent as the page sends it, is done.
+  const testing_support::HttpReply saved = http_exchange(a.port, page_post(a, "/api/save", save));
+  EXPECT_EQ(saved.status, 200) << saved.body;
+  EXPECT_NE(saved.body.find("saved 1 episode(s) to " + boundaries + "; wrote 1 annotated episode(s) into " + store),
+            std::string::npos)
+      << saved.body;
+  EXPECT_EQ(bytes_of(boundaries), "episode,phase,first_frame,final_progress\ndemo_0,0,0,\ndemo_0,1,5,\ndemo_0,2,20,\n");
+  EXPECT_EQ(EpisodeReader(store).read("demo_0").phase[5], 1);
+  const testing_support::HttpReply quit = http_exchange(a.port, page_post(a, "/api/quit", "{}"));
+  EXPECT_EQ(quit.status, 200) << quit.body;
+  EXPECT_EQ(server.wait_or_kill(10.0), 0) << "the server did not stop on the page's Quit";
+}
+
+TEST_F(AnnotateCli, ServeListensOnTheGivenPortAndAPortInUseIsOneLine) {
+  ASSERT_EQ(import_exit_, 0) << import_output_;
+  const std::string store = path("libero.h5");
+  const int port = testing_support::free_local_port();
+  const std::string boundaries = path("port.boundaries.csv");
+  // --port before FILE, as a user may write it.
+  ChildProcess server = ChildProcess::start({PACE_BINARY, "data", "annotate", "--port", std::to_string(port), store,
+                                             "--serve", "--boundaries", boundaries});
+  const ServedAddress a = served_address(server.read_line(30.0));
+  ASSERT_EQ(a.port, port);
+  EXPECT_EQ(a.url, "http://127.0.0.1:" + std::to_string(port) + "/?token=" + a.token);
+  EXPECT_EQ(http_exchange(port, page_get(a, "/api/session")).status, 200);
+  // A second server on the same port: one line, exit 1 (not a second listener on the port).
+  auto busy = run_command(std::string(PACE_BINARY) + " data annotate " + store + " --serve --port " +
+                          std::to_string(port) + " --boundaries " + boundaries);
+  EXPECT_EQ(busy.exit_code, 1);
+  EXPECT_EQ(busy.output, "pace: error: --port: cannot listen on 127.0.0.1:" + std::to_string(port) +
+                             ": the port is already in use (choose another, or 0 for any free port)\n");
+  EXPECT_EQ(http_exchange(port, page_post(a, "/api/quit", "{}")).status, 200);
+  EXPECT_EQ(server.wait_or_kill(10.0), 0);
+  EXPECT_FALSE(fs::exists(boundaries));
+  // A port held by another program, as well.
+  testing_support::LocalListener taken;
+  auto held = run_command(std::string(PACE_BINARY) + " data annotate " + store + " --serve --port " +
+                          std::to_string(taken.port()) + " --boundaries " + boundaries);
+  EXPECT_EQ(held.exit_code, 1);
+  EXPECT_NE(held.output.find("the port is already in use"), std::string::npos) << held.output;
+  auto bad = run_command(std::string(PACE_BINARY) + " data annotate " + store + " --serve --port 70000");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_EQ(bad.output, "pace: error: --port: must be in 0..65535\n");
+  auto help = run_command(std::string(PACE_BINARY) + " data annotate --help");
+  EXPECT_NE(help.output.find("this machine only"), std::string::npos) << help.output;
+}
+
+TEST_F(AnnotateCli, ServeSavesBothFilesOrNeither) {
+  ASSERT_EQ(import_exit_, 0) << import_output_;
+  const std::string store = path("both.h5"), boundaries = path("both.boundaries.csv");
+  fs::copy_file(path("libero.h5"), store, fs::copy_options::overwrite_existing);
+  fs::copy_file(path("boundaries.csv"), boundaries, fs::copy_options::overwrite_existing);
+  // 'write store' into a folder: the store's write fails at its very end (the rename).
+  const std::string out = path("out_is_a_folder");
+  fs::create_directories(out + "/inside");
+  ChildProcess server = ChildProcess::start(
+      {PACE_BINARY, "data", "annotate", store, "--serve", "--port", "0", "--boundaries", boundaries, "--out", out});
+  const ServedAddress a = served_address(server.read_line(30.0));
+  ASSERT_GT(a.port, 0);
+  const std::string store_before = bytes_of(store), boundaries_before = bytes_of(boundaries);
+  const std::string marks = R"({"episodes": [{"episode": "demo_3", "first_frames": [0, 4, 9]}])";
+  const testing_support::HttpReply failed =
+      http_exchange(a.port, page_post(a, "/api/save", marks.substr(0, marks.size() - 1) + R"(, "write_store": true})"));
+  EXPECT_EQ(failed.status, 400) << failed.body;
+  EXPECT_NE(failed.body.find(out), std::string::npos) << failed.body;
+  EXPECT_EQ(bytes_of(boundaries), boundaries_before) << "a failed store write left the boundaries rewritten";
+  EXPECT_TRUE(bytes_of(store) == store_before);
+  for (const auto& entry : fs::directory_iterator(dir_)) {
+    EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
+  }
+  // Without the store, the boundaries alone are saved.
+  const testing_support::HttpReply saved = http_exchange(a.port, page_post(a, "/api/save", marks));
+  EXPECT_EQ(saved.status, 200) << saved.body;
+  EXPECT_EQ(bytes_of(boundaries), "episode,phase,first_frame,final_progress\ndemo_3,0,0,\ndemo_3,1,4,\ndemo_3,2,9,\n");
+  EXPECT_TRUE(bytes_of(store) == store_before);
+  EXPECT_EQ(http_exchange(a.port, page_post(a, "/api/quit", "{}")).status, 200);
+  EXPECT_EQ(server.wait_or_kill(10.0), 0);
 }
 
 }  // namespace

@@ -40,6 +40,7 @@ TEST(DistEnvironment, ReadsTheTorchrunVariables) {
                                            {"LOCAL_RANK", "1"},
                                            {"MASTER_ADDR", "node7"},
                                            {"MASTER_PORT", "29600"},
+                                           {"PACE_DIST_TRUSTED_NETWORK", "1"},
                                            {"PACE_DIST_TIMEOUT_S", "12.5"}}));
   ASSERT_TRUE(env.has_value());
   EXPECT_EQ(env->rank, 1);
@@ -48,7 +49,7 @@ TEST(DistEnvironment, ReadsTheTorchrunVariables) {
   EXPECT_EQ(env->master_addr, "node7");
   EXPECT_EQ(env->master_port, 29600);
   EXPECT_DOUBLE_EQ(env->timeout_s, 12.5);
-  auto defaults = read_dist_environment(env_of({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"MASTER_ADDR", "h"}}));
+  auto defaults = read_dist_environment(env_of({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"MASTER_ADDR", "127.0.0.1"}}));
   ASSERT_TRUE(defaults.has_value());
   EXPECT_EQ(defaults->master_port, kDefaultMasterPort);
   EXPECT_DOUBLE_EQ(defaults->timeout_s, kDefaultTimeoutS);
@@ -67,6 +68,35 @@ TEST(DistEnvironment, BadVariablesNameThemselves) {
             std::string::npos);
   EXPECT_NE(error_of({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"MASTER_ADDR", "h"}, {"PACE_DIST_TIMEOUT_S", "-1"}})
                 .find("PACE_DIST_TIMEOUT_S"),
+            std::string::npos);
+}
+
+TEST(DistEnvironment, AnAddressBeyondLoopbackNeedsATrustedNetwork) {
+  const std::map<std::string, std::string> job{{"RANK", "1"}, {"WORLD_SIZE", "2"}, {"MASTER_PORT", "29600"}};
+  auto with = [&](std::map<std::string, std::string> extra) {
+    extra.insert(job.begin(), job.end());
+    return extra;
+  };
+  for (const char* local : {"127.0.0.1", "127.1.2.3", "localhost", "::1"}) {
+    auto env = read_dist_environment(env_of(with({{"MASTER_ADDR", local}})));
+    ASSERT_TRUE(env.has_value()) << local;
+    EXPECT_EQ(env->master_addr, local);
+  }
+  for (const char* remote : {"node7", "10.0.0.1", "0.0.0.0", "127.0.0.1.evil.example", "127.0.0.256", "127.0.0"}) {
+    EXPECT_EQ(error_of(with({{"MASTER_ADDR", remote}})),
+              std::string("MASTER_ADDR: MASTER_ADDR=") + remote +
+                  " is not a loopback address: rank 0's rendezvous store and the ranks' connections accept whoever "
+                  "reaches them, so a job across machines must run on a network you trust; say so with "
+                  "PACE_DIST_TRUSTED_NETWORK=1")
+        << remote;
+    EXPECT_NE(error_of(with({{"MASTER_ADDR", remote}, {"PACE_DIST_TRUSTED_NETWORK", "0"}})).find("trust"),
+              std::string::npos);
+    auto trusted = read_dist_environment(env_of(with({{"MASTER_ADDR", remote}, {"PACE_DIST_TRUSTED_NETWORK", "1"}})));
+    ASSERT_TRUE(trusted.has_value()) << remote;
+    EXPECT_EQ(trusted->master_addr, remote);
+  }
+  EXPECT_NE(error_of(with({{"MASTER_ADDR", "node7"}, {"PACE_DIST_TRUSTED_NETWORK", "yes"}}))
+                .find("PACE_DIST_TRUSTED_NETWORK='yes' must be 0 or 1"),
             std::string::npos);
 }
 
