@@ -336,11 +336,11 @@ TEST_F(AnnotateCli, ServeSavesBothFilesOrNeither) {
   const ServedAddress a = served_address(server.read_line(30.0));
   ASSERT_GT(a.port, 0);
   const std::string store_before = bytes_of(store), boundaries_before = bytes_of(boundaries);
-  const std::string marks = R"({"episodes": [{"episode": "demo_3", "first_frames": [0, 4, 9]}])";
+  const std::string marks = R"({"episodes": [{"episode": "demo_3", "first_frames": [0, 4, 9]}]})";
   const testing_support::HttpReply failed =
       http_exchange(a.port, page_post(a, "/api/save", marks.substr(0, marks.size() - 1) + R"(, "write_store": true})"));
   EXPECT_EQ(failed.status, 400) << failed.body;
-  EXPECT_NE(failed.body.find(out), std::string::npos) << failed.body;
+  EXPECT_NE(failed.body.find(out + ": cannot rename temporary file into place"), std::string::npos) << failed.body;
   EXPECT_EQ(bytes_of(boundaries), boundaries_before) << "a failed store write left the boundaries rewritten";
   EXPECT_TRUE(bytes_of(store) == store_before);
   for (const auto& entry : fs::directory_iterator(dir_)) {
