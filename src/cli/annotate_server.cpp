@@ -39,7 +39,9 @@ std::string lower(std::string s) {
 }
 
 // The boundaries file's format, by its extension (as targets/phase_annotation.h writes it).
-bool is_json_path(const std::string& path) { return lower(std::filesystem::path(path).extension().string()) == ".json"; }
+bool is_json_path(const std::string& path) {
+  return lower(std::filesystem::path(path).extension().string()) == ".json";
+}
 bool is_boundaries_path(const std::string& path) {
   const std::string ext = lower(std::filesystem::path(path).extension().string());
   return ext == ".csv" || ext == ".json";
@@ -174,9 +176,9 @@ class AnnotationSession {
     // fails here, with nothing replaced), the store is written (atomically, by
     // annotate_store), and only then is the boundaries file renamed into place.
     AtomicFile boundaries_file(options_.boundaries);
-    boundaries_file.write_all(
-        is_json_path(options_.boundaries) ? phase_annotations_to_json(annotations) : phase_annotations_to_csv(annotations),
-        "the boundaries file");
+    boundaries_file.write_all(is_json_path(options_.boundaries) ? phase_annotations_to_json(annotations)
+                                                                : phase_annotations_to_csv(annotations),
+                              "the boundaries file");
     std::string message =
         "saved " + std::to_string(annotations.episodes.size()) + " episode(s) to " + options_.boundaries;
     if (write_store) {
@@ -232,8 +234,8 @@ std::string random_token() {
   while (got < sizeof bytes) {
     const ssize_t n = ::getrandom(bytes + got, sizeof bytes - got, 0);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw Error(std::string("cannot read the system's random source for the page's token: ") +
-                            std::strerror(errno));
+    if (n <= 0)
+      throw Error(std::string("cannot read the system's random source for the page's token: ") + std::strerror(errno));
     got += static_cast<size_t>(n);
   }
   static const char* digits = "0123456789abcdef";
@@ -267,8 +269,8 @@ class RequestPolicy {
   std::optional<std::pair<int, std::string>> refusal(const httplib::Request& req) const {
     auto refuse = [](int status, std::string why) { return std::make_optional(std::make_pair(status, why)); };
     if (req.get_header_value_count("Host") != 1 || !is_own_host(lower(req.get_header_value("Host")))) {
-      return refuse(403, "the Host header must be 127.0.0.1:" + std::to_string(port_) + " or localhost:" +
-                             std::to_string(port_));
+      return refuse(
+          403, "the Host header must be 127.0.0.1:" + std::to_string(port_) + " or localhost:" + std::to_string(port_));
     }
     const std::string token =
         req.has_header("X-Pace-Token") ? req.get_header_value("X-Pace-Token") : req.get_param_value("token");

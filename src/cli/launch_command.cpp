@@ -126,16 +126,16 @@ int launch(const LaunchArgs& a) {
 }  // namespace
 
 void add_launch_command(CLI::App& app) {
-  auto* cmd =
-      app.add_subcommand("launch",
-                         "Run one pace command as N local data-parallel processes (ranks), as torchrun does.\n"
-                         "Each rank gets RANK, LOCAL_RANK, WORLD_SIZE, MASTER_ADDR=127.0.0.1, MASTER_PORT and\n"
-                         "PACE_DIST_TIMEOUT_S; rank 0 alone writes the outputs. Exit code: the first failed rank's.\n"
-                         "The ranks connect over the loopback, but the rendezvous (LibTorch's TCPStore) accepts anyone\n"
-                         "and listens on every interface: on a machine others can reach, keep --master-port closed\n"
-                         "to them. Jobs across machines (torchrun, srun) set a MASTER_ADDR beyond the loopback, which\n"
-                         "the ranks refuse unless PACE_DIST_TRUSTED_NETWORK=1 says the network is trusted.\n"
-                         "Example: pace launch --nproc 2 -- policy train --data demos.h5 --objective sft --out sft.pt");
+  auto* cmd = app.add_subcommand(
+      "launch",
+      "Run one pace command as N local data-parallel processes (ranks), as torchrun does.\n"
+      "Each rank gets RANK, LOCAL_RANK, WORLD_SIZE, MASTER_ADDR=127.0.0.1, MASTER_PORT and\n"
+      "PACE_DIST_TIMEOUT_S; rank 0 alone writes the outputs. Exit code: the first failed rank's.\n"
+      "The ranks connect over the loopback, but the rendezvous (LibTorch's TCPStore) accepts anyone\n"
+      "and listens on every interface: on a machine others can reach, keep --master-port closed\n"
+      "to them. Jobs across machines (torchrun, srun) set a MASTER_ADDR beyond the loopback, which\n"
+      "the ranks refuse unless PACE_DIST_TRUSTED_NETWORK=1 says the network is trusted.\n"
+      "Example: pace launch --nproc 2 -- policy train --data demos.h5 --objective sft --out sft.pt");
   auto a = std::make_shared<LaunchArgs>();
   cmd->add_option("--nproc", a->nproc, "number of processes (ranks)")->required();
   cmd->add_option("--master-port", a->master_port, "rendezvous port of rank 0")->capture_default_str();

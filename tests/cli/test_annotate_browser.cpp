@@ -74,19 +74,26 @@ TEST(AnnotateBrowser, MarkTwoBoundariesSaveAndWriteTheStore) {
   // Another page on this machine (another port is another origin) that posts to the server:
   // the attack of a text/plain POST, which needs no CORS preflight, with the token and
   // without it; the page's own kind of request, whose preflight is refused; and Quit.
-  const std::string target = "http://127.0.0.1:" + std::to_string(address.port);
-  const std::string marks = R"({\"episodes\": [{\"episode\": \"demo_0\", \"first_frames\": [0, 3]}], \"write_store\": true})";
-  testing_support::OnePageServer other(
-      "<!DOCTYPE html><html><body><script>\n"
-      "const body = \"" + marks + "\";\n"
-      "const simple = (path) => fetch(\"" + target + "\" + path, {method: 'POST', mode: 'no-cors', "
-      "headers: {'Content-Type': 'text/plain'}, body: body});\n"
-      "Promise.allSettled([simple('/api/save'), simple('/api/save?token=" + address.token + "'),\n"
-      "  fetch('" + target + "/api/save', {method: 'POST', headers: {'Content-Type': 'application/json', "
-      "'X-Pace-Token': '" + address.token + "'}, body: body}),\n"
-      "  simple('/api/quit?token=" + address.token + "')])\n"
-      "  .then((r) => { document.body.dataset.done = r.map((x) => x.status).join(','); });\n"
-      "</script></body></html>");
+  std::string hostile = R"(<!DOCTYPE html><html><body><script>
+const body = JSON.stringify({episodes: [{episode: "demo_0", first_frames: [0, 3]}], write_store: true});
+const simple = (path) => fetch("TARGET" + path, {method: "POST", mode: "no-cors",
+                                                 headers: {"Content-Type": "text/plain"}, body: body});
+Promise.allSettled([
+  simple("/api/save"),
+  simple("/api/save?token=TOKEN"),
+  fetch("TARGET/api/save", {method: "POST", headers: {"Content-Type": "application/json", "X-Pace-Token": "TOKEN"},
+                            body: body}),
+  simple("/api/quit?token=TOKEN"),
+]).then((r) => { document.body.dataset.done = r.map((x) => x.status).join(","); });
+</script></body></html>)";
+  for (const auto& [name, value] :
+       {std::pair<std::string, std::string>{"TARGET", "http://127.0.0.1:" + std::to_string(address.port)},
+        {"TOKEN", address.token}}) {
+    for (auto at = hostile.find(name); at != std::string::npos; at = hostile.find(name)) {
+      hostile.replace(at, name.size(), value);
+    }
+  }
+  testing_support::OnePageServer other(hostile);
 
   {
     HeadlessBrowser browser(chromium, dir / "profile");

@@ -166,14 +166,12 @@ TEST_F(AnnotateCli, WalkthroughFromLiberoFilesToLabelsUnderTheUsersDemoNames) {
   EXPECT_EQ(hdf5::read_float_vector(demo, "credit"), labels.episodes.at("demo_6").floats.at("credit"));
 }
 
-
 // The page's own requests, as it sends them: token header, own Host and Origin, JSON.
 std::string page_post(const ServedAddress& a, const std::string& target, const std::string& body) {
   const std::string host = "127.0.0.1:" + std::to_string(a.port);
-  return http_request_text("POST", target,
-                           {"Host: " + host, "Origin: http://" + host, "X-Pace-Token: " + a.token,
-                            "Content-Type: application/json"},
-                           &body);
+  return http_request_text(
+      "POST", target,
+      {"Host: " + host, "Origin: http://" + host, "X-Pace-Token: " + a.token, "Content-Type: application/json"}, &body);
 }
 std::string page_get(const ServedAddress& a, const std::string& target) {
   return http_request_text("GET", target, {"Host: 127.0.0.1:" + std::to_string(a.port), "X-Pace-Token: " + a.token});
@@ -210,42 +208,47 @@ TEST_F(AnnotateCli, ServeRefusesEveryRequestWithoutTokenHostOriginOrJsonAndChang
                                "\r\nContent-Length: " + std::to_string(9 << 20) + "\r\nConnection: close\r\n\r\n";
   const std::vector<Attempt> attempts{
       {"no token", http_request_text("POST", "/api/save", {"Host: " + own, json}, &save), 403},
-      {"wrong token", http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + wrong_token, json}, &save),
+      {"wrong token",
+       http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + wrong_token, json}, &save), 403},
+      {"short token",
+       http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + a.token.substr(0, 32), json}, &save),
        403},
-      {"short token", http_request_text("POST", "/api/save", {"Host: " + own, "X-Pace-Token: " + a.token.substr(0, 32), json},
-                                        &save),
+      {"wrong token in the query",
+       http_request_text("POST", "/api/save?token=" + wrong_token, {"Host: " + own, json}, &save), 403},
+      {"foreign Host",
+       http_request_text("POST", "/api/save", {"Host: evil.example:" + std::to_string(a.port), token, json}, &save),
        403},
-      {"wrong token in the query", http_request_text("POST", "/api/save?token=" + wrong_token, {"Host: " + own, json}, &save),
+      {"Host of another port", http_request_text("POST", "/api/save", {"Host: " + other_local, token, json}, &save),
        403},
-      {"foreign Host", http_request_text("POST", "/api/save", {"Host: evil.example:" + std::to_string(a.port), token, json},
-                                         &save),
-       403},
-      {"Host of another port", http_request_text("POST", "/api/save", {"Host: " + other_local, token, json}, &save), 403},
       {"no Host", http_request_text("POST", "/api/save", {token, json}, &save), 403},
-      {"foreign Origin", http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://evil.example", token, json},
-                                           &save),
+      {"foreign Origin",
+       http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://evil.example", token, json}, &save),
        403},
       {"Origin of another local page",
-       http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://" + other_local, token, json}, &save), 403},
-      {"Origin null", http_request_text("POST", "/api/save", {"Host: " + own, "Origin: null", token, json}, &save), 403},
-      {"text/plain body", http_request_text("POST", "/api/save", {"Host: " + own, token, "Content-Type: text/plain"}, &save),
+       http_request_text("POST", "/api/save", {"Host: " + own, "Origin: http://" + other_local, token, json}, &save),
        403},
+      {"Origin null", http_request_text("POST", "/api/save", {"Host: " + own, "Origin: null", token, json}, &save),
+       403},
+      {"text/plain body",
+       http_request_text("POST", "/api/save", {"Host: " + own, token, "Content-Type: text/plain"}, &save), 403},
       {"form body",
-       http_request_text("POST", "/api/save", {"Host: " + own, token, "Content-Type: application/x-www-form-urlencoded"},
-                         &save),
+       http_request_text("POST", "/api/save",
+                         {"Host: " + own, token, "Content-Type: application/x-www-form-urlencoded"}, &save),
        403},
       {"no Content-Type", http_request_text("POST", "/api/save", {"Host: " + own, token}, &save), 403},
       {"body over 8 MiB", big_head + std::string(4096, ' '), 413},
-      {"chunked body", "POST /api/save HTTP/1.1\r\nHost: " + own + "\r\n" + token + "\r\n" + json +
-                           "\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n5\r\n{\"a\":\r\n0\r\n\r\n",
+      {"chunked body",
+       "POST /api/save HTTP/1.1\r\nHost: " + own + "\r\n" + token + "\r\n" + json +
+           "\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n5\r\n{\"a\":\r\n0\r\n\r\n",
        403},
-      {"gzip body", http_request_text("POST", "/api/save", {"Host: " + own, token, json, "Content-Encoding: gzip"}, &save),
-       403},
+      {"gzip body",
+       http_request_text("POST", "/api/save", {"Host: " + own, token, json, "Content-Encoding: gzip"}, &save), 403},
       {"quit without token", http_request_text("POST", "/api/quit", {"Host: " + own, json}, &save), 403},
       {"quit from a foreign Origin",
-       http_request_text("POST", "/api/quit", {"Host: " + own, "Origin: http://evil.example", token, json}, &save), 403},
-      {"quit as text/plain", http_request_text("POST", "/api/quit", {"Host: " + own, token, "Content-Type: text/plain"}, &save),
+       http_request_text("POST", "/api/quit", {"Host: " + own, "Origin: http://evil.example", token, json}, &save),
        403},
+      {"quit as text/plain",
+       http_request_text("POST", "/api/quit", {"Host: " + own, token, "Content-Type: text/plain"}, &save), 403},
       {"session without token", http_request_text("GET", "/api/session", {"Host: " + own}), 403},
       {"session by a rebinding page", http_request_text("GET", "/api/session", {"Host: evil.example", token}), 403},
       {"frame without token",
@@ -295,8 +298,8 @@ TEST_F(AnnotateCli, ServeListensOnTheGivenPortAndAPortInUseIsOneLine) {
   const int port = testing_support::free_local_port();
   const std::string boundaries = path("port.boundaries.csv");
   // --port before FILE, as a user may write it.
-  ChildProcess server = ChildProcess::start({PACE_BINARY, "data", "annotate", "--port", std::to_string(port), store,
-                                             "--serve", "--boundaries", boundaries});
+  ChildProcess server = ChildProcess::start(
+      {PACE_BINARY, "data", "annotate", "--port", std::to_string(port), store, "--serve", "--boundaries", boundaries});
   const ServedAddress a = served_address(server.read_line(30.0));
   ASSERT_EQ(a.port, port);
   EXPECT_EQ(a.url, "http://127.0.0.1:" + std::to_string(port) + "/?token=" + a.token);
