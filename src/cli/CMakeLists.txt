@@ -14,6 +14,7 @@ target_sources(pace_cli PRIVATE
   policy_eval_command.cpp
   sim_commands.cpp
   stats_commands.cpp
+  study_command.cpp
   video_flags.cpp)
 
 # The annotation page is a plain HTML file, embedded at configure time as a string constant

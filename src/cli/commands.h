@@ -16,6 +16,7 @@ void add_features_commands(CLI::App& app);    // after add_data_commands: adds `
 void add_critic_plot_command(CLI::App& app);  // after add_critic_commands: adds `critic plot`
 void add_stats_commands(CLI::App& app);
 void add_loop_commands(CLI::App& app);
+void add_study_command(CLI::App& app);   // `pace study`: many seeds, development states, exact tests
 void add_launch_command(CLI::App& app);  // `pace launch --nproc N -- <command>`
 
 }  // namespace pace::cli

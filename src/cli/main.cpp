@@ -79,6 +79,7 @@ int main(int argc, char** argv) {
   pace::cli::add_policy_eval_command(app);
   pace::cli::add_stats_commands(app);
   pace::cli::add_loop_commands(app);
+  pace::cli::add_study_command(app);
   pace::cli::add_launch_command(app);
   try {
     app.parse(argc, argv);

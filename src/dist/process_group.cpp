@@ -13,6 +13,7 @@
 #include <cstdlib>
 #include <thread>
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
+#include <torch/torch.h>
 
 #include "core/error.h"
 #include "core/log.h"

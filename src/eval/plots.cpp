@@ -1,6 +1,7 @@
 // gnuplot PNGs: see plots.h.
 #include "eval/plots.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -27,7 +28,8 @@ std::string quote(const std::string& s) {
 }
 
 // Runs the script with gnuplot; the picture goes to a temporary name first.
-bool render(const std::string& png_path, const std::string& script_body, const std::string& data) {
+bool render(const std::string& png_path, const std::string& script_body, const std::string& data, int width = 900,
+            int height = 540) {
   if (!gnuplot_available()) return false;
   AtomicFile png(png_path);
   AtomicFile data_file(png_path + ".dat");
@@ -37,7 +39,7 @@ bool render(const std::string& png_path, const std::string& script_body, const s
     d << data;
   }
   std::ostringstream s;
-  s << "set terminal pngcairo size 900,540 noenhanced\n"
+  s << "set terminal pngcairo size " << width << "," << height << " noenhanced\n"
     << "set output " << quote(png.temp_path()) << "\n"
     << "datafile = " << quote(data_file.temp_path()) << "\n"
     << script_body;
@@ -60,6 +62,19 @@ std::string fmt(double v) {
   return buf;
 }
 
+// The data blocks of `series` (addressed by `index`, from `first`) and their plot command.
+std::string plot_series(const std::vector<Series>& series, size_t first, std::ostringstream& data) {
+  std::ostringstream plot;
+  plot << "plot ";
+  for (size_t i = 0; i < series.size(); ++i) {
+    if (first + i) data << "\n\n";  // gnuplot data blocks, addressed by `index`
+    for (size_t k = 0; k < series[i].x.size(); ++k) data << fmt(series[i].x[k]) << ' ' << fmt(series[i].y[k]) << '\n';
+    plot << (i ? ", " : "") << "datafile index " << first + i << " using 1:2 with " << series[i].style
+         << " lw 2 title " << quote(series[i].title);
+  }
+  return plot.str() + "\n";
+}
+
 }  // namespace
 
 bool gnuplot_available() {
@@ -70,18 +85,29 @@ bool gnuplot_available() {
 bool line_plot(const std::string& png_path, const std::string& title, const std::string& xlabel,
                const std::string& ylabel, const std::vector<Series>& series) {
   std::ostringstream data, body;
-  for (size_t i = 0; i < series.size(); ++i) {
-    if (i) data << "\n\n";  // gnuplot data blocks, addressed by `index`
-    for (size_t k = 0; k < series[i].x.size(); ++k) data << fmt(series[i].x[k]) << ' ' << fmt(series[i].y[k]) << '\n';
-  }
   body << "set title " << quote(title) << "\nset xlabel " << quote(xlabel) << "\nset ylabel " << quote(ylabel)
-       << "\nset key outside right\nset grid\nplot ";
-  for (size_t i = 0; i < series.size(); ++i) {
-    body << (i ? ", " : "") << "datafile index " << i << " using 1:2 with " << series[i].style << " lw 2 title "
-         << quote(series[i].title);
-  }
-  body << "\n";
+       << "\nset key outside right\nset grid\n"
+       << plot_series(series, 0, data);
   return render(png_path, body.str(), data.str());
+}
+
+bool panel_plot(const std::string& png_path, const std::string& title, const std::vector<Panel>& panels,
+                int columns) {
+  if (panels.empty()) throw Error("a panel plot needs at least one panel", {png_path, "", ""});
+  const int cols = std::max(1, std::min(columns, static_cast<int>(panels.size())));
+  const int rows = (static_cast<int>(panels.size()) + cols - 1) / cols;
+  std::ostringstream data, body;
+  body << "set multiplot layout " << rows << "," << cols << " title " << quote(title) << "\n"
+       << "set key bottom right\nset grid\n";
+  size_t first = 0;
+  for (const Panel& p : panels) {
+    body << "set title " << quote(p.title) << "\nset xlabel " << quote(p.xlabel) << "\nset ylabel "
+         << quote(p.ylabel) << "\n"
+         << plot_series(p.series, first, data);
+    first += p.series.size();
+  }
+  body << "unset multiplot\n";
+  return render(png_path, body.str(), data.str(), 520 * cols, 400 * rows + 40);
 }
 
 bool remaining_cost_plot(const std::string& png_path, const std::string& title, const std::vector<double>& target,

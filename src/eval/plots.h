@@ -30,6 +30,14 @@ bool remaining_cost_plot(const std::string& png_path, const std::string& title, 
                          const std::vector<double>& cost_raw, const std::vector<double>& cost_hat,
                          const std::vector<int16_t>& phase);
 
+// Panels of line or point plots in one picture, side by side in rows of up to `columns`.
+struct Panel {
+  std::string title, xlabel, ylabel;
+  std::vector<Series> series;
+};
+bool panel_plot(const std::string& png_path, const std::string& title, const std::vector<Panel>& panels,
+                int columns = 2);
+
 // Grouped bars: one group per category, one bar per series (values[s][category]).
 bool bar_plot(const std::string& png_path, const std::string& title, const std::string& ylabel,
               const std::vector<std::string>& categories, const std::vector<std::string>& series_names,

@@ -151,6 +151,75 @@ SignFlipResult sign_flip_test(const std::vector<double>& a, const std::vector<do
   return result;
 }
 
+SignTestResult sign_test(const std::vector<double>& a, const std::vector<double>& b) {
+  check_paired(a, b, "sign test");
+  double scale = 1.0;
+  for (size_t i = 0; i < a.size(); ++i) scale = std::max({scale, std::fabs(a[i]), std::fabs(b[i])});
+  const double eps = 1e-9 * scale;  // as wilcoxon_signed_rank's zero differences
+  SignTestResult r;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double d = a[i] - b[i];
+    if (std::fabs(d) <= eps) {
+      ++r.ties;
+    } else if (d > 0) {
+      ++r.positive;
+    } else {
+      ++r.negative;
+    }
+  }
+  const int64_t n = r.positive + r.negative, k = std::min(r.positive, r.negative);
+  if (n == 0) return r;  // every pair tied: p = 1
+  // P(X <= k) for X ~ Binomial(n, 1/2), summed from the smallest term up.
+  double tail = 0.0;
+  for (int64_t x = 0; x <= k; ++x) tail += std::exp(log_choose(n, x) - static_cast<double>(n) * std::log(2.0));
+  r.p = std::min(1.0, 2.0 * tail);
+  return r;
+}
+
+SignFlipResult sign_flip_test_counts(const std::vector<int64_t>& a, const std::vector<int64_t>& b) {
+  if (a.size() != b.size()) {
+    throw Error("signflip: --a has " + std::to_string(a.size()) + " values but --b has " + std::to_string(b.size()),
+                {"", "", "--b"});
+  }
+  if (a.empty()) throw Error("signflip: no pairs given", {"", "", "--a"});
+  const size_t n = a.size();
+  if (n > 1000) throw Error("exact sign-flip counting supports at most 1000 blocks, got " + std::to_string(n), {"", "", "--a"});
+  std::vector<int64_t> d(n);
+  int64_t observed = 0, total = 0;
+  for (size_t i = 0; i < n; ++i) {
+    d[i] = a[i] - b[i];
+    observed += d[i];
+    total += d[i] < 0 ? -d[i] : d[i];
+    if (total > 10000000) throw Error("exact sign-flip counting supports sum |a - b| up to 10^7", {"", "", "--a"});
+  }
+  SignFlipResult result;
+  result.n = static_cast<int64_t>(n);
+  result.statistic = static_cast<double>(observed) / static_cast<double>(n);
+  // prob[t + total] = P(sum of the first i signed |d| = t); each sign +-1 with probability 1/2.
+  // Every value is k / 2^i, exact in double for n <= 53.
+  const size_t width = static_cast<size_t>(2 * total + 1);
+  std::vector<double> prob(width, 0.0), next(width, 0.0);
+  prob[static_cast<size_t>(total)] = 1.0;
+  for (size_t i = 0; i < n; ++i) {
+    const int64_t step = d[i] < 0 ? -d[i] : d[i];
+    std::fill(next.begin(), next.end(), 0.0);
+    for (int64_t t = 0; t < static_cast<int64_t>(width); ++t) {
+      const double here = prob[static_cast<size_t>(t)];
+      if (here == 0.0) continue;
+      next[static_cast<size_t>(t + step)] += 0.5 * here;  // within the width: |partial sums| <= total
+      next[static_cast<size_t>(t - step)] += 0.5 * here;
+    }
+    prob.swap(next);
+  }
+  const int64_t threshold = observed < 0 ? -observed : observed;
+  double p = 0.0;
+  for (int64_t t = -total; t <= total; ++t) {
+    if ((t < 0 ? -t : t) >= threshold) p += prob[static_cast<size_t>(t + total)];
+  }
+  result.p = std::min(1.0, p);
+  return result;
+}
+
 FisherResult fisher_exact(int64_t a, int64_t b, int64_t c, int64_t d) {
   const char* names[4] = {"A", "B", "C", "D"};
   const int64_t cells[4] = {a, b, c, d};

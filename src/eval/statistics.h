@@ -40,6 +40,26 @@ struct SignFlipResult {
 // the two halves are enumerated and paired by binary search), n <= 40.
 SignFlipResult sign_flip_test(const std::vector<double>& a, const std::vector<double>& b);
 
+struct SignTestResult {
+  int64_t positive = 0;  // pairs with a > b
+  int64_t negative = 0;  // pairs with a < b
+  int64_t ties = 0;      // pairs with |a - b| <= eps, dropped
+  double p = 1.0;        // exact two-sided p
+};
+
+// Exact two-sided sign test of a against b: ties (|a_i - b_i| <= eps, eps as Wilcoxon's) are
+// dropped; with n = positive + negative and X ~ Binomial(n, 1/2),
+// p = min(1, 2 P(X <= min(positive, negative))); p = 1 when n = 0. Bad input as Wilcoxon's.
+SignTestResult sign_test(const std::vector<double>& a, const std::vector<double>& b);
+
+// The exact sign-flip test above for integer values (success counts of equal trials), for
+// any number of blocks up to 1000: with d_i = a_i - b_i, the null distribution of
+// sum(e_i d_i) over all 2^n sign vectors is counted by dynamic programming over the integer
+// sums (what enumeration would count, without its 2^n cost);
+// p = P(|sum(e d)| >= |sum(d)|); statistic = mean(d). Different lengths, no blocks, more than
+// 1000 blocks or sum |d_i| above 10^7: pace::Error.
+SignFlipResult sign_flip_test_counts(const std::vector<int64_t>& a, const std::vector<int64_t>& b);
+
 struct FisherResult {
   double p = 1.0;           // exact two-sided p
   double odds_ratio = 0.0;  // sample odds ratio (a d) / (b c); +inf when b c = 0 < a d, NaN when both are 0

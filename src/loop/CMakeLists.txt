@@ -5,6 +5,9 @@ target_sources(pace_base PRIVATE
   machine_record.cpp
   methods.cpp
   run_folder.cpp)
+# `pace study` reaches the loop through its torch-free header: no LibTorch here either.
+target_sources(pace_base PRIVATE
+  study.cpp)
 target_sources(pace_learning PRIVATE
   loop.cpp
   pretrain.cpp

@@ -12,6 +12,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/log.h"
+#include "core/log_file.h"
 #include "core/progress.h"
 #include "credit/credit_labelling.h"
 #include "credit/sharded_labelling.h"
@@ -217,19 +218,11 @@ class Runner {
                        int64_t seed, int round, const std::string& record_path, Record record) {
     auto policy = std::make_shared<const Policy>(Policy::load(policy_path));
     const GuidanceRule rule = guidance_for(policy->config().objective, policy->config().guidance);
-    eval::RolloutEvalOptions o;
-    o.task_ids = c_.sim.task_ids;
-    o.trials_per_task = c_.eval.states_per_task;
-    o.first_init_state = c_.eval.first_state;
-    o.seed = c_.eval.seed;
-    o.env = env_;
-    // Evaluations that do not keep the critic's frames render only the cameras the policy reads.
-    if (record != Record::kCriticFrames) {
-      o.env.agentview_rgb = c_.policy_reads(kObsAgentviewRgb);
-      o.env.eye_in_hand_rgb = c_.policy_reads(kObsEyeInHandRgb);
-    }
+    eval::RolloutEvalOptions o =
+        loop_evaluation_options(c_, c_.eval.first_state, c_.eval.states_per_task, c_.eval.seed);
+    // An evaluation that keeps the critic's frames renders the critic's cameras too.
+    if (record == Record::kCriticFrames) o.env = env_;
     const bool with_features = record == Record::kCriticFrames && c_.critic_reads_features();
-    o.num_threads = static_cast<size_t>(c_.run.collect_threads);
     o.round = round;
     ProgressBar bar("eval " + method + " r" + std::to_string(round),
                     static_cast<int64_t>(o.task_ids.size()) * o.trials_per_task, progress_);
@@ -607,35 +600,49 @@ void Runner::run_method_seed(const MethodSpec& method, int64_t seed) {
 
 }  // namespace
 
+eval::RolloutEvalOptions loop_evaluation_options(const LoopConfig& config, int64_t first_state, int64_t per_task,
+                                                 uint64_t seed) {
+  eval::RolloutEvalOptions o;
+  o.task_ids = config.sim.task_ids;
+  o.trials_per_task = per_task;
+  o.first_init_state = first_state;
+  o.seed = seed;
+  // As the loop's environments (Runner's env_), with only the cameras the policy reads.
+  o.env.state = true;
+  if (config.render_agentview() || config.render_eye_in_hand())
+    o.env.image_size = static_cast<int>(config.observations.image_size);
+  o.env.agentview_rgb = config.policy_reads(kObsAgentviewRgb);
+  o.env.eye_in_hand_rgb = config.policy_reads(kObsEyeInHandRgb);
+  o.num_threads = static_cast<size_t>(config.run.collect_threads);
+  return o;
+}
+
+eval::EvalResult evaluate_policy_file(const std::string& policy_path, const eval::RolloutEvalOptions& options,
+                                      const std::string& label, bool progress) {
+  auto policy = std::make_shared<const Policy>(Policy::load(policy_path));
+  const GuidanceRule rule = guidance_for(policy->config().objective, policy->config().guidance);
+  ProgressBar bar(label, static_cast<int64_t>(options.task_ids.size()) * options.trials_per_task, progress);
+  eval::EvalResult r =
+      eval::evaluate_rollouts(options, eval::make_policy_action_source_factory(policy, rule, policy_path), &bar);
+  bar.finish();
+  r.objective = objective_name(policy->config().objective);
+  r.guidance = guidance_name(rule.kind);
+  return r;
+}
+
 namespace {
 
-// A fresh run folder gets the config and its hash; --resume checks that the folder was made
-// from this config. Bad input is one pace::Error before anything is written. Returns whether
-// the folder held a run already.
-bool prepare_run_folder(const LoopOptions& options, const std::string& text, const std::string& hash) {
-  const std::string stored_config = join(options.out_dir, "config.toml");
-  const std::string stored_hash = join(options.out_dir, "config.hash");
-  if (fs::exists(stored_hash)) {
-    std::string old = read_text_file(stored_hash);
-    while (!old.empty() && (old.back() == '\n' || old.back() == ' ')) old.pop_back();
-    if (!options.resume) {
-      throw Error("the run folder already holds a run; pass --resume to continue it, or choose another --out",
-                  {options.out_dir, "", "--out"});
-    }
-    if (old != hash) {
-      throw Error("the run folder was made from another config (hash " + old + ", this config " + hash + ")",
-                  {stored_config, "", "--resume"});
-    }
-    return true;
-  }
-  if (fs::exists(options.out_dir) && !fs::is_empty(options.out_dir)) {
-    throw Error("the folder exists and is not a run folder of pace loop; choose another --out",
-                {options.out_dir, "", "--out"});
-  }
-  fs::create_directories(options.out_dir);
-  write_text_file_atomically(stored_config, text);
-  write_text_file_atomically(stored_hash, hash + "\n");  // written last: the folder is a run now
-  return false;
+// A file of `from`'s shared folder under the same name in `to`'s, unless it is there: a hard
+// link under a temporary name renamed into place (a copy where the filesystem has no links).
+void link_shared_file(const std::string& from, const std::string& to) {
+  if (fs::exists(to) || !fs::exists(from)) return;
+  fs::create_directories(fs::path(to).parent_path());
+  AtomicFile out(to);
+  std::error_code error;
+  fs::create_hard_link(from, out.temp_path(), error);
+  if (error) fs::copy_file(from, out.temp_path(), fs::copy_options::overwrite_existing, error);
+  if (error) throw Error("cannot link or copy " + from + ": " + error.message(), {to, "", ""});
+  out.commit();
 }
 
 // The ranks must run one loop: the same config text, methods, folder and --resume on each.
@@ -659,6 +666,8 @@ void check_ranks_agree(dist::ProcessGroup& group, const LoopOptions& options, co
 void run_loop(const LoopOptions& options) {
   const std::string text = read_text_file(options.config_path);
   LoopConfig config = LoopConfig::from_string(text, options.config_path);
+  if (options.seeds) config.run.seeds = *options.seeds;
+  if (!options.videos) config.eval.videos = false;
   std::vector<std::string> methods = options.methods.empty() ? config.run.methods : options.methods;
   for (const auto& m : methods) check_method(m, "--methods");
   if (options.out_dir.empty()) throw Error("an output folder is needed", {"", "", "--out"});
@@ -667,8 +676,16 @@ void run_loop(const LoopOptions& options) {
   const RankSync sync(options.group);
   if (options.group) check_ranks_agree(*options.group, options, hash, methods);
   bool resumed = false;  // the folder held a run before this start (read on the root rank)
-  sync.on_root("preparing the run folder", [&] { resumed = prepare_run_folder(options, text, hash); });
-  if (sync.writes()) add_log_file(join(options.out_dir, "pace.log"));
+  sync.on_root("preparing the run folder",
+               [&] { resumed = prepare_run_folder(options.out_dir, text, hash, options.resume, "pace loop"); });
+  if (!options.shared_from.empty()) {
+    sync.on_root("linking the shared pretraining", [&] {
+      for (auto path : {pretrain_policy_path, pretrain_summary_path, encoder_path, encoder_summary_path})
+        link_shared_file(path(options.shared_from), path(options.out_dir));
+    });
+  }
+  // Removed on return: a process that runs several folders (pace study) logs each to its own.
+  const ScopedLogFile log_file(sync.writes() ? join(options.out_dir, "pace.log") : "");
   set_torch_threads(config.run.threads);
   log().info("pace loop: {} -> {} (methods {}, {} tasks, {} rounds, {} seeds, config {}){}{}", options.config_path,
              options.out_dir, methods.size(), config.sim.task_ids.size(), config.run.rounds, config.run.seeds.size(),

@@ -26,9 +26,11 @@
 // The sft method is the round-0 policy (the paper's SFT rows). Each step is complete when
 // its artefact exists under its real name (all writes are atomic), so --resume skips it.
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "eval/rollout_evaluation.h"
 #include "loop/loop_config.h"
 #include "loop/run_folder.h"  // the run folder's paths
 
@@ -49,6 +51,14 @@ struct LoopOptions {
   // ranks, training is data-parallel, rank 0 alone writes the run folder and the others read
   // what it wrote; --resume decides on rank 0 what is done. Null: one process.
   std::shared_ptr<dist::ProcessGroup> group;
+  // The training seeds, in place of the config's run.seeds (`pace study` runs one seed per
+  // folder); an empty list runs the shared steps alone (pretraining, the visual encoder).
+  std::optional<std::vector<int64_t>> seeds;
+  // A run folder whose shared pretrained policy and visual encoder this folder links (hard
+  // links, else copies) instead of training its own: they depend on the config, not on a
+  // training seed. "": none.
+  std::string shared_from;
+  bool videos = true;  // false: no rollout videos whatever [eval] videos says (the same numbers)
 };
 
 // Runs (or resumes) the loop. Bad input: one pace::Error before anything is written.
@@ -56,5 +66,15 @@ struct LoopOptions {
 // another config (by the stored config text's hash). Across ranks, ranks started with other
 // options than rank 0's are refused, and an error of rank 0's writing is every rank's.
 void run_loop(const LoopOptions& options);
+
+// The options of an evaluation as the loop evaluates its policies: the config's tasks and
+// simulation threads, and the observations the policy reads; `per_task` initial states per
+// task from `first_state`, episode seeds from `seed`.
+eval::RolloutEvalOptions loop_evaluation_options(const LoopConfig& config, int64_t first_state, int64_t per_task,
+                                                 uint64_t seed);
+// A stored policy evaluated with those options and the guidance of its objective, in this
+// process; `label` names the progress bar (drawn when `progress`).
+eval::EvalResult evaluate_policy_file(const std::string& policy_path, const eval::RolloutEvalOptions& options,
+                                      const std::string& label, bool progress);
 
 }  // namespace pace::loop

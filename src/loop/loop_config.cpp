@@ -67,6 +67,37 @@ std::vector<std::string> parse_method_list(const std::string& text) {
   return out;
 }
 
+std::vector<int64_t> parse_seed_list(const std::string& text, const std::string& key) {
+  std::set<int64_t> seeds;
+  std::stringstream ss(text);
+  std::string item;
+  const auto number = [&](const std::string& t) {
+    size_t used = 0;
+    long long v = -1;
+    try {
+      v = std::stoll(t, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != t.size() || v < 0)
+      throw Error("'" + t + "' is not a seed (a non-negative integer) in '" + text + "'", {"", "", key});
+    return static_cast<int64_t>(v);
+  };
+  while (std::getline(ss, item, ',')) {
+    if (item.empty()) continue;
+    const size_t dash = item.find('-', 1);
+    if (dash == std::string::npos) {
+      seeds.insert(number(item));
+      continue;
+    }
+    const int64_t lo = number(item.substr(0, dash)), hi = number(item.substr(dash + 1));
+    if (hi < lo) throw Error("the seed range " + item + " is empty", {"", "", key});
+    for (int64_t s = lo; s <= hi; ++s) seeds.insert(s);
+  }
+  if (seeds.empty()) throw Error("no seed given in '" + text + "'", {"", "", key});
+  return {seeds.begin(), seeds.end()};
+}
+
 std::string config_hash(const std::string& text) {
   uint64_t h = 14695981039346656037ull;  // FNV-1a 64 offset basis
   for (unsigned char c : text) {
@@ -201,6 +232,12 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     }
     s.finish();
   }
+  {
+    ConfigSection s = doc.section("study");
+    config_fields::TomlOverlay overlay(s);
+    c.study.fields(overlay);
+    s.finish();
+  }
   doc.finish();
   try {
     c.validate();
@@ -208,6 +245,31 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
     throw Error(e.message(), {doc.file(), "", e.context().key});
   }
   return c;
+}
+
+void LoopConfig::validate_study() const {
+  const int64_t lo = study.first_state, hi = study.first_state + study.states_per_task;
+  struct Range {
+    std::string name;
+    int64_t begin, end;
+  };
+  std::vector<Range> used = {
+      {"the training states", 0, rollout_first_state(run.rounds + 1)},
+      {"the validation states", kValidFirstState, kValidFirstState + sim.valid_demos_per_task},
+      {"the evaluation states", eval.first_state, eval.first_state + eval.states_per_task}};
+  const int64_t policy_corpus = pretrain.enabled ? pretrain.episodes_per_task : 0;
+  const int64_t encoder_corpus = critic_reads_features() ? features.episodes_per_task : 0;
+  if (std::max(policy_corpus, encoder_corpus) > 0) {
+    used.push_back({"the pretraining states", pretrain.first_state,
+                    pretrain.first_state + std::max(policy_corpus, encoder_corpus)});
+  }
+  for (const Range& r : used) {
+    if (lo < r.end && r.begin < hi) {
+      throw Error("development states " + std::to_string(lo) + ".." + std::to_string(hi - 1) + " overlap " + r.name +
+                      " " + std::to_string(r.begin) + ".." + std::to_string(r.end - 1),
+                  {"", "", "study.first_state"});
+    }
+  }
 }
 
 bool CreditEvalSettings::checks(const std::string& method) const {

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/config.h"
+#include "core/config_fields.h"
 #include "credit/credit_labels.h"
 #include "critic/critic_config.h"
 #include "nn/visual_features.h"
@@ -109,6 +110,27 @@ struct EvalSettings {
   bool every_round = true;
 };
 
+// [study]: `pace study` (loop/study.h), many training seeds of one config evaluated on
+// development states that nothing in the loop uses (LoopConfig::validate_study), and exact
+// paired tests over the seeds. `pace loop` reads the section and ignores it.
+struct StudySettings {
+  int64_t states_per_task = 100;  // development initial states per task
+  int64_t first_state = 3000;     // development states are first_state .. first_state + n - 1
+  int64_t seed = 777;             // episode seeds of the development trials (`pace policy eval --seed`)
+  // The paired comparisons "a:b" (the per-seed difference a - b); empty: every method of the
+  // study against the first one.
+  std::vector<std::string> pairs;
+
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("states_per_task", states_per_task, AtLeast{1});
+    v("first_state", first_state, AtLeast{0});
+    v("seed", seed, AtLeast{0});
+    v("pairs", pairs);
+  }
+};
+
 struct LoopConfig {
   RunSettings run;
   SimSettings sim;
@@ -121,6 +143,7 @@ struct LoopConfig {
   CreditEvalSettings credit_eval;
   ObservationSettings observations;
   FeatureSettings features;
+  StudySettings study;
 
   // Training initial states are below this index: demos 0.., then each round's rollouts.
   // Validation episodes start at 900, the evaluation states at eval.first_state.
@@ -131,6 +154,9 @@ struct LoopConfig {
   static LoopConfig from_file(const std::string& path);
   static LoopConfig from_string(const std::string& text, const std::string& name = "<string>");
   void validate() const;  // cross-section checks (state ranges disjoint, known methods)
+  // The development states of [study] miss every state the loop uses (training, validation,
+  // evaluation, pretraining corpora): a pace::Error naming study.first_state otherwise.
+  void validate_study() const;
 
   // The critic reads obs/features (so the loop trains the visual encoder and adds features).
   bool critic_reads_features() const;
@@ -145,6 +171,9 @@ struct LoopConfig {
 
 // pace::Error naming `key` when a method is not in the registry (loop/methods.h).
 void check_method(const std::string& method, const std::string& key);
+// Parses "0-14", "0,3,7" or "0-4,9": ascending, each seed once; an empty range ("5-3"), a
+// negative or malformed seed is a pace::Error naming `key`.
+std::vector<int64_t> parse_seed_list(const std::string& text, const std::string& key = "--seeds");
 // Parses "sft,recap,pace".
 std::vector<std::string> parse_method_list(const std::string& text);
 

@@ -4,6 +4,9 @@
 #include <algorithm>
 #include <filesystem>
 
+#include "core/atomic_file.h"
+#include "core/error.h"
+
 namespace fs = std::filesystem;
 
 namespace pace::loop {
@@ -28,6 +31,32 @@ std::vector<int64_t> numbered_dirs(const fs::path& dir, const std::string& prefi
 }
 
 }  // namespace
+
+bool prepare_run_folder(const std::string& dir, const std::string& text, const std::string& hash, bool resume,
+                        const std::string& verb) {
+  const std::string stored_config = (fs::path(dir) / "config.toml").string();
+  const std::string stored_hash = (fs::path(dir) / "config.hash").string();
+  if (fs::exists(stored_hash)) {
+    std::string old = read_text_file(stored_hash);
+    while (!old.empty() && (old.back() == '\n' || old.back() == ' ')) old.pop_back();
+    if (!resume) {
+      throw Error("the run folder already holds a run; pass --resume to continue it, or choose another --out",
+                  {dir, "", "--out"});
+    }
+    if (old != hash) {
+      throw Error("the run folder was made from another config (hash " + old + ", this config " + hash + ")",
+                  {stored_config, "", "--resume"});
+    }
+    return true;
+  }
+  if (fs::exists(dir) && !fs::is_empty(dir)) {
+    throw Error("the folder exists and is not a run folder of " + verb + "; choose another --out", {dir, "", "--out"});
+  }
+  fs::create_directories(dir);
+  write_text_file_atomically(stored_config, text);
+  write_text_file_atomically(stored_hash, hash + "\n");  // written last: the folder is a run now
+  return false;
+}
 
 std::string seed_dir_name(int64_t seed) { return "seed_" + std::to_string(seed); }
 

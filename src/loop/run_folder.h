@@ -44,6 +44,15 @@ std::string round_file(const std::string& round_dir, const std::string& file);
 std::string videos_dir(const std::string& round_dir);
 std::string videos_index_path(const std::string& round_dir);
 
+// A fresh run folder gets the config text and its hash (DIR/config.toml, DIR/config.hash,
+// the hash written last); with `resume` a folder made from the same config is continued.
+// Bad input is one pace::Error before anything is written: a folder that holds a run without
+// `resume`, one made from another config (by the stored hash), a non-empty folder of
+// something else (`verb` names the command whose folder it is not). Returns whether the
+// folder held a run already.
+bool prepare_run_folder(const std::string& dir, const std::string& text, const std::string& hash, bool resume,
+                        const std::string& verb);
+
 // Readers of a finished run: seeds with a shared round-0 folder, ascending.
 std::vector<int64_t> shared_seeds(const std::string& run_dir);
 // Seeds of a method's folder, ascending.

@@ -1,4 +1,5 @@
 # Torch-free: the run report of a `pace loop` run folder (issue 6), above the loop whose
 # folder layout and method registry it reads.
 target_sources(pace_base PRIVATE
-  report.cpp)
+  report.cpp
+  study_report.cpp)

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <sstream>
@@ -175,6 +176,81 @@ TEST(SignFlip, BadInput) {
 }
 
 // Expected values: statistics_reference.py, section "fisher".
+// The sign test against counting all 2^n sign assignments of the untied pairs: the two-sided p
+// is the share whose smaller count of one sign is at most the observed smaller count.
+TEST(SignTest, EqualsEnumerationWithTiesDropped) {
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> value(0, 4);
+  for (int trial = 0; trial < 60; ++trial) {
+    const int n = 1 + trial % 16;
+    std::vector<double> a(n), b(n);
+    int64_t pos = 0, neg = 0, ties = 0;
+    for (int i = 0; i < n; ++i) {
+      a[i] = value(rng);
+      b[i] = value(rng);
+      (a[i] > b[i] ? pos : a[i] < b[i] ? neg : ties) += 1;
+    }
+    const SignTestResult r = sign_test(a, b);
+    EXPECT_EQ(r.positive, pos);
+    EXPECT_EQ(r.negative, neg);
+    EXPECT_EQ(r.ties, ties);
+    const int64_t m = pos + neg, k = std::min(pos, neg);
+    int64_t extreme = 0;
+    for (uint64_t mask = 0; mask < (uint64_t{1} << m); ++mask) {
+      const int64_t ones = __builtin_popcountll(mask);
+      if (std::min(ones, m - ones) <= k) ++extreme;
+    }
+    EXPECT_NEAR(r.p, std::ldexp(static_cast<double>(extreme), -static_cast<int>(m)), 1e-12) << "trial " << trial;
+  }
+}
+
+TEST(SignTest, KnownValuesAndBadInput) {
+  // 8 of 8 positive, 2 ties dropped: p = 2 / 256.
+  const auto r = sign_test(parse("3,4,5,6,7,8,9,10,1,1"), parse("1,1,1,1,1,1,1,1,1,1"));
+  EXPECT_EQ(r.ties, 2);
+  EXPECT_EQ(r.p, 2.0 / 256.0);
+  EXPECT_EQ(sign_test(parse("1,2"), parse("1,2")).p, 1.0);  // every pair tied
+  EXPECT_THROW(sign_test(parse("1,2"), parse("1")), Error);
+}
+
+// The counting sign-flip test against direct enumeration of every sign vector, and against
+// the meet-in-the-middle test of real values on the same integers.
+TEST(SignFlipCounts, EqualsEnumerationAndTheRealValuedTest) {
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> value(0, 30);
+  for (int trial = 0; trial < 50; ++trial) {
+    const int n = 1 + trial % 15;
+    std::vector<int64_t> a(n), b(n);
+    std::vector<double> ad(n), bd(n);
+    for (int i = 0; i < n; ++i) {
+      a[i] = value(rng);
+      b[i] = value(rng);
+      ad[i] = static_cast<double>(a[i]);
+      bd[i] = static_cast<double>(b[i]);
+    }
+    const SignFlipResult r = sign_flip_test_counts(a, b);
+    int64_t observed = 0;
+    for (int i = 0; i < n; ++i) observed += a[i] - b[i];
+    int64_t extreme = 0;
+    for (uint64_t mask = 0; mask < (uint64_t{1} << n); ++mask) {
+      int64_t sum = 0;
+      for (int i = 0; i < n; ++i) sum += ((mask >> i) & 1 ? -1 : 1) * (a[i] - b[i]);
+      if (std::llabs(sum) >= std::llabs(observed)) ++extreme;
+    }
+    EXPECT_EQ(r.p, std::ldexp(static_cast<double>(extreme), -n)) << "trial " << trial;
+    EXPECT_DOUBLE_EQ(r.statistic, static_cast<double>(observed) / n);
+    EXPECT_NEAR(r.p, sign_flip_test(ad, bd).p, 1e-12) << "trial " << trial;
+  }
+}
+
+TEST(SignFlipCounts, ManyBlocksAndBadInput) {
+  // 100 blocks all +1: only the two all-equal sign vectors reach |sum| = 100.
+  const std::vector<int64_t> ones(100, 1), zeros(100, 0);
+  EXPECT_DOUBLE_EQ(sign_flip_test_counts(ones, zeros).p, std::ldexp(2.0, -100));
+  EXPECT_THROW(sign_flip_test_counts({1, 2}, {1}), Error);
+  EXPECT_THROW(sign_flip_test_counts({}, {}), Error);
+}
+
 TEST(Fisher, MatchesReferenceScript) {
   struct Case {
     int64_t a, b, c, d;

@@ -198,3 +198,37 @@ TEST(LoopConfig, HashIdentifiesTheText) {
   EXPECT_EQ(config_hash("").size(), 16u);
   EXPECT_EQ(config_hash(""), "cbf29ce484222325");  // FNV-1a 64 offset basis
 }
+
+TEST(LoopConfig, StudySectionOverlaysAndChecksItsStates) {
+  LoopConfig c = LoopConfig::from_string("[study]\nstates_per_task = 7\nfirst_state = 4000\npairs = [\"pace:sft\"]\n");
+  EXPECT_EQ(c.study.states_per_task, 7);
+  EXPECT_EQ(c.study.first_state, 4000);
+  EXPECT_EQ(c.study.pairs, std::vector<std::string>{"pace:sft"});
+  EXPECT_NO_THROW(c.validate_study());
+  EXPECT_NE(error_of("[study]\nbogus = 1\n").find("bogus"), std::string::npos);
+  EXPECT_NE(error_of("[study]\nstates_per_task = 0\n").find("study.states_per_task"), std::string::npos);
+  // The defaults miss every state the loop uses; each set, overlapped, is named.
+  EXPECT_NO_THROW(LoopConfig::from_string("").validate_study());
+  const auto study_error = [](const std::string& text) {
+    try {
+      LoopConfig::from_string(text).validate_study();
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(study_error("[study]\nfirst_state = 0\n").find("the training states"), std::string::npos);
+  EXPECT_NE(study_error("[study]\nfirst_state = 895\nstates_per_task = 6\n").find("the validation states"),
+            std::string::npos);
+  EXPECT_NE(study_error("[study]\nfirst_state = 1010\n").find("the evaluation states"), std::string::npos);
+  EXPECT_NE(study_error("[study]\nfirst_state = 2020\n").find("the pretraining states"), std::string::npos);
+  EXPECT_NE(study_error("[study]\nfirst_state = 2020\n").find("study.first_state"), std::string::npos);
+}
+
+TEST(LoopConfig, SeedLists) {
+  EXPECT_EQ(parse_seed_list("0-3"), (std::vector<int64_t>{0, 1, 2, 3}));
+  EXPECT_EQ(parse_seed_list("7,2,2-3"), (std::vector<int64_t>{2, 3, 7}));
+  for (const char* bad : {"5-3", "", "a", "-1", "1-x", ","}) {
+    EXPECT_THROW(parse_seed_list(bad), Error) << bad;
+  }
+}
