@@ -169,9 +169,14 @@ SignTestResult sign_test(const std::vector<double>& a, const std::vector<double>
   }
   const int64_t n = r.positive + r.negative, k = std::min(r.positive, r.negative);
   if (n == 0) return r;  // every pair tied: p = 1
-  // P(X <= k) for X ~ Binomial(n, 1/2), summed from the smallest term up.
-  double tail = 0.0;
-  for (int64_t x = 0; x <= k; ++x) tail += std::exp(log_choose(n, x) - static_cast<double>(n) * std::log(2.0));
+  if (n > 1000) throw Error("exact sign test supports at most 1000 untied pairs, got " + std::to_string(n), {"", "", "--a"});
+  // P(X <= k) for X ~ Binomial(n, 1/2): P(X = 0) = 2^-n, P(X = x + 1) = P(X = x) (n - x) / (x + 1),
+  // exact in double while C(n, x) < 2^53 (every term is C(n, x) / 2^n).
+  double term = std::ldexp(1.0, -static_cast<int>(n)), tail = 0.0;
+  for (int64_t x = 0; x <= k; ++x) {
+    tail += term;
+    term = term * static_cast<double>(n - x) / static_cast<double>(x + 1);
+  }
   r.p = std::min(1.0, 2.0 * tail);
   return r;
 }

@@ -49,7 +49,8 @@ struct SignTestResult {
 
 // Exact two-sided sign test of a against b: ties (|a_i - b_i| <= eps, eps as Wilcoxon's) are
 // dropped; with n = positive + negative and X ~ Binomial(n, 1/2),
-// p = min(1, 2 P(X <= min(positive, negative))); p = 1 when n = 0. Bad input as Wilcoxon's.
+// p = min(1, 2 P(X <= min(positive, negative))); p = 1 when n = 0. Bad input as Wilcoxon's;
+// more than 1000 untied pairs: pace::Error.
 SignTestResult sign_test(const std::vector<double>& a, const std::vector<double>& b);
 
 // The exact sign-flip test above for integer values (success counts of equal trials), for

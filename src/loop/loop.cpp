@@ -646,19 +646,11 @@ void link_shared_file(const std::string& from, const std::string& to) {
 }
 
 // The ranks must run one loop: the same config text, methods, folder and --resume on each.
-void check_ranks_agree(dist::ProcessGroup& group, const LoopOptions& options, const std::string& hash,
-                       const std::vector<std::string>& methods) {
+std::string loop_options_text(const LoopOptions& options, const std::string& hash,
+                              const std::vector<std::string>& methods) {
   std::string mine = "config " + hash + ", --out " + options.out_dir + ", methods";
   for (const auto& m : methods) mine += " " + m;
-  mine += options.resume ? ", --resume" : "";
-  const std::vector<std::string> all = group.all_gather_bytes(mine, "comparing the ranks' loop options");
-  for (size_t r = 1; r < all.size(); ++r) {
-    if (all[r] != all[0]) {
-      throw Error("the ranks were started with different loop options: rank 0 has " + all[0] + "; rank " +
-                      std::to_string(r) + " has " + all[r],
-                  {options.config_path, "", ""});
-    }
-  }
+  return mine + (options.resume ? ", --resume" : "");
 }
 
 }  // namespace
@@ -674,7 +666,7 @@ void run_loop(const LoopOptions& options) {
 
   const std::string hash = config_hash(text);
   const RankSync sync(options.group);
-  if (options.group) check_ranks_agree(*options.group, options, hash, methods);
+  sync.require_same_options(loop_options_text(options, hash, methods), "loop", options.config_path);
   bool resumed = false;  // the folder held a run before this start (read on the root rank)
   sync.on_root("preparing the run folder",
                [&] { resumed = prepare_run_folder(options.out_dir, text, hash, options.resume, "pace loop"); });

@@ -3,6 +3,7 @@
 
 #include <exception>
 #include <filesystem>
+#include <vector>
 
 #include "core/error.h"
 #include "dist/process_group.h"
@@ -68,6 +69,18 @@ void RankSync::on_root(const std::string& what, const std::function<void()>& wor
 
 void RankSync::wait(const std::string& what) const {
   if (group_) group_->wait_for_all(what);
+}
+
+void RankSync::require_same_options(const std::string& mine, const std::string& what, const std::string& file) const {
+  if (!group_) return;
+  const std::vector<std::string> all = group_->all_gather_bytes(mine, "comparing the ranks' " + what + " options");
+  for (size_t r = 1; r < all.size(); ++r) {
+    if (all[r] != all[0]) {
+      throw Error("the ranks were started with different " + what + " options: rank 0 has " + all[0] + "; rank " +
+                      std::to_string(r) + " has " + all[r],
+                  {file, "", ""});
+    }
+  }
 }
 
 }  // namespace pace::loop

@@ -40,6 +40,11 @@ class RankSync {
   // Returns when every rank got here (no-op in one process); `what` names the step.
   void wait(const std::string& what) const;
 
+  // The ranks must run one job: `mine` (this rank's options as text) equal on every rank, or
+  // one pace::Error on every rank naming the first rank that differs and both texts, with
+  // `file` as its file. `what` names the options ("loop", "study"). No-op in one process.
+  void require_same_options(const std::string& mine, const std::string& what, const std::string& file) const;
+
  private:
   std::shared_ptr<dist::ProcessGroup> group_;
 };

@@ -100,22 +100,13 @@ std::string final_policy(const std::string& seed_dir, const MethodSpec& spec, in
 }
 
 // The ranks must run one study: the same config, folder, methods, seeds and flags.
-void check_ranks_agree(dist::ProcessGroup& group, const StudyOptions& o, const std::string& hash,
-                       const std::vector<std::string>& methods, const std::vector<int64_t>& seeds) {
+std::string study_options_text(const StudyOptions& o, const std::string& hash, const std::vector<std::string>& methods,
+                               const std::vector<int64_t>& seeds) {
   std::string mine = "config " + hash + ", --out " + o.out_dir + ", methods";
   for (const auto& m : methods) mine += " " + m;
   mine += ", seeds";
   for (int64_t s : seeds) mine += " " + std::to_string(s);
-  mine += o.resume ? ", --resume" : "";
-  mine += o.finished_only ? ", --finished-only" : "";
-  const std::vector<std::string> all = group.all_gather_bytes(mine, "comparing the ranks' study options");
-  for (size_t r = 1; r < all.size(); ++r) {
-    if (all[r] != all[0]) {
-      throw Error("the ranks were started with different study options: rank 0 has " + all[0] + "; rank " +
-                      std::to_string(r) + " has " + all[r],
-                  {o.config_path, "", ""});
-    }
-  }
+  return mine + (o.resume ? ", --resume" : "") + (o.finished_only ? ", --finished-only" : "");
 }
 
 class StudyRunner {
@@ -365,7 +356,7 @@ StudyResult run_study(const StudyOptions& options) {
   }
 
   const RankSync sync(options.group);
-  if (options.group) check_ranks_agree(*options.group, options, hash, methods, seeds);
+  sync.require_same_options(study_options_text(options, hash, methods, seeds), "study", options.config_path);
   sync.on_root("preparing the study folder", [&] {
     prepare_run_folder(options.out_dir, text, hash, options.resume || options.finished_only, "pace study");
   });

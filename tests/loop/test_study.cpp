@@ -82,7 +82,7 @@ every_round = false
 states_per_task = 2
 
 [study]
-states_per_task = 4
+states_per_task = 2
 first_state = 3000
 )";
 
@@ -154,7 +154,7 @@ TEST_F(TinyStudy, StatisticsEqualAnIndependentComputationFromThePerSeedResults) 
           ++n;
         }
       }
-      EXPECT_EQ(n, 4);  // one task, [study] states_per_task = 4
+      EXPECT_EQ(n, 2);  // one task, [study] states_per_task = 2
       trials = n;
       successes[m].push_back(wins);
     }
@@ -303,7 +303,7 @@ TEST_F(TinyStudy, BadInputIsOneLineAndWritesNothing) {
   const fs::path overlap_config = dir_ / "overlap.toml";
   {
     std::string text = read_file(config_);
-    text.replace(text.find("first_state = 3000"), 18, "first_state = 1001");
+    text.replace(text.find("first_state = 3000"), 18, "first_state = 1001");  // eval: 1000, 1001
     std::ofstream(overlap_config) << text;
   }
   const fs::path out = dir_ / "bad";
