@@ -122,7 +122,7 @@ void add_targets(CLI::App& data) {
 }  // namespace
 
 void add_data_commands(CLI::App& app) {
-  auto* data = app.add_subcommand("data", "Episode stores: inspect, validate, import, targets");
+  auto* data = app.add_subcommand("data", "Episode stores");
   data->require_subcommand(1);
   add_inspect(*data);
   add_validate(*data);

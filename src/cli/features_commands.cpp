@@ -108,7 +108,7 @@ void add_data_features(CLI::App& data) {
 
 void add_features_commands(CLI::App& app) {
   add_data_features(*app.get_subcommand("data"));
-  auto* encoder = app.add_subcommand("encoder", "Frozen visual feature encoder for the critic: train");
+  auto* encoder = app.add_subcommand("encoder", "Frozen visual feature encoder for the critic");
   add_encoder_train(*encoder);
   encoder->require_subcommand(1);
 }

@@ -8,6 +8,7 @@
 #include <exception>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "cli/commands.h"
 #include "core/error.h"
@@ -50,6 +51,49 @@ void install_fatal_signal_handler() {
   for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL}) ::sigaction(sig, &action, nullptr);
 }
 
+// Every verb of a group, in the order defined, after the group's summary: `pace --help`
+// lists them all from the parser itself, so the list cannot fall behind the code.
+void list_verbs_in_group_descriptions(CLI::App& app) {
+  const auto all = std::function<bool(CLI::App*)>();
+  for (CLI::App* group : app.get_subcommands(all)) {
+    std::string verbs;
+    for (const CLI::App* verb : group->get_subcommands(all)) verbs += (verbs.empty() ? "" : ", ") + verb->get_name();
+    if (!verbs.empty()) group->description(group->get_description() + ": " + verbs);
+  }
+}
+
+// CLI11 answers `pace frobnicate --help` (or `pace data frobnicate --help`) with a help page
+// and exit 0. An unknown verb is an error whatever follows it: walk the words down the tree of
+// verbs; where a command has verbs and takes no positional argument, the first word that is
+// not an option (nor an option's value) must name one. Empty when every verb is known.
+std::string unknown_verb(CLI::App& app, int argc, char** argv) {
+  const auto all = std::function<bool(CLI::App*)>();
+  CLI::App* at = &app;
+  std::string path = "pace";
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (word == "--") break;  // what follows is another command line (pace launch)
+    if (word.size() > 1 && word[0] == '-') {
+      const CLI::Option* option = word.find('=') == std::string::npos ? at->get_option_no_throw(word) : nullptr;
+      if (option != nullptr && option->get_expected_min() > 0) ++i;  // its value
+      continue;
+    }
+    const std::vector<CLI::App*> verbs = at->get_subcommands(all);
+    if (verbs.empty()) break;
+    CLI::App* next = nullptr;
+    for (CLI::App* verb : verbs) {
+      if (verb->check_name(word)) next = verb;
+    }
+    if (next == nullptr) {
+      if (!at->get_options([](const CLI::Option* o) { return o->get_positional(); }).empty()) break;
+      return "unknown command '" + path + " " + word + "' (`" + path + " --help` lists the commands)";
+    }
+    at = next;
+    path += " " + word;
+  }
+  return "";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -82,6 +126,11 @@ int main(int argc, char** argv) {
   pace::cli::add_loop_commands(app);
   pace::cli::add_study_command(app);
   pace::cli::add_launch_command(app);
+  list_verbs_in_group_descriptions(app);
+  if (const std::string unknown = unknown_verb(app, argc, argv); !unknown.empty()) {
+    std::fprintf(stderr, "pace: error: %s\n", unknown.c_str());
+    return 1;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

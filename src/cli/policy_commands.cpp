@@ -172,7 +172,7 @@ void add_route(CLI::App& policy) {
 }  // namespace
 
 void add_policy_commands(CLI::App& app) {
-  auto* policy = app.add_subcommand("policy", "Action policy: pretrain, train (SFT, PR-CFG, FACD, ReCAP), route");
+  auto* policy = app.add_subcommand("policy", "Action policy (SFT, PR-CFG, FACD, ReCAP)");
   policy->require_subcommand(1);
   add_train(*policy);
   add_pretrain(*policy);

@@ -176,7 +176,7 @@ void add_render(CLI::App& sim) {
 }  // namespace
 
 void add_sim_commands(CLI::App& app) {
-  auto* sim = app.add_subcommand("sim", "The embedded MuJoCo benchmark: list, collect, render");
+  auto* sim = app.add_subcommand("sim", "The embedded MuJoCo benchmark");
   sim->require_subcommand(1);
   add_list(*sim);
   add_collect(*sim);

@@ -182,7 +182,7 @@ void add_holm(CLI::App& stats) {
 }  // namespace
 
 void add_stats_commands(CLI::App& app) {
-  auto* stats = app.add_subcommand("stats", "Exact statistics for your own numbers: wilcoxon, signflip, fisher, holm");
+  auto* stats = app.add_subcommand("stats", "Exact statistics for your own numbers");
   stats->require_subcommand(1);
   add_wilcoxon(*stats);
   add_signflip(*stats);
