@@ -26,7 +26,7 @@ void add_credit_eval_command(CLI::App& app) {
       "Example: pace credit eval --critic critic.pt --policy policy.pt --data rollouts.h5 --frames-per-episode 4 "
       "--rollouts 8 --json");
   struct Args {
-    std::string critic, policy, data, labels, out;
+    std::string critic, policy, data, labels, out, cross_fit;
     std::string source = "cost";
     std::string anchors = "phase";
     std::string leaderboard_out;
@@ -41,6 +41,9 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_option(
       "--labels", a->labels,
       "labels file (`pace credit label`) whose conditions are checked; default: recomputed from the critic");
+  cmd->add_option("--cross-fit", a->cross_fit,
+                  "a cross-fit (`pace critic train --cross-fit`, or a loop round's critic.folds.json): each\n"
+                  "episode's credit from the fold critic that did not train on it; --critic gives the cost model");
   cmd->add_option("--frames-per-episode", a->options.frames_per_episode,
                   "K anchor frames per episode, phase boundaries first; 0 = two per phase")
       ->capture_default_str();
@@ -90,7 +93,7 @@ void add_credit_eval_command(CLI::App& app) {
     a->options.credit.failure_end = parse_failure_end(a->failure_end);
     a->options.anchors = eval::parse_anchor_choice(a->anchors);
     if (!a->leaderboard_out.empty()) a->options.leaderboard = true;
-    eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels};
+    eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels, a->cross_fit};
     eval::CreditEvalResult result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
     nlohmann::json j = nlohmann::json::parse(result.to_json());
     j["critic"] = a->critic;

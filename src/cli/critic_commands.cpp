@@ -2,6 +2,7 @@
 // produces. Parsing only; the work is in src/critic and src/credit.
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <set>
 
@@ -11,6 +12,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "credit/credit_labelling.h"
+#include "credit/cross_fitting.h"
 #include "credit/phase_progress_credit.h"
 #include "credit/sharded_labelling.h"
 #include "critic/critic.h"
@@ -34,6 +36,8 @@ struct TrainArgs {
   int threads = 0;
   int64_t seed = -1;
   bool seed_given = false;
+  int cross_fit = 0;
+  std::string labelled;
 };
 
 void add_train(CLI::App& critic) {
@@ -52,6 +56,10 @@ void add_train(CLI::App& critic) {
   cmd->add_option("--threads", args->threads,
                   "threads (default 1): training runs in-process shards of every batch, labelling passes at once");
   cmd->add_option("--seed", args->seed, "seed for initialisation, split and batch order (default 0)");
+  cmd->add_option("--cross-fit", args->cross_fit,
+                  "K >= 2: also train K critics, critic f without fold f of the --labelled store's episodes,\n"
+                  "as OUT-stem.fold<f>.pt and OUT-stem.folds.json for `pace credit label|eval --cross-fit`");
+  cmd->add_option("--labelled", args->labelled, "with --cross-fit: the store the labels will be for");
   cmd->callback([args] {
     CriticConfig config;
     if (!args->config_path.empty()) {
@@ -71,10 +79,26 @@ void add_train(CLI::App& critic) {
     }
     if (args->seed >= 0) config.seed = args->seed;
     config.validate();
+    if (args->cross_fit == 1 || args->cross_fit < 0) throw Error("must be 0 (off) or at least 2", {"", "", "--cross-fit"});
+    if ((args->cross_fit >= 2) != !args->labelled.empty()) {
+      throw Error("--cross-fit and --labelled go together", {"", "", args->labelled.empty() ? "--labelled" : "--cross-fit"});
+    }
+    if (!args->labelled.empty()) EpisodeReader check(args->labelled);  // a bad store before any training
     const auto group = join_process_group();
     Critic critic = Critic::train_files(args->data, config, /*progress_bar=*/speaks(group), group.get());
+    const std::string stem = (std::filesystem::path(args->out).parent_path() /
+                              std::filesystem::path(args->out).stem()).string();
+    CrossFit fit;
+    if (args->cross_fit >= 2) {
+      fit = train_cross_fitted(args->data, args->labelled, config, args->cross_fit, stem, speaks(group), group.get());
+    }
     if (!speaks(group)) return;  // every rank holds the same weights; rank 0 writes them
     critic.save(args->out);
+    if (args->cross_fit >= 2) {
+      fit.write(stem + ".folds.json");
+      std::printf("wrote %s.folds.json (%d fold critics for the %zu episodes of %s)\n", stem.c_str(), fit.folds,
+                  fit.fold_of.size(), args->labelled.c_str());
+    }
     double best_mae = std::nan("");
     for (const auto& e : critic.training_log()) {
       if (e.improved) best_mae = e.valid_mae;  // the restored weights are the last improvement
@@ -150,10 +174,11 @@ void add_label(CLI::App& credit) {
     CreditConfig flags;  // the values of the flags given (defaults for the help text)
     std::string source;  // empty: the config's [credit] source
     std::string failure_end;  // empty: the config's [credit] failure_end
+    std::string cross_fit;    // a cross-fit's JSON: each episode labelled by its fold's critic
     int threads = 1;
   };
   auto a = std::make_shared<Args>();
-  cmd->add_option("--critic", a->critic, "critic checkpoint (.pt)")->required();
+  cmd->add_option("--critic", a->critic, "critic checkpoint (.pt); required unless --cross-fit");
   cmd->add_option("--data", a->data, "episode store (.h5)")->required();
   cmd->add_option("--out", a->out, "labels file to write (.h5)")->required();
   cmd->add_option("--config", a->config_path, "TOML file whose [credit] section overlays the defaults");
@@ -175,6 +200,9 @@ void add_label(CLI::App& credit) {
                                       "(default: [credit] failure_end of --config, else " +
                                           failure_end_name(CreditConfig{}.failure_end) + ")")
                            ->check(CLI::IsMember({"terminal", "truncated", "excluded"}));
+  cmd->add_option("--cross-fit", a->cross_fit,
+                  "a cross-fit (`pace critic train --cross-fit`): each episode labelled by the fold critic\n"
+                  "that did not train on it (--critic is not read then)");
   cmd->add_option("--threads", a->threads, "LibTorch intra-op threads")->capture_default_str();
   cmd->callback([a, horizon, q_pos, q_neg, rho_fail, failure_end] {
     CreditConfig config;
@@ -195,10 +223,20 @@ void add_label(CLI::App& credit) {
     set_torch_threads(a->threads);
     // Under pace launch each rank labels its block of episodes; rank 0 writes the whole file.
     const auto group = join_process_group();
-    const Critic critic = Critic::load(a->critic);
-    CreditLabelling result = label_episodes_sharded(group.get(), critic, a->critic, a->data, config);
-    if (!speaks(group)) return;
-    if (privileged) use_privileged_progress_credit(result, a->data, config, critic.cost_model());
+    if (!a->cross_fit.empty()) {
+      if (privileged) throw Error("privileged credit does not come from a critic", {"", "", "--cross-fit"});
+      if (!speaks(group)) return;  // one process labels a cross-fit
+    }
+    CreditLabelling result;
+    if (!a->cross_fit.empty()) {
+      result = label_cross_fitted(CrossFit::read(a->cross_fit), a->cross_fit, a->data, config);
+    } else {
+      if (a->critic.empty()) throw Error("--critic or --cross-fit is required", {"", "", "--critic"});
+      const Critic critic = Critic::load(a->critic);
+      result = label_episodes_sharded(group.get(), critic, a->critic, a->data, config);
+      if (!speaks(group)) return;
+      if (privileged) use_privileged_progress_credit(result, a->data, config, critic.cost_model());
+    }
     write_labels(a->out, result.labels);
     int64_t positives = 0, negatives = 0, frames = 0, tail = 0, tail_positives = 0;
     for (const auto& [task, t] : result.conditions.thresholds) {
@@ -222,11 +260,11 @@ void add_label(CLI::App& credit) {
 }  // namespace
 
 void add_critic_commands(CLI::App& app) {
-  auto* critic = app.add_subcommand("critic", "GLC-Critic: train, eval, plot");
+  auto* critic = app.add_subcommand("critic", "GLC-Critic");
   critic->require_subcommand(1);
   add_train(*critic);
   add_eval(*critic);
-  auto* credit = app.add_subcommand("credit", "Step-level credit: label, eval (against Monte-Carlo ground truth)");
+  auto* credit = app.add_subcommand("credit", "Step-level credit");
   credit->require_subcommand(1);
   add_label(*credit);
 }

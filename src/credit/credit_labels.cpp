@@ -82,6 +82,10 @@ void validate_credit_config(const CreditConfig& config) {
   if (!(config.rho_fail >= 0.0 && config.rho_fail <= 1.0)) {
     throw Error("rho_fail must be in [0, 1], got " + std::to_string(config.rho_fail), {"", "", "rho_fail"});
   }
+  if (config.cross_fit < 0 || config.cross_fit == 1) {
+    throw Error("cross_fit must be 0 (off) or a number of folds >= 2, got " + std::to_string(config.cross_fit),
+                {"", "", "cross_fit"});
+  }
 }
 
 CreditWindow credit_window(int64_t t, int64_t length, int horizon) {

@@ -61,6 +61,10 @@ struct CreditConfig {
   // labels file says which source each labelling used.
   CreditSource source = CreditSource::kCost;
   FailureEnd failure_end = FailureEnd::kTerminal;
+  // Cross-fitting (credit/cross_fitting.h; our addition): 0 labels with the critic that trained
+  // on the labelled episodes, as the paper does; k >= 2 splits them into k folds, each labelled
+  // by a critic trained without it. The loop trains the k critics beside its own.
+  int cross_fit = 0;
 
   // Every field once (core/config_fields.h), with the range a config file must respect.
   template <class V>
@@ -73,6 +77,7 @@ struct CreditConfig {
     v("demos_positive", demos_positive);
     v("source", named(source, credit_source_name, parse_credit_source));
     v("failure_end", named(failure_end, failure_end_name, parse_failure_end));
+    v("cross_fit", cross_fit, AtLeast{0});  // 1 is refused by validate_credit_config
   }
   // Reads [credit] (`pace loop`, `pace credit label --config`); unknown keys and values out of
   // range are pace::Errors naming the file and the key.

@@ -231,6 +231,10 @@ Critic Critic::train(const std::vector<CriticSource>& sources, const CriticConfi
 
 Critic Critic::train_files(const std::vector<std::string>& paths, const CriticConfig& config, bool progress_bar,
                            dist::ProcessGroup* group) {
+  return train(read_sources(paths, config), config, progress_bar, group);
+}
+
+std::vector<CriticSource> Critic::read_sources(const std::vector<std::string>& paths, const CriticConfig& config) {
   std::vector<CriticSource> sources;
   ReadOptions options;
   if (!config.encoder.obs_keys.empty())
@@ -250,7 +254,7 @@ Critic Critic::train_files(const std::vector<std::string>& paths, const CriticCo
       }
     }
   }
-  return train(sources, config, progress_bar, group);
+  return sources;
 }
 
 // ---------------------------------------------------------------------------------------

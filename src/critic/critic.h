@@ -61,6 +61,9 @@ class Critic {
                       dist::ProcessGroup* group = nullptr);
   static Critic train_files(const std::vector<std::string>& paths, const CriticConfig& config,
                             bool progress_bar = false, dist::ProcessGroup* group = nullptr);
+  // What train_files trains on: the stores read with the observation keys the config encodes,
+  // each offering the first one's layout (else a pace::Error naming the file, demo and key).
+  static std::vector<CriticSource> read_sources(const std::vector<std::string>& paths, const CriticConfig& config);
   static Critic load(const std::string& path);  // pace::Error naming the file on any mismatch
   void save(const std::string& path) const;     // weights + JSON, atomically
 

@@ -221,6 +221,10 @@ struct CreditEvalPaths {
   std::string policy;  // checkpoint from `pace policy train`; rolled out with its own guidance
   std::string data;    // the episodes to evaluate (collected in the benchmark)
   std::string labels;  // optional labels file (`pace credit label`); empty: recomputed
+  // Optional cross-fit (credit/cross_fitting.h, `pace critic train --cross-fit`): each episode's
+  // costs from the fold critic that held it out; `critic` is then the reference for the cost
+  // model, which the fold critics must share.
+  std::string cross_fit;
 };
 
 // The critic, the policy and the files: checks everything (compatibility of the critic with

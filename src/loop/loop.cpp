@@ -15,6 +15,7 @@
 #include "core/log_file.h"
 #include "core/progress.h"
 #include "credit/credit_labelling.h"
+#include "credit/cross_fitting.h"
 #include "credit/outcome_credit.h"
 #include "credit/phase_progress_credit.h"
 #include "credit/sharded_labelling.h"
@@ -67,13 +68,14 @@ uint64_t step_seed(int64_t seed, int round, uint64_t salt) {
 
 // The artefacts of round R >= 1 of a method (loop.h), and the incoming policy.
 struct RoundPaths {
-  std::string dir, incoming_policy, rollouts, critic, critic_metrics, curves, train, labels, router, policy, eval,
-      credit_eval, eval_rollouts;
+  std::string dir, incoming_policy, rollouts, critic, cross_fit, critic_metrics, curves, train, labels, router, policy,
+      eval, credit_eval, eval_rollouts;
   RoundPaths(const std::string& run, const std::string& method, int64_t seed, int round)
       : dir(method_round_dir(run, method, seed, round)),
         incoming_policy(round_file(method_round_dir(run, method, seed, round - 1), kPolicyFile)),
         rollouts(join(dir, "rollouts.h5")),
         critic(join(dir, "critic.pt")),
+        cross_fit(join(dir, "critic.folds.json")),  // [credit] cross_fit: critic.fold<f>.pt beside it
         critic_metrics(round_file(dir, kCriticMetricsFile)),
         curves(round_file(dir, kCurvesFile)),
         train(join(dir, "train.h5")),
@@ -176,6 +178,17 @@ class Runner {
 
   // Whether a step's artefact exists, as rank 0 sees it (every rank asks alike).
   bool done(const std::string& path) const { return sync_.exists(path); }
+  // [credit] cross_fit applies to the critic's own credit (not to credit from elsewhere).
+  bool cross_fits(const MethodSpec& method) const {
+    return c_.credit.cross_fit >= 2 && method.critic && method.credit_origin == CreditOrigin::kCritic;
+  }
+  CriticConfig critic_config(const MethodSpec& method, int64_t seed, int round) const {
+    CriticConfig cc = c_.critic;
+    cc.variant = *method.critic;
+    cc.seed = static_cast<int64_t>(step_seed(seed, round, 5) & 0x7fffffffffffll);
+    cc.threads = c_.run.threads;
+    return cc;
+  }
 
   // Where a store's camera frames wait for their features: `path` appears only complete, with
   // features; a kill in between leaves the frames file, which the next run collects again.
@@ -291,11 +304,14 @@ class Runner {
 
   // Across ranks each labels its block of episodes (credit/sharded_labelling.h); rank 0 writes.
   // A method whose credit comes from elsewhere (methods.h CreditOrigin) replaces the critic's.
-  void label(const MethodSpec& method, const std::string& critic_path, const std::string& train_path,
-             const std::string& labels_path) {
+  // With [credit] cross_fit, rank 0 labels each episode with its fold's critic.
+  void label(const MethodSpec& method, const RoundPaths& p) {
+    const std::string &critic_path = p.critic, &train_path = p.train, &labels_path = p.labels;
     const Critic critic = Critic::load(critic_path);
-    CreditLabelling l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
+    CreditLabelling l;
+    if (!cross_fits(method)) l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
     sync_.on_root("writing " + labels_path, [&] {
+      if (cross_fits(method)) l = label_cross_fitted(CrossFit::read(p.cross_fit), p.cross_fit, train_path, c_.credit);
       if (method.credit_origin == CreditOrigin::kPrivileged) {
         use_privileged_progress_credit(l, train_path, c_.credit, critic.cost_model());
       } else if (method.credit_origin == CreditOrigin::kOutcome) {
@@ -504,17 +520,21 @@ void Runner::write_training_set(const MethodSpec& method, const std::vector<std:
 void Runner::train_critic(const MethodSpec& method, int64_t seed, int round, const std::vector<std::string>& buffer,
                           const RoundPaths& p) {
   if (!done(p.critic)) {
-    CriticConfig cc = c_.critic;
-    cc.variant = *method.critic;
-    cc.seed = static_cast<int64_t>(step_seed(seed, round, 5) & 0x7fffffffffffll);
-    cc.threads = c_.run.threads;
+    const CriticConfig cc = critic_config(method, seed, round);
     log().info("{} seed {} round {}: critic ({}) on {} stores", method.name, seed, round, variant_name(cc.variant),
                buffer.size());
     const Critic critic = Critic::train_files(buffer, cc, progress_, sync_.group().get());
     sync_.on_root("saving " + p.critic, [&] { critic.save(p.critic); });
   }
+  if (cross_fits(method) && !done(p.cross_fit)) {
+    log().info("{} seed {} round {}: {} cross-fitted critics for the labels", method.name, seed, round,
+               c_.credit.cross_fit);
+    const CrossFit fit = train_cross_fitted(buffer, p.train, critic_config(method, seed, round), c_.credit.cross_fit, join(p.dir, "critic"),
+                                            progress_, sync_.group().get());
+    sync_.on_root("saving " + p.cross_fit, [&] { fit.write(p.cross_fit); });
+  }
   if (!done(p.critic_metrics)) critic_metrics(p.critic, seed, p.critic_metrics, p.curves);
-  if (!done(p.labels)) label(method, p.critic, p.train, p.labels);
+  if (!done(p.labels)) label(method, p);
 }
 
 // 4b. `pace credit eval` on this round: the critic's credit on Delta_R against Monte-Carlo
@@ -533,7 +553,9 @@ void Runner::evaluate_credit(const MethodSpec& method, int64_t seed, int round, 
              o.rollouts);
   // Not sharded: rank 0 rolls the continuations out, the others wait for its file.
   sync_.on_root("the credit evaluation", [&] {
-    eval::CreditEvalResult r = eval::evaluate_credit_files({p.critic, p.incoming_policy, p.rollouts, ""}, o, progress_);
+    const std::string cross_fit = cross_fits(method) ? p.cross_fit : "";
+    eval::CreditEvalResult r =
+        eval::evaluate_credit_files({p.critic, p.incoming_policy, p.rollouts, "", cross_fit}, o, progress_);
     write_text_file_atomically(p.credit_eval, r.to_json() + "\n");
   });
 }
