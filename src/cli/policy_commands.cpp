@@ -7,6 +7,7 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <string>
 
 #include "cli/commands.h"
@@ -14,6 +15,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/log.h"
+#include "data/episode_store.h"
 #include "loop/loop_config.h"
 #include "loop/pretrain.h"
 #include "policy/policy.h"
@@ -25,11 +27,31 @@ namespace {
 
 struct TrainArgs {
   std::string data, labels, objective, init, out, config;
+  std::vector<std::string> obs_keys;
   int64_t seed = -1;
   int steps = 0;
   bool freeze_encoder = false;
   bool json = false;
 };
+
+// The keys of the loop's policy ([observations] policy) that the store's first episode has:
+// what a policy trained by hand reads unless told otherwise, so that `pace policy eval` on the
+// benchmark can run it. None of them: a pace::Error naming the store and --obs-keys.
+std::vector<std::string> loop_policy_keys_in(const std::string& data) {
+  const EpisodeReader reader(data);
+  if (reader.episodes().empty()) return {};  // the trainer says what is wrong with an empty store
+  std::set<std::string> have;
+  for (const ObsKeyInfo& k : reader.obs_keys(reader.episodes().front().name)) have.insert(k.key);
+  std::vector<std::string> keys;
+  for (const std::string& k : loop::ObservationSettings{}.policy) {
+    if (have.count(k)) keys.push_back(k);
+  }
+  if (keys.empty()) {
+    throw Error("the store has none of the loop policy's observations (obs/state, obs/proprio): name the keys",
+                {data, "", "--obs-keys"});
+  }
+  return keys;
+}
 
 void add_train(CLI::App& policy) {
   auto* cmd = policy.add_subcommand("train",
@@ -43,6 +65,11 @@ void add_train(CLI::App& policy) {
   cmd->add_option("--init", a->init, "continue from this policy checkpoint");
   cmd->add_option("--out", a->out, "output checkpoint (.pt)")->required();
   cmd->add_option("--config", a->config, "TOML file; its [policy] table overlays the defaults");
+  cmd->add_option("--obs-keys", a->obs_keys,
+                  "observation keys the policy reads, comma-separated (default: [policy] obs_keys of --config,\n"
+                  "else the --init checkpoint's, else those of the loop's policy the store has: state, proprio;\n"
+                  "a loop's train.h5 also carries the critic's features, which `pace policy eval` cannot give)")
+      ->delimiter(',');
   cmd->add_option("--seed", a->seed, "overrides policy.seed");
   cmd->add_option("--steps", a->steps, "overrides policy.steps");
   cmd->add_flag("--freeze-encoder", a->freeze_encoder, "keep the observation encoder fixed (paper: frozen backbone)");
@@ -56,6 +83,11 @@ void add_train(CLI::App& policy) {
       ConfigDocument doc = ConfigDocument::from_file(a->config);
       ConfigSection section = doc.section("policy");
       request.config.overlay(section);
+    }
+    if (!a->obs_keys.empty()) {
+      request.config.encoder.obs_keys = a->obs_keys;
+    } else if (request.config.encoder.obs_keys.empty() && a->init.empty()) {
+      request.config.encoder.obs_keys = loop_policy_keys_in(a->data);
     }
     request.config.objective = parse_objective(a->objective);
     if (a->seed >= 0) request.config.seed = a->seed;

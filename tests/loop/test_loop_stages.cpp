@@ -15,8 +15,10 @@
 
 #include "core/error.h"
 #include "data/episode_store.h"
+#include "data/labels_store.h"
 #include "loop/loop_config.h"
 #include "loop/machine_record.h"
+#include "credit/cross_fitting.h"
 #include "critic/critic.h"
 #include "nn/compute_kernels.h"
 #include "nn/observation_layout.h"
@@ -61,6 +63,8 @@ tasks = "0,3"
 episodes_per_task = 2
 first_state = 3000
 steps = 30
+[credit]
+cross_fit = 2
 [credit_eval]
 enabled = true
 frames_per_episode = 1
@@ -193,6 +197,36 @@ TEST_F(PretrainLoop, EveryRoundsCriticIsCheckedAgainstMonteCarloValuesAndReporte
   EXPECT_NE(md.find("Credit against Monte-Carlo ground truth"), std::string::npos);
   EXPECT_NE(md.find("| PACE | 0 | 1 | 4 |"), std::string::npos) << md;
   EXPECT_NE(md.find("credit_eval_pace.png"), std::string::npos) << md;
+}
+
+// [credit] cross_fit = 2: each round of PACE trains two fold critics beside its own, and every
+// episode of the training set is labelled by the fold critic that held it out.
+TEST_F(PretrainLoop, CrossFittedLabelsComeFromTheFoldCriticsThatHeldTheirEpisodesOut) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path round = dir_ / "run" / "pace" / "seed_0" / "round_1";
+  for (const char* file : {"critic.pt", "critic.fold0.pt", "critic.fold1.pt", "critic.folds.json"}) {
+    EXPECT_TRUE(fs::exists(round / file)) << round / file;
+  }
+  const nlohmann::json folds = nlohmann::json::parse(read(round / "critic.folds.json"));
+  EpisodeReader train((round / "train.h5").string());
+  EXPECT_EQ(folds.at("fold_of").size(), train.episodes().size());
+  // The loop's labels say so, and `pace credit label --cross-fit` gives the same ones.
+  const LabelsFile labels = read_labels((round / "labels.h5").string());
+  EXPECT_EQ(labels.number_attrs.at("credit_cross_fit"), 2.0);
+  const fs::path relabelled = dir_ / "relabelled.h5";
+  auto r = run_command(kPace + " --log-level warn credit label --cross-fit " + (round / "critic.folds.json").string() +
+                       " --data " + (round / "train.h5").string() + " --config " + (dir_ / "tiny.toml").string() +
+                       " --out " + relabelled.string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const LabelsFile again = read_labels(relabelled.string());
+  ASSERT_EQ(again.episodes.size(), labels.episodes.size());
+  for (const auto& [name, l] : labels.episodes) {
+    EXPECT_EQ(again.episodes.at(name).floats.at("credit"), l.floats.at("credit")) << name;
+    EXPECT_EQ(again.episodes.at(name).ints.at("condition"), l.ints.at("condition")) << name;
+  }
+  for (const EpisodeInfo& info : train.episodes()) {
+    EXPECT_TRUE(folds.at("fold_of").contains(episode_identity(info))) << episode_identity(info);
+  }
 }
 
 // The run folder records the kernels it was computed on, and a resume on other kernels is

@@ -123,6 +123,47 @@ TEST(PolicyCli, TrainsSftAndStoresEverythingInTheCheckpoint) {
   EXPECT_THROW(p.act(e, {0}, positive, 1), Error);  // an SFT policy has no positive branch
 }
 
+// A loop's train.h5 carries the critic's obs/features beside state and proprio: by default a
+// policy trained by hand reads what the loop's policy reads, so `pace policy eval` can run it.
+TEST(PolicyCli, ByDefaultThePolicyReadsTheLoopPolicysKeysAndObsKeysChooses) {
+  const std::string with_features = path_of("features.h5");
+  {
+    EpisodeWriter writer = EpisodeWriter::create(with_features);
+    for (int64_t i = 0; i < 3; ++i) {
+      Episode e = testing_support::make_episode(20, i + 1, i != 1, 0, i % 2);
+      e.float_obs["features"] = NdArray<float>({20, 6}, 0.25f);
+      writer.add(e);
+    }
+    writer.commit();
+  }
+  const std::string by_default = path_of("default_keys.pt"), chosen = path_of("chosen_keys.pt");
+  auto r = run_command(train_command("--data " + with_features + " --objective sft --out " + by_default));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  Policy p = Policy::load(by_default);
+  EXPECT_TRUE(p.layout().has("state"));
+  EXPECT_TRUE(p.layout().has("proprio"));
+  EXPECT_FALSE(p.layout().has("features"));
+  r = run_command(train_command("--data " + with_features + " --objective sft --obs-keys features,proprio --out " +
+                                chosen));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  Policy q = Policy::load(chosen);
+  EXPECT_TRUE(q.layout().has("features"));
+  EXPECT_FALSE(q.layout().has("state"));
+  // A store with none of the loop policy's keys: one line naming the store and --obs-keys.
+  const std::string bare = path_of("bare.h5");
+  {
+    EpisodeWriter writer = EpisodeWriter::create(bare);
+    Episode e = testing_support::make_episode(20, 1, true);
+    e.float_obs.clear();
+    e.float_obs["joints"] = NdArray<float>({20, 3}, 0.1f);
+    writer.add(e);
+    writer.commit();
+  }
+  expect_one_error_line(run_command(train_command("--data " + bare + " --objective sft --out " + path_of("bare.pt"))),
+                        "--obs-keys");
+  EXPECT_FALSE(fs::exists(path_of("bare.pt")));
+}
+
 TEST(PolicyCli, TrainingIsDeterministicForASeed) {
   const std::string a = path_of("det_a.pt"), b = path_of("det_b.pt");
   const std::string args = "--data " + store("a.h5") + " --labels " + labels("a_labels.h5") + " --objective facd --seed 3 --out ";
