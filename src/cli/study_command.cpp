@@ -44,9 +44,9 @@ void add_study_command(CLI::App& app) {
     // Under pace launch the ranks split the seeds (loop/study.h); rank 0 writes the study.
     o->group = join_process_group();
     o->progress = speaks(o->group);
-    std::string report_path;
-    const loop::StudyResult r = report::run_study_and_report(*o, &report_path);
+    const loop::StudyResult r = loop::run_study(*o);
     if (!speaks(o->group)) return;
+    const std::string report_path = report::write_study_report(o->out_dir);
     std::cout << report::study_table_text(r);
     std::printf("wrote %s and %s; wall time %s\n", loop::study_json_path(o->out_dir).c_str(), report_path.c_str(),
                 format_duration(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()).c_str());

@@ -14,35 +14,17 @@ namespace pace {
 
 namespace {
 
-// A rank's labelled episodes as bytes: per episode its name, its float and int16 columns
-// and its credit (NaN progress passes through untouched).
-void pack(dist::PackedBytes& out, const EpisodeLabelling& e) {
-  out.text(e.credit.name);
-  out.count(e.labels.floats.size());
-  for (const auto& [key, column] : e.labels.floats) {
-    out.text(key);
-    out.values(column);
-  }
-  out.count(e.labels.ints.size());
-  for (const auto& [key, column] : e.labels.ints) {
-    out.text(key);
-    out.values(column);
-  }
-  out.values(e.credit.credit);
-}
+// What a rank sends of each labelled episode (dist/packed_bytes.h), both directions: its
+// name, its float and int16 columns and its credit (NaN progress passes through untouched).
+const auto labelling_fields = [](auto& v, auto& e) {
+  v(e.credit.name);
+  v(e.labels.floats);
+  v(e.labels.ints);
+  v(e.credit.credit);
+};
 
 EpisodeLabelling unpack(dist::UnpackedBytes& in, const std::map<std::string, const EpisodeInfo*>& infos) {
-  EpisodeLabelling e;
-  e.credit.name = in.text();
-  for (uint64_t i = 0, n = in.count(); i < n; ++i) {
-    const std::string key = in.text();
-    e.labels.floats[key] = in.values<float>();
-  }
-  for (uint64_t i = 0, n = in.count(); i < n; ++i) {
-    const std::string key = in.text();
-    e.labels.ints[key] = in.values<int16_t>();
-  }
-  e.credit.credit = in.values<double>();
+  EpisodeLabelling e = dist::unpack_record<EpisodeLabelling>(in, labelling_fields);
   // The episode's attributes as the store lists them (what EpisodeReader::read returns too).
   const auto it = infos.find(e.credit.name);
   if (it == infos.end()) throw Error("a rank labelled an episode the store does not list", {"", e.credit.name, ""});
@@ -63,7 +45,7 @@ CreditLabelling label_episodes_sharded(dist::ProcessGroup* group, const Critic& 
   dist::PackedBytes mine;
   for (int64_t i = begin; i < end; ++i) {
     const Episode e = reader.read(all[static_cast<size_t>(i)].name, critic.read_options());
-    pack(mine, label_episode(critic, e, data_path, config));
+    dist::pack_record(mine, label_episode(critic, e, data_path, config), labelling_fields);
   }
   // Blocks of episodes of different lengths take the ranks unequal times.
   group->wait_for_all("labelling " + data_path);

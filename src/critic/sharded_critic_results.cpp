@@ -29,31 +29,18 @@ std::vector<CriticEpisodeResult> results_of(const Critic& critic, const std::vec
   return out;
 }
 
-void pack(dist::PackedBytes& out, const CriticEpisodeResult& r) {
-  out.number(r.task_id);
-  out.number(r.outcome);
-  out.values(r.target);
-  out.values(r.cost_hat);
-  out.values(r.cost_raw);
-  out.values(r.phase);
-  out.values(r.phase_pred);
-  out.values(r.progress_pred);
-  out.values(r.progress_target);
-}
-
-CriticEpisodeResult unpack(dist::UnpackedBytes& in) {
-  CriticEpisodeResult r;
-  r.task_id = in.number();
-  r.outcome = static_cast<int>(in.number());
-  r.target = in.values<double>();
-  r.cost_hat = in.values<double>();
-  r.cost_raw = in.values<double>();
-  r.phase = in.values<int16_t>();
-  r.phase_pred = in.values<int16_t>();
-  r.progress_pred = in.values<float>();
-  r.progress_target = in.values<float>();
-  return r;
-}
+// What a rank sends of each episode's result (dist/packed_bytes.h), both directions.
+const auto result_fields = [](auto& v, auto& r) {
+  v(r.task_id);
+  v(r.outcome);
+  v(r.target);
+  v(r.cost_hat);
+  v(r.cost_raw);
+  v(r.phase);
+  v(r.phase_pred);
+  v(r.progress_pred);
+  v(r.progress_target);
+};
 
 }  // namespace
 
@@ -63,14 +50,14 @@ std::vector<CriticEpisodeResult> critic_stored_results(dist::ProcessGroup* group
   if (!group) return results_of(critic, episodes, 0, n);
   const auto [begin, end] = dist::shard_range(n, group->rank(), group->world_size());
   dist::PackedBytes mine;
-  for (const CriticEpisodeResult& r : results_of(critic, episodes, begin, end)) pack(mine, r);
+  for (const CriticEpisodeResult& r : results_of(critic, episodes, begin, end)) dist::pack_record(mine, r, result_fields);
   // Blocks of episodes of different lengths take the ranks unequal times.
   group->wait_for_all("the critic's evaluation");
   std::vector<CriticEpisodeResult> all;
   all.reserve(episodes.size());
   for (const std::string& block : group->all_gather_bytes(mine.bytes(), "gathering the critic's evaluation")) {
     dist::UnpackedBytes in(block, "a rank's critic results");
-    while (!in.done()) all.push_back(unpack(in));
+    while (!in.done()) all.push_back(dist::unpack_record<CriticEpisodeResult>(in, result_fields));
   }
   if (static_cast<int64_t>(all.size()) != n) {
     throw Error("the ranks evaluated " + std::to_string(all.size()) + " of " + std::to_string(n) + " episodes");

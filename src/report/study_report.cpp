@@ -8,7 +8,6 @@
 #include <sstream>
 
 #include "core/atomic_file.h"
-#include "dist/process_group.h"
 #include "eval/plots.h"
 
 namespace fs = std::filesystem;
@@ -183,15 +182,6 @@ std::string write_study_report(const std::string& study_dir) {
   const std::string path = (dir / "report.md").string();
   write_text_file_atomically(path, md.str());
   return path;
-}
-
-loop::StudyResult run_study_and_report(const loop::StudyOptions& options, std::string* report_path) {
-  loop::StudyResult r = loop::run_study(options);
-  if (!options.group || options.group->is_root()) {
-    const std::string path = write_study_report(options.out_dir);
-    if (report_path) *report_path = path;
-  }
-  return r;
 }
 
 }  // namespace pace::report

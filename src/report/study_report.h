@@ -5,17 +5,13 @@
 // dropped) and the exact sign-flip test, each with Holm's correction over exactly those
 // pairs; a figure of the per-seed differences, one panel per pair. Torch-free.
 //
-//   loop::StudyResult r = report::run_study_and_report(options, &path);  // pace study
-//   report::write_study_report("runs/study");                            // rebuilt
+//   loop::StudyResult r = loop::run_study(options);
+//   report::write_study_report("runs/study");   // on the writing rank, or rebuilt later
 #include <string>
 
 #include "loop/study.h"
 
 namespace pace::report {
-
-// Runs (or resumes) the study and, on the writing rank, writes its report: what `pace study`
-// calls. `report_path` (may be null) gets RUN/report.md on the writing rank.
-loop::StudyResult run_study_and_report(const loop::StudyOptions& options, std::string* report_path = nullptr);
 
 // RUN/report.md and RUN/figures/study_differences.png (gnuplot, when installed), atomically,
 // from RUN/study.json; returns the report's path.
