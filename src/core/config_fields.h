@@ -80,6 +80,12 @@ class TomlOverlay {
   void read(const char* key, T& value, const AtLeast& c) {
     s_.read_at_least(key, value, c.min);
   }
+  // Seeds are unsigned in the structs and non-negative integers in a file.
+  void read(const char* key, uint64_t& value, const AtLeast& c) {
+    int64_t v = static_cast<int64_t>(value);
+    s_.read_at_least(key, v, c.min < 0 ? 0 : c.min);
+    value = static_cast<uint64_t>(v);
+  }
   void read(const char* key, double& value, const InRange& c) {
     s_.read_in_range(key, value, c.lo, c.hi, c.open_lo, c.open_hi);
   }

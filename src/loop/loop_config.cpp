@@ -113,82 +113,53 @@ int64_t LoopConfig::rollout_first_state(int round) const {
   return sim.demos_per_task + static_cast<int64_t>(round - 1) * sim.rollouts_per_task;
 }
 
+// A section of the file through a settings struct's fields() (core/config_fields.h); its
+// unknown keys are errors (ConfigSection::finish).
+template <class Settings>
+void overlay_section(ConfigDocument& doc, const char* name, Settings& settings) {
+  ConfigSection s = doc.section(name);
+  config_fields::TomlOverlay overlay(s);
+  settings.fields(overlay);
+  s.finish();
+}
+
 LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   LoopConfig c;
-  {
-    ConfigSection s = doc.section("run");
-    s.read_at_least("rounds", c.run.rounds, 0);
-    s.read("seeds", c.run.seeds);
-    s.read("methods", c.run.methods);
-    s.read("curriculum_ablation", c.run.curriculum_ablation);
-    s.read_at_least("distill_steps", c.run.distill_steps, 0);
-    s.read_at_least("threads", c.run.threads, 1);
-    s.read_at_least("collect_threads", c.run.collect_threads, 1);
-    s.finish();
-    if (c.run.seeds.empty()) fail(doc, "run.seeds", "needs at least one seed");
-    std::set<int64_t> seen;
-    for (int64_t seed : c.run.seeds) {
-      if (seed < 0) fail(doc, "run.seeds", "seeds must be non-negative, got " + std::to_string(seed));
-      if (!seen.insert(seed).second) fail(doc, "run.seeds", "seed " + std::to_string(seed) + " appears twice");
-    }
-    if (c.run.methods.empty()) fail(doc, "run.methods", "needs at least one method");
-    for (const auto& m : c.run.methods) {
-      try {
-        check_method(m, "run.methods");
-      } catch (const Error& e) {
-        fail(doc, "run.methods", e.message());
-      }
+  overlay_section(doc, "run", c.run);
+  if (c.run.seeds.empty()) fail(doc, "run.seeds", "needs at least one seed");
+  std::set<int64_t> seen;
+  for (int64_t seed : c.run.seeds) {
+    if (seed < 0) fail(doc, "run.seeds", "seeds must be non-negative, got " + std::to_string(seed));
+    if (!seen.insert(seed).second) fail(doc, "run.seeds", "seed " + std::to_string(seed) + " appears twice");
+  }
+  if (c.run.methods.empty()) fail(doc, "run.methods", "needs at least one method");
+  for (const auto& m : c.run.methods) {
+    try {
+      check_method(m, "run.methods");
+    } catch (const Error& e) {
+      fail(doc, "run.methods", e.message());
     }
   }
   {
     ConfigSection s = doc.section("sim");
     c.sim.task_ids = read_task_list(s, doc, "tasks");
-    s.read_at_least("demos_per_task", c.sim.demos_per_task, 1);
-    s.read_in_range("demo_noise", c.sim.demo_noise, 0.0, 10.0);
-    s.read_at_least("rollouts_per_task", c.sim.rollouts_per_task, 1);
-    s.read_at_least("valid_demos_per_task", c.sim.valid_demos_per_task, 1);
-    s.read_in_range("valid_noise", c.sim.valid_noise, 0.0, 10.0);
+    config_fields::TomlOverlay overlay(s);
+    c.sim.fields(overlay);
     s.finish();
   }
-  {
-    ConfigSection s = doc.section("credit_eval");
-    s.read("enabled", c.credit_eval.enabled);
-    s.read_at_least("frames_per_episode", c.credit_eval.frames_per_episode, 0);
-    s.read_at_least("rollouts", c.credit_eval.rollouts, 2);  // its two halves give the reliability
-    s.read("methods", c.credit_eval.methods);
-    s.finish();
-  }
+  overlay_section(doc, "credit_eval", c.credit_eval);
   {
     ConfigSection s = doc.section("pretrain");
-    s.read("enabled", c.pretrain.enabled);
     c.pretrain.task_ids = read_task_list(s, doc, "tasks");
-    s.read_at_least("episodes_per_task", c.pretrain.episodes_per_task, 1);
-    s.read_in_range("noise", c.pretrain.noise, 0.0, 10.0);
-    s.read_at_least("first_state", c.pretrain.first_state, 0);
-    s.read_at_least("steps", c.pretrain.steps, 1);
-    std::string schedule = nn::lr_schedule_name(c.pretrain.lr_schedule);
-    s.read("lr_schedule", schedule);
-    try {
-      c.pretrain.lr_schedule = nn::parse_lr_schedule(schedule);
-    } catch (const Error& e) {
-      fail(doc, "pretrain.lr_schedule", e.message());
-    }
-    int64_t seed = static_cast<int64_t>(c.pretrain.seed);
-    s.read_at_least("seed", seed, 0);
-    c.pretrain.seed = static_cast<uint64_t>(seed);
+    config_fields::TomlOverlay overlay(s);
+    c.pretrain.fields(overlay);
     s.finish();
   }
-  {
-    ConfigSection s = doc.section("observations");
-    s.read("critic", c.observations.critic);
-    s.read("policy", c.observations.policy);
-    s.read_at_least("image_size", c.observations.image_size, 8);
-    s.read("keep_images", c.observations.keep_images);
-    s.finish();
-  }
+  overlay_section(doc, "observations", c.observations);
   {
     ConfigSection s = doc.section("features");
-    s.read_at_least("episodes_per_task", c.features.episodes_per_task, 1);
+    config_fields::TomlOverlay overlay(s);
+    c.features.fields(overlay);
     c.features.encoder.overlay(s);
     s.finish();
   }
@@ -209,35 +180,14 @@ LoopConfig LoopConfig::from_document(ConfigDocument& doc) {
   if (!c.policy.encoder.obs_keys.empty()) fail(doc, "policy.obs_keys", "set the policy's keys in [observations] policy");
   c.critic.encoder.obs_keys = c.observations.critic;
   c.policy.encoder.obs_keys = c.observations.policy;
-  {
-    ConfigSection s = doc.section("router");
-    s.read_in_range("boundary", c.router.boundary, 0.0, 1.0);
-    s.finish();
+  overlay_section(doc, "router", c.router);
+  overlay_section(doc, "eval", c.eval);
+  // H.264's 4:2:0 chroma needs even sizes; the renderer stops at 512.
+  if (c.eval.video_size % 2 || c.eval.video_size > 512) {
+    throw Error("must be even and at most 512, got " + std::to_string(c.eval.video_size),
+                {doc.file(), "", "eval.video_size"});
   }
-  {
-    ConfigSection s = doc.section("eval");
-    s.read_at_least("states_per_task", c.eval.states_per_task, 1);
-    s.read_at_least("first_state", c.eval.first_state, 0);
-    int64_t seed = static_cast<int64_t>(c.eval.seed);
-    s.read_at_least("seed", seed, 0);
-    c.eval.seed = static_cast<uint64_t>(seed);
-    s.read_at_least("boundary_radius", c.eval.boundary_radius, 0);
-    s.read("videos", c.eval.videos);
-    s.read("every_round", c.eval.every_round);
-    s.read_at_least("video_size", c.eval.video_size, 16);
-    // H.264's 4:2:0 chroma needs even sizes; the renderer stops at 512.
-    if (c.eval.video_size % 2 || c.eval.video_size > 512) {
-      throw Error("must be even and at most 512, got " + std::to_string(c.eval.video_size),
-                  {doc.file(), "", "eval.video_size"});
-    }
-    s.finish();
-  }
-  {
-    ConfigSection s = doc.section("study");
-    config_fields::TomlOverlay overlay(s);
-    c.study.fields(overlay);
-    s.finish();
-  }
+  overlay_section(doc, "study", c.study);
   doc.finish();
   try {
     c.validate();

@@ -1,9 +1,11 @@
 #pragma once
 // Settings of the iterative loop (paper, "Iterative loop" and "Experimental Setup"): one TOML
 // file with sections [run], [sim], [pretrain], [observations], [features], [critic], [credit],
-// [credit_eval], [policy], [router], [eval]. [critic]
-// and [policy] overlay CriticConfig and PolicyConfig; the others are read here. Unknown keys
-// and impossible values are pace::Errors naming the file and the key. Torch-free.
+// [credit_eval], [policy], [router], [eval], [study]. Each section's struct lists its keys once
+// in a fields() visitor (core/config_fields.h; [critic], [credit] and [policy] are CriticConfig's,
+// CreditConfig's and PolicyConfig's own); the task lists and the checks across keys are
+// LoopConfig::from_document's. Unknown keys and impossible values are pace::Errors naming the
+// file and the key. Torch-free.
 //
 // A method is a configuration of the same loop from the same round-0 policy, demonstrations
 // and seeds (see loop.h); the methods are registered in loop/methods.h.
@@ -15,6 +17,7 @@
 #include "core/config_fields.h"
 #include "credit/credit_labels.h"
 #include "critic/critic_config.h"
+#include "nn/lr_schedule.h"
 #include "nn/visual_features.h"
 #include "policy/policy_config.h"
 #include "policy/router.h"
@@ -29,6 +32,19 @@ struct RunSettings {
   int distill_steps = 0;               // optimiser steps of each round's distillation, 0: policy.steps
   int threads = 1;                     // training shards and labelling passes at once (README, issue 14)
   int collect_threads = 2;             // simulation threads (results do not depend on it)
+
+  // Every key once (core/config_fields.h); LoopConfig::from_document checks seeds and methods.
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("rounds", rounds, AtLeast{0});
+    v("seeds", seeds);
+    v("methods", methods);
+    v("curriculum_ablation", curriculum_ablation);
+    v("distill_steps", distill_steps, AtLeast{0});
+    v("threads", threads, AtLeast{1});
+    v("collect_threads", collect_threads, AtLeast{1});
+  }
 };
 
 struct SimSettings {
@@ -38,6 +54,17 @@ struct SimSettings {
   int64_t rollouts_per_task = 10;      // |Delta_R| per task and round
   int64_t valid_demos_per_task = 4;    // noisy-expert episodes of the critic's validation set
   double valid_noise = 0.6;            // noisier, so the validation set holds failures too
+
+  // Every key but `tasks` ("all" or a list of ids, read by LoopConfig::from_document).
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("demos_per_task", demos_per_task, AtLeast{1});
+    v("demo_noise", demo_noise, InRange{0.0, 10.0});
+    v("rollouts_per_task", rollouts_per_task, AtLeast{1});
+    v("valid_demos_per_task", valid_demos_per_task, AtLeast{1});
+    v("valid_noise", valid_noise, InRange{0.0, 10.0});
+  }
 };
 
 // [pretrain]: the stand-in for VLA pretraining (loop/pretrain.h). One corpus and one
@@ -55,6 +82,19 @@ struct PretrainSettings {
   // 87 / 94 (4,000 steps: 101), though the cosine one scored better before fine-tuning (68 vs 49).
   nn::LrSchedule lr_schedule = nn::LrSchedule::kConstant;
   uint64_t seed = 7;                   // corpus and training seed (not a training seed of the methods)
+
+  // Every key but `tasks` (as [sim]'s).
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("enabled", enabled);
+    v("episodes_per_task", episodes_per_task, AtLeast{1});
+    v("noise", noise, InRange{0.0, 10.0});
+    v("first_state", first_state, AtLeast{0});
+    v("steps", steps, AtLeast{1});
+    v("lr_schedule", named(lr_schedule, nn::lr_schedule_name, nn::parse_lr_schedule));
+    v("seed", seed, AtLeast{0});
+  }
 };
 
 // [credit_eval]: `pace credit eval` on each round's critic and Delta_R (eval/credit_eval.h):
@@ -71,6 +111,15 @@ struct ObservationSettings {
   std::vector<std::string> policy = {"state", "proprio"};
   int64_t image_size = 64;   // square camera frames rendered for the critic's keys
   bool keep_images = false;  // keep the rendered frames in the run folder's stores (else features only)
+
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("critic", critic);
+    v("policy", policy);
+    v("image_size", image_size, AtLeast{8});
+    v("keep_images", keep_images);
+  }
 };
 
 // [features]: the frozen visual encoder (nn/visual_features.h), trained once per run folder
@@ -79,6 +128,13 @@ struct ObservationSettings {
 struct FeatureSettings {
   nn::VisualFeatureConfig encoder;  // the fields of VisualFeatureConfig, except `threads` ([run])
   int64_t episodes_per_task = 6;    // encoder corpus: episodes per task, states pretrain.first_state..
+
+  // This section's own key; the encoder's come from VisualFeatureConfig's overlay.
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("episodes_per_task", episodes_per_task, AtLeast{1});
+  }
 };
 
 // Privileged simulator keys: never read by the loop's critic (LoopConfig::validate).
@@ -92,6 +148,15 @@ struct CreditEvalSettings {
   // protocol checks the compared methods (ReCAP, PACE) and leaves the ablations out.
   std::vector<std::string> methods;
   bool checks(const std::string& method) const;
+
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("enabled", enabled);
+    v("frames_per_episode", frames_per_episode, AtLeast{0});
+    v("rollouts", rollouts, AtLeast{2});  // its two halves give the reliability
+    v("methods", methods);
+  }
 };
 
 struct EvalSettings {
@@ -108,6 +173,19 @@ struct EvalSettings {
   // except where the curriculum ablation compares both objectives every round. The router
   // never needs an evaluation (it reads Delta_R's success rate).
   bool every_round = true;
+
+  // Every key once; LoopConfig::from_document checks video_size's parity and ceiling.
+  template <class V>
+  void fields(V& v) {
+    using namespace config_fields;
+    v("states_per_task", states_per_task, AtLeast{1});
+    v("first_state", first_state, AtLeast{0});
+    v("seed", seed, AtLeast{0});
+    v("boundary_radius", boundary_radius, AtLeast{0});
+    v("videos", videos);
+    v("every_round", every_round);
+    v("video_size", video_size, AtLeast{16});
+  }
 };
 
 // [study]: `pace study` (loop/study.h), many training seeds of one config evaluated on

@@ -7,12 +7,18 @@
 #include <map>
 #include <string>
 
+#include "core/config_fields.h"
 #include "policy/policy_config.h"
 
 namespace pace {
 
 struct RouterConfig {
   double boundary = 0.5;  // the paper's nominal transition boundary, in [0, 1]
+
+  template <class V>
+  void fields(V& v) {
+    v("boundary", boundary, config_fields::InRange{0.0, 1.0});
+  }
 };
 
 struct RouterDecision {
