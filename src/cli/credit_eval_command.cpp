@@ -1,6 +1,9 @@
 // `pace credit eval`: the critic's credit against Monte-Carlo values from restored frames.
 // Parsing and printing only; the work is eval::evaluate_credit_files.
+#include <unistd.h>
+
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -10,6 +13,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "eval/credit_eval.h"
+#include "nn/visual_features.h"
 
 namespace pace::cli {
 
@@ -26,7 +30,7 @@ void add_credit_eval_command(CLI::App& app) {
       "Example: pace credit eval --critic critic.pt --policy policy.pt --data rollouts.h5 --frames-per-episode 4 "
       "--rollouts 8 --json");
   struct Args {
-    std::string critic, policy, data, labels, out, cross_fit;
+    std::string critic, policy, data, labels, out, cross_fit, encoder;
     std::string source = "cost";
     std::string anchors = "phase";
     std::string leaderboard_out;
@@ -44,6 +48,10 @@ void add_credit_eval_command(CLI::App& app) {
   cmd->add_option("--cross-fit", a->cross_fit,
                   "a cross-fit (`pace critic train --cross-fit`, or a loop round's critic.folds.json): each\n"
                   "episode's credit from the fold critic that did not train on it; --critic gives the cost model");
+  cmd->add_option("--encoder", a->encoder,
+                  "the frozen visual encoder (`pace encoder train`, a loop's RUN/shared/pretrain/visual_encoder.pt) whose\n"
+                  "obs/features the critic reads: computed from the store's camera first, as `pace data\n"
+                  "features` does, for a store that has frames but no features");
   cmd->add_option("--frames-per-episode", a->options.frames_per_episode,
                   "K anchor frames per episode, phase boundaries first; 0 = two per phase")
       ->capture_default_str();
@@ -93,8 +101,31 @@ void add_credit_eval_command(CLI::App& app) {
     a->options.credit.failure_end = parse_failure_end(a->failure_end);
     a->options.anchors = eval::parse_anchor_choice(a->anchors);
     if (!a->leaderboard_out.empty()) a->options.leaderboard = true;
-    eval::CreditEvalPaths paths{a->critic, a->policy, a->data, a->labels, a->cross_fit};
-    eval::CreditEvalResult result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
+    // --encoder: the store with the encoder's obs/features, in a temporary file removed after.
+    struct RemovedAfter {
+      std::string path;
+      ~RemovedAfter() {
+        if (!path.empty()) std::filesystem::remove(path);
+      }
+    } featured;
+    std::string data = a->data;
+    if (!a->encoder.empty()) {
+      featured.path = (std::filesystem::temp_directory_path() /
+                       ("pace-credit-eval-features-" + std::to_string(::getpid()) + ".h5"))
+                          .string();
+      nn::add_visual_features(nn::VisualFeatureEncoder::load(a->encoder), a->data, featured.path,
+                              /*keep_images=*/false);
+      data = featured.path;
+    }
+    eval::CreditEvalPaths paths{a->critic, a->policy, data, a->labels, a->cross_fit};
+    eval::CreditEvalResult result;
+    try {
+      result = eval::evaluate_credit_files(paths, a->options, /*progress_bar=*/true);
+    } catch (const Error& e) {
+      // The temporary store is the user's store with features: errors name the user's.
+      if (featured.path.empty() || e.context().file != featured.path) throw;
+      throw Error(e.message(), {a->data, e.context().episode, e.context().key});
+    }
     nlohmann::json j = nlohmann::json::parse(result.to_json());
     j["critic"] = a->critic;
     j["policy"] = a->policy;
