@@ -7,6 +7,7 @@ target_sources(pace_cli PRIVATE
   critic_plot_command.cpp
   data_commands.cpp
   dist_group.cpp
+  encoder_flag.cpp
   guidance_flags.cpp
   features_commands.cpp
   launch_command.cpp

@@ -8,6 +8,7 @@
 
 #include "cli/commands.h"
 #include "cli/dist_group.h"
+#include "cli/encoder_flag.h"
 #include "cli/guidance_flags.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
@@ -33,7 +34,7 @@ void add_policy_eval_command(CLI::App& app) {
       "Example: pace policy eval --policy policy.pt --tasks 0,3 --trials 10 --video videos --video-which "
       "outcomes --critic critic.pt");
   struct Args {
-    std::string policy, tasks = "all", obs = "auto", record;
+    std::string policy, tasks = "all", obs = "auto", record, encoder;
     int64_t trials = 50, first_init_state = 1000;
     uint64_t seed = 0;
     size_t threads = 0, envs = 0;
@@ -58,6 +59,7 @@ void add_policy_eval_command(CLI::App& app) {
   cmd->add_option("--record", a->record, "also write the rollouts to this store (.h5), atomically");
   cmd->add_flag("--json", a->json, "print the result as JSON (per-trial success and lengths included)");
   add_video_flags(cmd, *video);
+  add_encoder_flag(cmd, a->encoder);
   cmd->callback([a, video, guidance] {
     if (a->trials <= 0) throw Error("--trials must be positive", {"", "", "--trials"});
     if (a->first_init_state < 0) throw Error("--first-init-state must be >= 0", {"", "", "--first-init-state"});
@@ -77,10 +79,11 @@ void add_policy_eval_command(CLI::App& app) {
     options.seed = a->seed;
     options.num_threads = a->threads;
     options.num_envs = a->envs;
-    options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
-    // Both checks before any environment is built: one clear line, nothing written.
-    eval::check_policy_runs_on(*policy, options.env, a->policy);
-    sim::ActionSourceFactory factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
+    // Checked before any environment is built: one clear line, nothing written.
+    eval::PolicyRollouts rollouts = eval::policy_rollouts(policy, rule, a->policy, a->obs, a->image_size,
+                                                          encoder_from_flag(a->encoder));
+    options.env = rollouts.env;
+    sim::ActionSourceFactory factory = std::move(rollouts.factory);
     const auto group = join_process_group();
     ProgressBar bar("eval", static_cast<int64_t>(options.task_ids.size()) * a->trials, speaks(group));
     eval::EvalResult result = eval::evaluate_rollouts_sharded(group.get(), options, factory, &bar, a->record,

@@ -6,6 +6,7 @@
 
 #include "cli/commands.h"
 #include "cli/dist_group.h"
+#include "cli/encoder_flag.h"
 #include "cli/guidance_flags.h"
 #include "cli/video_flags.h"
 #include "core/error.h"
@@ -64,7 +65,7 @@ void add_collect(CLI::App& sim) {
       "Example: pace sim collect --tasks 0 --episodes 4 --policy expert --noise 0.3 --out d.h5 --video "
       "videos");
   struct Args {
-    std::string tasks = "all", policy = "expert", obs = "auto", out;
+    std::string tasks = "all", policy = "expert", obs = "auto", out, encoder;
     int64_t episodes = 10, first_init_state = 0, round = 0;
     double noise = 0.0;
     uint64_t seed = 0;
@@ -88,6 +89,7 @@ void add_collect(CLI::App& sim) {
   cmd->add_option("--first-init-state", a->first_init_state, "init state of each task's first episode")
       ->capture_default_str();
   cmd->add_option("--round", a->round, "round number stored with every episode")->capture_default_str();
+  add_encoder_flag(cmd, a->encoder);
   cmd->add_option("--threads", a->threads, "worker threads, 0 = all cores")->capture_default_str();
   cmd->add_option("--envs", a->envs, "environments per task, 0 = as many as threads (expert) or min(episodes, 8) "
                                      "(policy, so results do not depend on --threads)")
@@ -98,6 +100,7 @@ void add_collect(CLI::App& sim) {
     const bool expert = a->policy == "expert";
     if (a->noise < 0 || !(a->noise <= 10)) throw Error("--noise must be in [0, 10]");
     if (!expert && a->noise != 0) throw Error("--noise applies to the expert only", {a->policy, "", "--noise"});
+    if (expert && !a->encoder.empty()) throw Error("--encoder applies to a policy checkpoint", {"", "", "--encoder"});
     if (expert && guidance->any()) {
       throw Error("--guidance and --eta* apply to a policy checkpoint, not the expert", {"", "", "--guidance"});
     }
@@ -123,9 +126,10 @@ void add_collect(CLI::App& sim) {
       policy = std::make_shared<const Policy>(Policy::load(a->policy));
       // The guidance of the policy's objective unless the flags say otherwise.
       const GuidanceRule rule = guidance->rule(policy->config().objective, policy->config().guidance, a->policy);
-      options.env = eval::env_options_from_text(a->obs, a->image_size, policy.get());
-      eval::check_policy_runs_on(*policy, options.env, a->policy);
-      factory = eval::make_policy_action_source_factory(policy, rule, a->policy);
+      eval::PolicyRollouts rollouts = eval::policy_rollouts(policy, rule, a->policy, a->obs, a->image_size,
+                                                            encoder_from_flag(a->encoder));
+      options.env = rollouts.env;
+      factory = std::move(rollouts.factory);
       // A policy samples all replanning slots with one seed: fix the batch layout.
       if (options.num_envs == 0) options.num_envs = sim::policy_batch_envs(a->episodes);
       std::printf("%s (%s policy): guidance %s\n", a->policy.c_str(),

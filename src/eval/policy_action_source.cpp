@@ -9,7 +9,17 @@
 
 namespace pace::eval {
 
-std::vector<ObsKeyInfo> env_observation_keys(const sim::EnvOptions& options) {
+namespace {
+// The Observation field of a camera key.
+const std::vector<uint8_t>& camera_frame(const sim::Observation& obs, const std::string& key) {
+  return key == kObsAgentviewRgb ? obs.agentview_rgb : obs.eye_in_hand_rgb;
+}
+bool renders(const sim::EnvOptions& options, const std::string& key) {
+  return key == kObsAgentviewRgb ? options.agentview_rgb : key == kObsEyeInHandRgb && options.eye_in_hand_rgb;
+}
+}  // namespace
+
+std::vector<ObsKeyInfo> env_observation_keys(const sim::EnvOptions& options, const nn::VisualFeatureEncoder* encoder) {
   std::vector<ObsKeyInfo> keys;
   const int64_t s = options.image_size;
   if (options.state) {
@@ -18,16 +28,20 @@ std::vector<ObsKeyInfo> env_observation_keys(const sim::EnvOptions& options) {
   }
   if (options.agentview_rgb) keys.push_back({kObsAgentviewRgb, {s, s, 3}, true});
   if (options.eye_in_hand_rgb) keys.push_back({kObsEyeInHandRgb, {s, s, 3}, true});
+  if (encoder && renders(options, encoder->config().image_key) && options.image_size == encoder->image_size()) {
+    keys.push_back({kObsFeatures, {encoder->config().feature_dim}, false});
+  }
   return keys;
 }
 
-void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, const std::string& checkpoint) {
+void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, const std::string& checkpoint,
+                          const nn::VisualFeatureEncoder* encoder) {
   if (policy.config().action_dim != sim::kActionSize) {
     throw Error("the policy acts in " + std::to_string(policy.config().action_dim) + "-D but the benchmark takes " +
                     std::to_string(sim::kActionSize) + "-D actions",
                 {checkpoint, "", "action_dim"});
   }
-  const std::vector<ObsKeyInfo> produced = env_observation_keys(options);
+  const std::vector<ObsKeyInfo> produced = env_observation_keys(options, encoder);
   for (const ObsKeyInfo& need : policy.layout().keys) {
     auto it = std::find_if(produced.begin(), produced.end(), [&](const ObsKeyInfo& k) { return k.key == need.key; });
     const std::string what = "the policy reads obs/" + need.key + " " + shape_to_string(need.shape);
@@ -39,6 +53,11 @@ void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, 
       }
       if (need.key == kObsState || need.key == kObsProprio) {
         throw Error(what + " but the environments produce images only (run with --obs state or state+rgb)",
+                    {checkpoint, "", need.key});
+      }
+      if (need.key == kObsFeatures) {
+        throw Error(what + ": give the frozen visual encoder that makes them (--encoder" +
+                        std::string(encoder ? ", whose camera the environments must render at its size" : "") + ")",
                     {checkpoint, "", need.key});
       }
       throw Error(what + ", which the benchmark does not produce", {checkpoint, "", need.key});
@@ -53,7 +72,8 @@ void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, 
   nn::check_observation_layout(policy.layout(), produced, {checkpoint, "", ""});
 }
 
-sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, const Policy* policy) {
+sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, const Policy* policy,
+                                      const nn::VisualFeatureEncoder* encoder) {
   int policy_image_size = 0;
   if (policy) {
     for (const ObsKeyInfo& k : policy->layout().keys) {
@@ -68,6 +88,11 @@ sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, co
       o.state = layout.has(kObsState) || layout.has(kObsProprio);
       o.agentview_rgb = layout.has(kObsAgentviewRgb);
       o.eye_in_hand_rgb = layout.has(kObsEyeInHandRgb);
+      if (encoder && layout.has(kObsFeatures)) {
+        o.agentview_rgb = o.agentview_rgb || encoder->config().image_key == kObsAgentviewRgb;
+        o.eye_in_hand_rgb = o.eye_in_hand_rgb || encoder->config().image_key == kObsEyeInHandRgb;
+        if (image_size <= 0 && policy_image_size == 0) o.image_size = static_cast<int>(encoder->image_size());
+      }
     }
   } else if (obs == "state") {
     o.state = true;
@@ -83,12 +108,17 @@ sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, co
 
 PolicyActionSource::PolicyActionSource(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
                                        std::vector<const sim::Env*> envs, const std::string& checkpoint,
-                                       RolloutNoise noise)
-    : policy_(std::move(policy)), rule_(rule), noise_(noise), envs_(std::move(envs)), checkpoint_(checkpoint) {
+                                       RolloutNoise noise, std::shared_ptr<const nn::VisualFeatureEncoder> encoder)
+    : policy_(std::move(policy)),
+      rule_(rule),
+      noise_(noise),
+      envs_(std::move(envs)),
+      checkpoint_(checkpoint),
+      encoder_(std::move(encoder)) {
   if (!policy_) throw Error("no policy given to the rollout action source", {checkpoint_, "", ""});
   if (envs_.empty()) throw Error("no environment given to the rollout action source", {checkpoint_, "", ""});
   check_guidance_supported(policy_->trained(), rule_, checkpoint_);
-  check_policy_runs_on(*policy_, envs_.front()->options(), checkpoint_);
+  check_policy_runs_on(*policy_, envs_.front()->options(), checkpoint_, encoder_.get());
   chunk_len_ = policy_->config().chunk_len;
   // A chunk cannot be executed past its end; execute_steps <= chunk_len is the config's rule.
   replan_steps_ = std::clamp(policy_->config().execute_steps, 1, chunk_len_);
@@ -188,11 +218,19 @@ void PolicyActionSource::act(const std::vector<size_t>& slots, const std::vector
       frames[static_cast<size_t>(r)] = r;
       replan_slots.push_back(slots[replan[static_cast<size_t>(r)]]);
       for (auto& [key, array] : batch_.float_obs) {
-        put_row(array, r, key == kObsState ? obs.state : obs.proprio, key);
+        if (key != kObsFeatures) put_row(array, r, key == kObsState ? obs.state : obs.proprio, key);
       }
-      for (auto& [key, array] : batch_.image_obs) {
-        put_row(array, r, key == kObsAgentviewRgb ? obs.agentview_rgb : obs.eye_in_hand_rgb, key);
+      for (auto& [key, array] : batch_.image_obs) put_row(array, r, camera_frame(obs, key), key);
+    }
+    // obs/features: the encoder's, of the replanning rows' frames of its camera.
+    if (auto it = batch_.float_obs.find(kObsFeatures); it != batch_.float_obs.end()) {
+      const std::string& camera = encoder_->config().image_key;
+      const int64_t size = encoder_->image_size();
+      frames_ = NdArray<uint8_t>({n, size, size, 3});
+      for (int64_t r = 0; r < n; ++r) {
+        put_row(frames_, r, camera_frame(*observations[replan[static_cast<size_t>(r)]], camera), camera);
       }
+      it->second = encoder_->encode(frames_, {checkpoint_, "", kObsFeatures});
     }
     std::vector<std::vector<float>> chunks;
     if (noise_ == RolloutNoise::kPerRow) {
@@ -228,13 +266,24 @@ void PolicyActionSource::act(const std::vector<size_t>& slots, const std::vector
 
 sim::ActionSourceFactory make_policy_action_source_factory(std::shared_ptr<const Policy> policy,
                                                            const GuidanceRule& rule, const std::string& checkpoint,
-                                                           RolloutNoise noise) {
+                                                           RolloutNoise noise,
+                                                           std::shared_ptr<const nn::VisualFeatureEncoder> encoder) {
   if (!policy) throw Error("no policy given to the rollout action source", {checkpoint, "", ""});
   check_guidance_supported(policy->trained(), rule, checkpoint);
-  return [policy, rule, checkpoint, noise](const std::vector<const sim::Env*>& envs)
+  return [policy, rule, checkpoint, noise, encoder](const std::vector<const sim::Env*>& envs)
              -> std::unique_ptr<sim::ActionSource> {
-    return std::make_unique<PolicyActionSource>(policy, rule, envs, checkpoint, noise);
+    return std::make_unique<PolicyActionSource>(policy, rule, envs, checkpoint, noise, encoder);
   };
+}
+
+PolicyRollouts policy_rollouts(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
+                               const std::string& checkpoint, const std::string& obs, int image_size,
+                               std::shared_ptr<const nn::VisualFeatureEncoder> encoder) {
+  PolicyRollouts out;
+  out.env = env_options_from_text(obs, image_size, policy.get(), encoder.get());
+  check_policy_runs_on(*policy, out.env, checkpoint, encoder.get());
+  out.factory = make_policy_action_source_factory(policy, rule, checkpoint, RolloutNoise::kBatch, encoder);
+  return out;
 }
 
 }  // namespace pace::eval

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "nn/visual_features.h"
 #include "policy/policy.h"
 #include "sim/action_source.h"
 #include "sim/collect.h"
@@ -22,17 +23,24 @@
 
 namespace pace::eval {
 
-// The observation keys (with per-frame shapes) an Env built with `options` produces.
-std::vector<ObsKeyInfo> env_observation_keys(const sim::EnvOptions& options);
+// The observation keys (with per-frame shapes) an Env built with `options` produces; with an
+// encoder whose camera the envs render at its size, also obs/features [feature_dim], computed
+// on the fly by PolicyActionSource as `pace data features` computes them from stored frames.
+std::vector<ObsKeyInfo> env_observation_keys(const sim::EnvOptions& options,
+                                             const nn::VisualFeatureEncoder* encoder = nullptr);
 
 // pace::Error naming `checkpoint` when the policy reads an observation the environments do
 // not produce (e.g. images from state-only envs: "run with --obs rgb") or with another shape.
-void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, const std::string& checkpoint = "");
+void check_policy_runs_on(const Policy& policy, const sim::EnvOptions& options, const std::string& checkpoint = "",
+                          const nn::VisualFeatureEncoder* encoder = nullptr);
 
 // Environment options from a command line's `--obs` text: "state", "rgb", "state+rgb", or
 // "auto": exactly what `policy` reads (state only when policy is null). image_size 0: the
 // size of the policy's images, else 64. Bad text is a pace::Error naming --obs.
-sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, const Policy* policy = nullptr);
+// With an encoder and a policy that reads obs/features, "auto" also renders the encoder's
+// camera at the encoder's size.
+sim::EnvOptions env_options_from_text(const std::string& obs, int image_size, const Policy* policy = nullptr,
+                                      const nn::VisualFeatureEncoder* encoder = nullptr);
 
 // How the policy's sampling noise is drawn for a batch of replanning slots.
 enum class RolloutNoise {
@@ -49,9 +57,12 @@ class PolicyActionSource : public sim::ActionSource {
   // envs[slot] must outlive this source; all of them run the same task with the same options.
   // The guidance rule and the observation layout are checked here (pace::Error naming
   // `checkpoint`), before any step is taken.
+  // `encoder`: the frozen visual encoder whose features a policy that reads obs/features
+  // gets, from the envs' frames of its camera.
   PolicyActionSource(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
                      std::vector<const sim::Env*> envs, const std::string& checkpoint = "",
-                     RolloutNoise noise = RolloutNoise::kBatch);
+                     RolloutNoise noise = RolloutNoise::kBatch,
+                     std::shared_ptr<const nn::VisualFeatureEncoder> encoder = nullptr);
 
   EpisodeSource source() const override { return EpisodeSource::kRollout; }
   void begin_episode(size_t slot, const sim::EpisodeStart& start) override;
@@ -83,6 +94,8 @@ class PolicyActionSource : public sim::ActionSource {
   RolloutNoise noise_ = RolloutNoise::kBatch;
   std::vector<const sim::Env*> envs_;
   std::string checkpoint_;
+  std::shared_ptr<const nn::VisualFeatureEncoder> encoder_;
+  NdArray<uint8_t> frames_;  // the replanning rows' frames of the encoder's camera
   int chunk_len_ = 0;
   int replan_steps_ = 0;
   std::vector<Slot> slots_;
@@ -97,6 +110,18 @@ class PolicyActionSource : public sim::ActionSource {
 sim::ActionSourceFactory make_policy_action_source_factory(std::shared_ptr<const Policy> policy,
                                                            const GuidanceRule& rule,
                                                            const std::string& checkpoint = "",
-                                                           RolloutNoise noise = RolloutNoise::kBatch);
+                                                           RolloutNoise noise = RolloutNoise::kBatch,
+                                                           std::shared_ptr<const nn::VisualFeatureEncoder> encoder = nullptr);
+
+// What a command line needs to roll a policy out: the environments' options from `obs`
+// ("auto": what the policy reads, env_options_from_text) and the factory, both checked (the
+// observations, the guidance) before any environment is built.
+struct PolicyRollouts {
+  sim::EnvOptions env;
+  sim::ActionSourceFactory factory;
+};
+PolicyRollouts policy_rollouts(std::shared_ptr<const Policy> policy, const GuidanceRule& rule,
+                               const std::string& checkpoint, const std::string& obs, int image_size,
+                               std::shared_ptr<const nn::VisualFeatureEncoder> encoder = nullptr);
 
 }  // namespace pace::eval

@@ -1,6 +1,8 @@
-// `pace credit eval --encoder`: a critic that reads the frozen encoder's obs/features is checked
-// on a store that has camera frames but no features, as on the same store with `pace data
-// features` applied first; without the encoder it is refused, naming the user's store.
+// --encoder: a critic (`pace credit eval`) or a policy (`pace policy eval`, `pace sim collect
+// --policy`) that reads the frozen encoder's obs/features runs where the features are not
+// stored: the credit eval on a store with camera frames gives what it gives on the store with
+// `pace data features` applied; a policy gets the features of the rendered camera each replan.
+// Without the encoder each is refused in one line.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -19,7 +21,7 @@ namespace fs = std::filesystem;
 using testing_support::run_command;
 const std::string pace_bin = PACE_BINARY;
 
-TEST(CreditEvalEncoder, FeaturesFromTheEncoderGiveWhatAFeaturesStoreGives) {
+TEST(EncoderFlags, CriticAndPolicyThatReadFeaturesRunWithTheEncoder) {
   const fs::path dir = testing_support::scratch_dir("credit_eval_encoder");
   auto in = [&](const std::string& name) { return (dir / name).string(); };
   auto ok = [](const testing_support::CommandResult& r) { return r.exit_code == 0; };
@@ -47,6 +49,27 @@ TEST(CreditEvalEncoder, FeaturesFromTheEncoderGiveWhatAFeaturesStoreGives) {
   r = run_command(pace_bin + " --log-level warn policy train --data " + raw + " --objective sft --config " +
                   in("policy.toml") + " --out " + in("policy.pt"));
   ASSERT_TRUE(ok(r)) << r.output;
+
+  // A policy that reads the features (and proprioception), rolled out with them computed on the fly.
+  r = run_command(pace_bin + " --log-level warn policy train --data " + featured + " --obs-keys features,proprio " +
+                  "--objective sft --config " + in("policy.toml") + " --out " + in("features_policy.pt"));
+  ASSERT_TRUE(ok(r)) << r.output;
+  const std::string policy_eval = pace_bin + " --log-level warn policy eval --policy " + in("features_policy.pt") +
+                                  " --tasks 0 --trials 2 --json";
+  const auto refused = run_command(policy_eval);
+  EXPECT_EQ(refused.exit_code, 1) << refused.output;
+  EXPECT_NE(refused.output.find("obs/features"), std::string::npos) << refused.output;
+  EXPECT_NE(refused.output.find("--encoder"), std::string::npos) << refused.output;
+  const auto evaluated = run_command(policy_eval + " --encoder " + in("encoder.pt") + " --record " + in("rollouts.h5"));
+  ASSERT_TRUE(ok(evaluated)) << evaluated.output;
+  // Both trials ran to their end and were recorded.
+  r = run_command(pace_bin + " --log-level warn data inspect --json " + in("rollouts.h5"));
+  ASSERT_TRUE(ok(r)) << r.output;
+  EXPECT_EQ(nlohmann::json::parse(r.output.substr(r.output.find('{'))).at("episodes").get<int>(), 2) << r.output;
+  r = run_command(pace_bin + " --log-level warn sim collect --tasks 0 --episodes 2 --policy expert --encoder " +
+                  in("encoder.pt") + " --out " + in("never.h5"));
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_FALSE(fs::exists(in("never.h5")));
 
   const std::string eval = pace_bin + " --log-level warn credit eval --critic " + in("critic.pt") + " --policy " +
                            in("policy.pt") + " --frames-per-episode 1 --rollouts 2 --data ";
