@@ -801,14 +801,12 @@ CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const Credi
   }
   auto critic = std::make_shared<const Critic>(Critic::load(paths.critic));
   critic->check_compatible(reader);
-  // The critic that gives each episode its costs: the one critic, or its fold's.
-  std::shared_ptr<const std::function<const Critic&(const EpisodeInfo&)>> critic_of;
-  if (paths.cross_fit.empty()) {
-    critic_of = std::make_shared<const std::function<const Critic&(const EpisodeInfo&)>>(
-        [critic](const EpisodeInfo&) -> const Critic& { return *critic; });
-  } else {
-    auto fit = std::make_shared<const CrossFit>(CrossFit::read(paths.cross_fit));
-    auto folds = std::make_shared<const FoldCritics>(load_fold_critics(*fit, paths.cross_fit));
+  // With a cross-fit each episode's costs come from its fold's critic, else from the one critic.
+  std::shared_ptr<const CrossFit> fit;
+  std::shared_ptr<const FoldCritics> folds;
+  if (!paths.cross_fit.empty()) {
+    fit = std::make_shared<const CrossFit>(CrossFit::read(paths.cross_fit));
+    folds = std::make_shared<const FoldCritics>(load_fold_critics(*fit, paths.cross_fit));
     if (folds->critics.at(0).cost_model().to_json() != critic->cost_model().to_json()) {
       throw Error("the cross-fit's critics and --critic differ in cost model (gamma, C_fail)",
                   {paths.cross_fit, "", ""});
@@ -816,10 +814,6 @@ CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const Credi
     for (const EpisodeInfo& info : reader.episodes()) {
       folds->critics.at(static_cast<size_t>(fit->fold(info, paths.cross_fit))).check_compatible(reader);
     }
-    critic_of = std::make_shared<const std::function<const Critic&(const EpisodeInfo&)>>(
-        [fit, folds, where = paths.cross_fit](const EpisodeInfo& info) -> const Critic& {
-          return folds->critics.at(static_cast<size_t>(fit->fold(info, where)));
-        });
   }
   auto policy = std::make_shared<const Policy>(Policy::load(paths.policy));
   CreditEvalSources sources;
@@ -845,9 +839,10 @@ CreditEvalResult evaluate_credit_files(const CreditEvalPaths& paths, const Credi
     for (const CriticTask& task : critic->tasks()) phases[task.task_id] = task.num_phases;
   }
   const bool leaderboard = opts.leaderboard;
-  sources.costs = [critic_of, file = paths.data, phase_progress, both_heads, leaderboard, typical,
-                   phases](const Episode& e) {
-    CriticPrediction p = (*critic_of)(e.info).predict({&e}, file).at(0);
+  sources.costs = [critic, fit, folds, cross_fit = paths.cross_fit, file = paths.data, phase_progress, both_heads,
+                   leaderboard, typical, phases](const Episode& e) {
+    const Critic& c = folds ? folds->critics.at(static_cast<size_t>(fit->fold(e.info, cross_fit))) : *critic;
+    CriticPrediction p = c.predict({&e}, file).at(0);
     FrameCosts out{std::move(p.cost_hat), std::move(p.cost_raw), {}, {}, {}};
     std::vector<double> heads;
     if (phase_progress || (leaderboard && both_heads)) {

@@ -225,6 +225,30 @@ TEST_F(CriticCli, MismatchedDataIsOneClearError) {
   EXPECT_EQ(e.exit_code, 1) << e.output;  // a data file is not a checkpoint
 }
 
+// Cross-fitting's flags: bad combinations are one line, exit 1, and no checkpoint written.
+TEST_F(CriticCli, CrossFitFlagsRefuseBadInputWritingNothing) {
+  const std::string train = bin() + " --log-level warn critic train --data " + path("data.h5") + " --out ";
+  struct Case {
+    std::string flags, needle;
+  };
+  for (const Case& c : {Case{"--cross-fit 1 --labelled " + path("data.h5"), "--cross-fit"},
+                        Case{"--cross-fit 2", "--labelled"}, Case{"--labelled " + path("data.h5"), "--cross-fit"},
+                        Case{"--cross-fit 2 --labelled " + path("missing.h5"), "missing.h5"}}) {
+    const std::string out = path("never.pt");
+    auto r = run_command(train + out + " " + c.flags);
+    EXPECT_EQ(r.exit_code, 1) << c.flags << ": " << r.output;
+    EXPECT_EQ(r.output.rfind("pace: error:", 0), 0u) << c.flags << ": " << r.output;
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << c.flags << ": " << r.output;
+    EXPECT_NE(r.output.find(c.needle), std::string::npos) << c.flags << ": " << r.output;
+    EXPECT_FALSE(std::filesystem::exists(out)) << c.flags;
+    EXPECT_FALSE(std::filesystem::exists(path("never.folds.json"))) << c.flags;
+  }
+  auto r = run_command(bin() + " credit label --data " + path("data.h5") + " --out " + path("never.h5"));
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("--critic or --cross-fit"), std::string::npos) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(path("never.h5")));
+}
+
 TEST_F(CriticCli, PlotDrawsFigureOneForAnyEpisode) {
   ASSERT_EQ(train_exit_, 0) << train_output_;
   EpisodeReader reader(path("data.h5"));
