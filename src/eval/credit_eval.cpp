@@ -548,16 +548,18 @@ void estimate_values(int64_t task_id, const std::vector<EpisodeWork*>& episodes,
             w->info.init_state, w->actions.row(0), t,
             continuation_seed(options.seed, task_id, w->index, options.shared_noise ? -1 : t, n), expected,
             w->info.name));
-        result.replayed_steps += t;
       }
     }
   }
   std::vector<sim::EpisodeOutcome> outcomes;
+  sim::RunnerStats runner;  // the N continuations of a frame replay it once (sim/episode_runner.h)
   try {
     outcomes = sim::run_episode_outcomes(task_id, env, jobs, sources.policy, {options.num_envs, options.num_threads},
                                          [bar] {
                                            if (bar) bar->advance();
-                                         });
+                                         },
+                                         &runner);
+    result.replayed_steps += runner.replayed_steps;
   } catch (const Error& e) {
     throw Error(e.message(), {file, e.context().episode, e.context().key});
   }

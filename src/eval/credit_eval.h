@@ -171,7 +171,7 @@ struct CreditEvalResult {
   int64_t value_frames = 0;             // frames whose V was estimated (anchors and their t + H)
   int64_t continuations = 0;            // value_frames * rollouts
   int64_t control_steps = 0;            // simulated after the restored frames, over all continuations
-  int64_t replayed_steps = 0;           // replayed to restore frames
+  int64_t replayed_steps = 0;           // replayed to restore frames (once per distinct frame and task run)
   CreditEvalOptions options;
   double gamma = 1.0;         // the critic's discount, used by eq (2) and (10)
   std::string labels_source;  // the labels file, or "recomputed"

@@ -49,14 +49,23 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
                              const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
   // The weights and draws below read only the labels of the global batch.
   struct {
-    torch::Tensor condition, task, demo;
+    torch::Tensor condition, task, demo, success;
   } batch{shard ? shard->condition : batch_rows.condition, shard ? shard->task : batch_rows.task,
-          shard ? shard->demo : batch_rows.demo};
+          shard ? shard->demo : batch_rows.demo, shard ? shard->success : batch_rows.success};
   const int64_t n = batch.condition.size(0);
   if (n == 0) throw Error("empty policy batch");
   torch::Tensor all = torch::arange(n, torch::kInt64);
   torch::Tensor none = torch::zeros({n}, torch::kInt64);
   const double inv_n = 1.0 / static_cast<double>(n);
+  // The unconditional term of eq (14) and (16): every row (the paper), or the rows of
+  // successful episodes, each weighing 1 / (their number) so that the term stays a mean.
+  torch::Tensor unc_rows = all;
+  double unc_weight = inv_n;
+  if (config.unconditional_set == UnconditionalSet::kSuccesses) {
+    if (!batch.success.defined()) throw Error("the batch has no episode outcomes", {"", "", "unconditional_set"});
+    unc_rows = batch.success.nonzero().reshape({-1});
+    unc_weight = unc_rows.numel() > 0 ? 1.0 / static_cast<double>(unc_rows.numel()) : 0.0;
+  }
 
   // Each term is (row of the batch, condition fed to v_theta, weight in the loss).
   torch::Tensor rows, cond, weight;
@@ -77,17 +86,19 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
         const double tasks_present = (counts > 0).sum().item<double>();
         pos_weight = config.beta_pos / (tasks_present * counts.index_select(0, pos_task));
       }
-      rows = torch::cat({all, pos_rows});
-      cond = torch::cat({none, torch::full({pos_rows.numel()}, kBranchPositive, torch::kInt64)});
-      weight = torch::cat({torch::full({n}, inv_n), pos_weight});
+      const int64_t u = unc_rows.numel();
+      rows = torch::cat({unc_rows, pos_rows});
+      cond = torch::cat({torch::zeros({u}, torch::kInt64), torch::full({pos_rows.numel()}, kBranchPositive, torch::kInt64)});
+      weight = torch::cat({torch::full({u}, unc_weight), pos_weight});
       break;
     }
     case PolicyObjective::kFacd: {  // eq (16), w = facd_w
       torch::Tensor dropped = drop_conditions(batch.condition, config.drop_prob, generator);
       torch::Tensor cond_rows = (dropped != kBranchNone).nonzero().reshape({-1});
-      rows = torch::cat({all, cond_rows});
-      cond = torch::cat({none, dropped.index_select(0, cond_rows)});
-      weight = torch::cat({torch::full({n}, inv_n), torch::full({cond_rows.numel()}, config.facd_w * inv_n)});
+      const int64_t u = unc_rows.numel();
+      rows = torch::cat({unc_rows, cond_rows});
+      cond = torch::cat({torch::zeros({u}, torch::kInt64), dropped.index_select(0, cond_rows)});
+      weight = torch::cat({torch::full({u}, unc_weight), torch::full({cond_rows.numel()}, config.facd_w * inv_n)});
       break;
     }
     case PolicyObjective::kRecap: {  // one term per sample with the dropped indicator

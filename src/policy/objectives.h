@@ -22,13 +22,14 @@ struct PolicyBatch {
   torch::Tensor condition;  // [N] int64: the labels' condition (Condition ids), 0 without labels
   torch::Tensor task;       // [N] int64: dense task index, for the task-wise mean of eq (14)
   torch::Tensor demo;       // [N] bool: the chunk comes from an expert demonstration
+  torch::Tensor success;    // [N] bool: the chunk's episode succeeded (every demonstration does)
 };
 
 // One rank's part of a data-parallel batch: the labels of the whole global batch (the
 // objectives' weights and random draws depend on all of it), and the rows
 // [row_begin, row_end) of it that this rank's PolicyBatch holds.
 struct BatchShard {
-  torch::Tensor condition, task, demo;  // [N_global], as in PolicyBatch
+  torch::Tensor condition, task, demo, success;  // [N_global], as in PolicyBatch
   int64_t row_begin = 0, row_end = 0;
 };
 

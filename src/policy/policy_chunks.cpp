@@ -60,7 +60,7 @@ PolicyChunks::PolicyChunks(const std::vector<const Episode*>& episodes, const nn
   std::vector<int64_t> last(static_cast<size_t>(total_)), episode(static_cast<size_t>(total_)),
       task(static_cast<size_t>(total_));
   std::vector<int64_t> condition(static_cast<size_t>(total_), 0);
-  std::vector<uint8_t> demo(static_cast<size_t>(total_), 0);
+  std::vector<uint8_t> demo(static_cast<size_t>(total_), 0), success(static_cast<size_t>(total_), 0);
   for (int64_t i = 0; i < E; ++i) {
     const Episode& e = *episodes[static_cast<size_t>(i)];
     const int64_t off = offsets[static_cast<size_t>(i)];
@@ -86,6 +86,7 @@ PolicyChunks::PolicyChunks(const std::vector<const Episode*>& episodes, const nn
       episode[g] = i;
       task[g] = dense_task.at(e.info.task_id);
       demo[g] = e.info.source == EpisodeSource::kDemo ? 1 : 0;
+      success[g] = (demo[g] != 0 || e.info.success) ? 1 : 0;
       if (cond) {
         const int16_t c = (*cond)[static_cast<size_t>(t)];
         if (c < 0 || c > 2) {
@@ -101,6 +102,7 @@ PolicyChunks::PolicyChunks(const std::vector<const Episode*>& episodes, const nn
   task_ = torch::tensor(task, torch::kInt64);
   condition_ = torch::tensor(condition, torch::kInt64);
   demo_ = torch::from_blob(demo.data(), {total_}, torch::kUInt8).to(torch::kBool);
+  success_ = torch::from_blob(success.data(), {total_}, torch::kUInt8).to(torch::kBool);
 
   if (layout_.instruction) {
     instruction_table_ = torch::zeros({E, max_words}, torch::kInt64);
@@ -135,6 +137,7 @@ PolicyBatch PolicyChunks::batch(const torch::Tensor& frames) const {
   b.condition = condition_.index_select(0, frames);
   b.task = task_.index_select(0, frames);
   b.demo = demo_.index_select(0, frames);
+  b.success = success_.index_select(0, frames);
   return b;
 }
 
@@ -143,6 +146,7 @@ BatchShard PolicyChunks::shard(const torch::Tensor& frames, int64_t begin, int64
   s.condition = condition_.index_select(0, frames);
   s.task = task_.index_select(0, frames);
   s.demo = demo_.index_select(0, frames);
+  s.success = success_.index_select(0, frames);
   s.row_begin = begin;
   s.row_end = end;
   return s;

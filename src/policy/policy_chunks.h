@@ -53,7 +53,7 @@ class PolicyChunks {
   torch::Tensor last_frame_;                   // [N_total] int64: global index of the episode's last frame
   torch::Tensor episode_of_frame_;             // [N_total] int64
   torch::Tensor instruction_table_;            // [E, max_words] int64 (defined iff the layout reads it)
-  torch::Tensor condition_, task_, demo_;      // [N_total]
+  torch::Tensor condition_, task_, demo_, success_;  // [N_total]
 };
 
 // The chunk starts of each training batch: epochs over seeded permutations of frame groups,

@@ -16,6 +16,10 @@ const EnumNames<PolicyObjective> kObjectiveNames = {
     {PolicyObjective::kFacd, "facd"},
     {PolicyObjective::kRecap, "recap"},
 };
+const EnumNames<UnconditionalSet> kUnconditionalSetNames = {
+    {UnconditionalSet::kAll, "all"},
+    {UnconditionalSet::kSuccesses, "successes"},
+};
 const EnumNames<GuidanceKind> kGuidanceNames = {
     {GuidanceKind::kNone, "none"},
     {GuidanceKind::kPositive, "prcfg"},
@@ -27,6 +31,12 @@ std::string objective_name(PolicyObjective objective) { return enum_name(kObject
 
 PolicyObjective parse_objective(const std::string& name) {
   return parse_enum_name(kObjectiveNames, name, "policy objective", "objective");
+}
+
+std::string unconditional_set_name(UnconditionalSet set) { return enum_name(kUnconditionalSetNames, set); }
+
+UnconditionalSet parse_unconditional_set(const std::string& name) {
+  return parse_enum_name(kUnconditionalSetNames, name, "unconditional set", "unconditional_set");
 }
 
 bool objective_needs_labels(PolicyObjective objective) { return objective != PolicyObjective::kSft; }
@@ -186,7 +196,9 @@ PolicyConfig PolicyConfig::from_json(const std::string& json) {
         {"lr_schedule", "constant"}, {"warmup_steps", 0}, {"lr_min_ratio", 0.1}, {"ema_decay", 0.0},
         {"demo_fraction", 0.0},
         // Trained before thin branches fell back: it had no fallback.
-        {"min_branch_fraction", 0.0}};
+        {"min_branch_fraction", 0.0},
+        // Trained before the unconditional set was a choice: on every frame (the paper).
+        {"unconditional_set", "all"}};
     for (const auto& [key, value] : before_schedules.items()) {
       if (j.is_object() && !j.contains(key)) j[key] = value;
     }

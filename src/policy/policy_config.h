@@ -28,6 +28,18 @@ std::string objective_name(PolicyObjective objective);
 PolicyObjective parse_objective(const std::string& name);  // pace::Error listing the valid names
 bool objective_needs_labels(PolicyObjective objective);     // everything but sft
 
+// The frames the unconditional term of eq (14) and (16) learns from. The paper: every frame of
+// D (demos + Delta_R), failures included, so the branch that guidance starts from (and the
+// whole policy at eta 0) imitates the failures too. "successes": the frames of demonstrations
+// and successful rollouts only, Filtered BC's data; the conditional terms still see every
+// labelled frame (a deviation, measured in docs/experiments.md, 2026-12-24).
+enum class UnconditionalSet {
+  kAll,        // the paper's E_{i~D}
+  kSuccesses,  // E_{i~D, episode of i succeeded}
+};
+std::string unconditional_set_name(UnconditionalSet set);
+UnconditionalSet parse_unconditional_set(const std::string& name);
+
 // Guidance at sampling time.
 enum class GuidanceKind {
   kNone,      // v = v_unc
@@ -103,6 +115,7 @@ struct PolicyConfig {
   double beta_pos = 1.0;       // eq (14); the paper does not state it
   double drop_prob = 0.3;      // eq (16) and ReCAP's condition dropout (RLinf's code: 0.3)
   double facd_w = 1.0;         // eq (16)
+  UnconditionalSet unconditional_set = UnconditionalSet::kAll;  // see UnconditionalSet
   // A condition branch (positive, negative) with fewer frames than this fraction of the
   // training frames is not trained: FACD falls back to PR-CFG, PR-CFG to SFT (policy.cpp).
   double min_branch_fraction = 0.01;
@@ -154,6 +167,7 @@ struct PolicyConfig {
     v("beta_pos", beta_pos, InRange{0.0, 1e6});
     v("drop_prob", drop_prob, InRange{0.0, 1.0, false, true});
     v("facd_w", facd_w, InRange{0.0, 1e6});
+    v("unconditional_set", named(unconditional_set, unconditional_set_name, parse_unconditional_set));
     v("min_branch_fraction", min_branch_fraction, InRange{0.0, 1.0});
     v("guidance", named(guidance.kind, guidance_name, parse_guidance));
     v("eta", guidance.eta, InRange{0.0, kMaxGuidanceWeight});

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <utility>
 
 #include "core/error.h"
 #include "sim/renderer.h"
@@ -84,6 +85,60 @@ void Env::restore(int64_t init_state, const float* actions, int64_t steps) {
     throw;
   }
   observe_on_step_ = true;
+  observe();
+}
+
+EnvSnapshot::~EnvSnapshot() {
+  if (data_) mj_deleteData(data_);
+}
+
+EnvSnapshot::EnvSnapshot(EnvSnapshot&& other) noexcept { *this = std::move(other); }
+
+EnvSnapshot& EnvSnapshot::operator=(EnvSnapshot&& other) noexcept {
+  if (this == &other) return *this;
+  if (data_) mj_deleteData(data_);
+  data_ = std::exchange(other.data_, nullptr);
+  task_id_ = other.task_id_;
+  nbuffer_ = other.nbuffer_;
+  nstack_ = other.nstack_;
+  phase_ = other.phase_;
+  phase_progress_ = other.phase_progress_;
+  success_ = other.success_;
+  steps_ = other.steps_;
+  init_state_ = other.init_state_;
+  return *this;
+}
+
+void Env::save(EnvSnapshot& snapshot) const {
+  if (snapshot.data_ && (snapshot.nbuffer_ != data_->nbuffer || snapshot.nstack_ != data_->nstack)) {
+    mj_deleteData(snapshot.data_);
+    snapshot.data_ = nullptr;
+  }
+  if (!snapshot.data_) snapshot.data_ = mj_makeData(model_);
+  // Every array of mjData (warm starts and contacts included), so stepping on is bitwise the same.
+  mj_copyData(snapshot.data_, model_, data_);
+  snapshot.task_id_ = task_id_;
+  snapshot.nbuffer_ = data_->nbuffer;
+  snapshot.nstack_ = data_->nstack;
+  snapshot.phase_ = phase_;
+  snapshot.phase_progress_ = phase_progress_;
+  snapshot.success_ = success_;
+  snapshot.steps_ = steps_;
+  snapshot.init_state_ = init_state_;
+}
+
+void Env::load(const EnvSnapshot& snapshot) {
+  if (snapshot.empty()) throw Error("cannot load an empty environment snapshot");
+  if (snapshot.task_id_ != task_id_ || snapshot.nbuffer_ != data_->nbuffer || snapshot.nstack_ != data_->nstack) {
+    throw Error("an environment snapshot of task " + std::to_string(snapshot.task_id_) +
+                " cannot be loaded into an environment of task " + std::to_string(task_id_));
+  }
+  mj_copyData(data_, model_, snapshot.data_);
+  phase_ = snapshot.phase_;
+  phase_progress_ = snapshot.phase_progress_;
+  success_ = snapshot.success_;
+  steps_ = snapshot.steps_;
+  init_state_ = snapshot.init_state_;
   observe();
 }
 

@@ -43,6 +43,33 @@ struct StepResult {
 };
 
 class Renderer;
+class Env;
+
+// A copy of one environment's whole simulation state (its mjData, phase latch, step count),
+// from which other environments of the same task continue bitwise as the original would
+// (Env::save / Env::load): the episode runner restores a recorded frame once by replay and
+// starts every other continuation of that frame from the copy. Move-only.
+class EnvSnapshot {
+ public:
+  EnvSnapshot() = default;
+  ~EnvSnapshot();
+  EnvSnapshot(EnvSnapshot&& other) noexcept;
+  EnvSnapshot& operator=(EnvSnapshot&& other) noexcept;
+  EnvSnapshot(const EnvSnapshot&) = delete;
+  EnvSnapshot& operator=(const EnvSnapshot&) = delete;
+  bool empty() const { return data_ == nullptr; }
+
+ private:
+  friend class Env;
+  mjData* data_ = nullptr;
+  int64_t task_id_ = -1;
+  int nbuffer_ = 0, nstack_ = 0;
+  int phase_ = 0;
+  float phase_progress_ = 0;
+  bool success_ = false;
+  int64_t steps_ = 0;
+  int64_t init_state_ = -1;
+};
 
 class Env {
  public:
@@ -59,6 +86,11 @@ class Env {
   // Observations are refreshed once, at the end. An episode that ends before `steps` is a
   // pace::Error.
   void restore(int64_t init_state, const float* actions, int64_t steps);
+  // The current state into `snapshot` (its buffers made on first use), and back: load() puts
+  // this environment where the saved one was, observation refreshed, so that the same actions
+  // give bitwise the same trajectory. A snapshot of another task is a pace::Error.
+  void save(EnvSnapshot& snapshot) const;
+  void load(const EnvSnapshot& snapshot);
   // Applies a 7-D action (see geometry.h for units and clipping) over the fixed substeps.
   // A wrong size, NaN or Inf is a pace::Error; nothing is stepped then.
   StepResult step(const float* action, size_t size);

@@ -4,6 +4,7 @@
 #include <cstring>
 #include <map>
 #include <thread>
+#include <tuple>
 
 #include "core/error.h"
 #include "sim/episode_recorder.h"
@@ -42,12 +43,45 @@ void check_restored(const Env& env, const EpisodeJob& job) {
   }
 }
 
+// The restored frames saved for reuse: the last `capacity` distinct (init state, recording,
+// frame) keys. The same key means the same state: the simulator is deterministic and the
+// recording's actions are the same memory.
+class RestoredFrames {
+ public:
+  explicit RestoredFrames(size_t capacity) : capacity_(std::max<size_t>(1, capacity)) {}
+  const EnvSnapshot* find(const EpisodeJob& job) const {
+    auto it = saved_.find(key(job));
+    return it == saved_.end() ? nullptr : &it->second;
+  }
+  void save(const EpisodeJob& job, const Env& env) {
+    const Key k = key(job);
+    if (saved_.count(k)) return;
+    if (order_.size() == capacity_) {
+      spare_ = std::move(saved_.at(order_.front()));  // its buffers are reused
+      saved_.erase(order_.front());
+      order_.erase(order_.begin());
+    }
+    env.save(spare_);
+    saved_.emplace(k, std::move(spare_));
+    order_.push_back(k);
+  }
+
+ private:
+  using Key = std::tuple<int64_t, const float*, int64_t>;
+  static Key key(const EpisodeJob& job) { return {job.init_state, job.actions, job.frame}; }
+  size_t capacity_;
+  std::map<Key, EnvSnapshot> saved_;
+  std::vector<Key> order_;  // oldest first
+  EnvSnapshot spare_;
+};
+
 }  // namespace
 
-void run_episodes(int64_t task_id, const EnvOptions& env_options, const std::vector<EpisodeJob>& jobs,
-                  const ActionSourceFactory& make_source, const RunnerOptions& options,
-                  const std::function<void(FinishedEpisode&&)>& sink) {
-  if (jobs.empty()) return;
+RunnerStats run_episodes(int64_t task_id, const EnvOptions& env_options, const std::vector<EpisodeJob>& jobs,
+                         const ActionSourceFactory& make_source, const RunnerOptions& options,
+                         const std::function<void(FinishedEpisode&&)>& sink) {
+  RunnerStats stats;
+  if (jobs.empty()) return stats;
   if (options.num_envs == 0) throw Error("the episode runner needs at least one environment");
   for (const EpisodeJob& job : jobs) check_job(job);
   auto task = make_task(task_id);
@@ -67,41 +101,63 @@ void run_episodes(int64_t task_id, const EnvOptions& env_options, const std::vec
   std::map<size_t, FinishedEpisode> finished;  // waiting to be handed over in job order
   size_t next_job = 0, next_to_hand = 0;
 
-  // Free slots take the next jobs in slot order; fresh starts are reset, the others restored.
+  RestoredFrames restored(vec.size());
+  // Free slots take the next jobs in slot order; fresh starts are reset, restored frames are
+  // replayed once (in parallel) and every other job of the same frame copies the replay.
   auto start_jobs = [&]() {
-    std::vector<size_t> reset_slots, restore_slots;
-    std::vector<int64_t> reset_inits, restore_inits, restore_frames;
-    std::vector<const float*> restore_actions;
+    // Copies of frames saved before (loaded first, before this round's saves can evict them)
+    // and of frames this round replays (loaded after their replay).
+    std::vector<size_t> reset_slots, replay_slots, copy_saved, copy_replayed, started;
+    std::vector<int64_t> reset_inits, replay_inits, replay_frames;
+    std::vector<const float*> replay_actions;
     for (size_t s = 0; s < vec.size(); ++s) {
       if (slot_job[s] >= 0 || next_job >= jobs.size()) continue;
       slot_job[s] = static_cast<int64_t>(next_job);
       const EpisodeJob& job = jobs[next_job++];
+      started.push_back(s);
       if (job.frame == 0) {
         reset_slots.push_back(s);
         reset_inits.push_back(job.init_state);
+        continue;
+      }
+      auto same_frame = [&](size_t r) {
+        const EpisodeJob& other = jobs[static_cast<size_t>(slot_job[r])];
+        return other.init_state == job.init_state && other.actions == job.actions && other.frame == job.frame;
+      };
+      if (restored.find(job)) {
+        copy_saved.push_back(s);
+      } else if (std::any_of(replay_slots.begin(), replay_slots.end(), same_frame)) {
+        copy_replayed.push_back(s);
       } else {
-        restore_slots.push_back(s);
-        restore_inits.push_back(job.init_state);
-        restore_actions.push_back(job.actions);
-        restore_frames.push_back(job.frame);
+        replay_slots.push_back(s);
+        replay_inits.push_back(job.init_state);
+        replay_actions.push_back(job.actions);
+        replay_frames.push_back(job.frame);
       }
     }
     if (!reset_slots.empty()) vec.reset(reset_slots, reset_inits);
-    if (!restore_slots.empty()) {
+    auto load_copies = [&](const std::vector<size_t>& slots) {
+      for (size_t s : slots) vec.env(s).load(*restored.find(jobs[static_cast<size_t>(slot_job[s])]));
+      stats.copies += static_cast<int64_t>(slots.size());
+    };
+    load_copies(copy_saved);
+    if (!replay_slots.empty()) {
       try {
-        vec.restore(restore_slots, restore_inits, restore_actions, restore_frames);
+        vec.restore(replay_slots, replay_inits, replay_actions, replay_frames);
       } catch (const Error& e) {
         std::string episodes;  // restored together: name them all
-        for (size_t s : restore_slots)
+        for (size_t s : replay_slots)
           episodes += (episodes.empty() ? "" : ",") + jobs[static_cast<size_t>(slot_job[s])].episode;
         throw Error(e.message(), {"", episodes, "actions"});
       }
+      for (size_t i = 0; i < replay_slots.size(); ++i) {
+        restored.save(jobs[static_cast<size_t>(slot_job[replay_slots[i]])], vec.env(replay_slots[i]));
+        stats.replayed_steps += replay_frames[i];
+      }
+      stats.replays += static_cast<int64_t>(replay_slots.size());
     }
-    for (size_t s = 0; s < vec.size(); ++s) {
-      if (slot_job[s] < 0) continue;
-      const bool started_now = std::find(reset_slots.begin(), reset_slots.end(), s) != reset_slots.end() ||
-                               std::find(restore_slots.begin(), restore_slots.end(), s) != restore_slots.end();
-      if (!started_now) continue;
+    load_copies(copy_replayed);
+    for (size_t s : started) {
       const EpisodeJob& job = jobs[static_cast<size_t>(slot_job[s])];
       check_restored(vec.env(s), job);
       source->begin_episode(s, {task_id, task->name(), task->instruction(), job.init_state, job.seed, job.frame});
@@ -157,18 +213,20 @@ void run_episodes(int64_t task_id, const EnvOptions& env_options, const std::vec
       ++next_to_hand;
     }
   }
+  return stats;
 }
 
 std::vector<EpisodeOutcome> run_episode_outcomes(int64_t task_id, const EnvOptions& env,
                                                  const std::vector<EpisodeJob>& jobs,
                                                  const ActionSourceFactory& make_source, RunnerOptions options,
-                                                 const std::function<void()>& on_finished) {
+                                                 const std::function<void()>& on_finished, RunnerStats* stats) {
   options.record = false;
   std::vector<EpisodeOutcome> outcomes(jobs.size());
-  run_episodes(task_id, env, jobs, make_source, options, [&](FinishedEpisode&& f) {
+  const RunnerStats run = run_episodes(task_id, env, jobs, make_source, options, [&](FinishedEpisode&& f) {
     outcomes[f.job] = f.outcome;
     if (on_finished) on_finished();
   });
+  if (stats) *stats = run;
   return outcomes;
 }
 

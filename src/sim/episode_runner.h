@@ -7,6 +7,9 @@
 //     run to success or the step limit (which counts from the recorded episode's start).
 // Slots take the next job in order as they free up, in lockstep, so what a job returns does
 // not depend on the number of threads (a batched source sees the same batches).
+// Restored jobs of the same frame of the same recording (init state, actions, frame) replay it
+// once: the first is replayed and saved (EnvSnapshot), the others start from the copy, which
+// continues bitwise as a replay would; the last num_envs such frames are kept.
 //
 //   std::vector<EpisodeJob> jobs = {EpisodeJob::restored(init_state, episode.actions.row(0), t, seed)};
 //   std::vector<EpisodeOutcome> outcomes = run_episode_outcomes(task_id, env_options, jobs, factory, {8, 0});
@@ -51,6 +54,13 @@ struct FinishedEpisode {
   Episode episode;  // the recorded frames (from the job's start frame on) when RunnerOptions::record
 };
 
+// What a run cost the simulator before its episodes' own steps.
+struct RunnerStats {
+  int64_t replayed_steps = 0;  // steps replayed to restore frames
+  int64_t replays = 0;         // restored jobs started by replaying
+  int64_t copies = 0;          // restored jobs started from another's snapshot
+};
+
 struct RunnerOptions {
   size_t num_envs = 8;     // environments; fixed, so that batched sources see the same batches
   size_t num_threads = 0;  // 0: min(num_envs, cores); results do not depend on it
@@ -63,14 +73,15 @@ using ActionSourceFactory = std::function<std::unique_ptr<ActionSource>(const st
 // Runs every job of one task, `num_envs` at a time (at most one per job), and hands each
 // finished one to `sink` in job order. Bad jobs (no init state, a negative frame, a restored
 // frame without actions) are one pace::Error before any environment is built.
-void run_episodes(int64_t task_id, const EnvOptions& env, const std::vector<EpisodeJob>& jobs,
-                  const ActionSourceFactory& make_source, const RunnerOptions& options,
-                  const std::function<void(FinishedEpisode&&)>& sink);
+RunnerStats run_episodes(int64_t task_id, const EnvOptions& env, const std::vector<EpisodeJob>& jobs,
+                         const ActionSourceFactory& make_source, const RunnerOptions& options,
+                         const std::function<void(FinishedEpisode&&)>& sink);
 
 // run_episodes without recording: the outcomes, in job order.
 std::vector<EpisodeOutcome> run_episode_outcomes(int64_t task_id, const EnvOptions& env,
                                                  const std::vector<EpisodeJob>& jobs,
                                                  const ActionSourceFactory& make_source, RunnerOptions options,
-                                                 const std::function<void()>& on_finished = {});
+                                                 const std::function<void()>& on_finished = {},
+                                                 RunnerStats* stats = nullptr);
 
 }  // namespace pace::sim

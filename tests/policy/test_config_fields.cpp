@@ -60,6 +60,7 @@ lr = 0.002
 lr_schedule = "constant"
 warmup_steps = 12
 ema_decay = 0.995
+unconditional_set = "successes"
 seed = 5
 )";
   const PolicyConfig c = overlay_of<PolicyConfig>(text, "policy");
@@ -81,6 +82,7 @@ seed = 5
   EXPECT_EQ(back.warmup_steps, 12);
   EXPECT_DOUBLE_EQ(back.ema_decay, 0.995);
   EXPECT_EQ(back.seed, 5);
+  EXPECT_EQ(back.unconditional_set, UnconditionalSet::kSuccesses);
 }
 
 TEST(ConfigFields, APolicyCheckpointFromBeforeSchedulesReadsAsAConstantRate) {
@@ -93,6 +95,14 @@ TEST(ConfigFields, APolicyCheckpointFromBeforeSchedulesReadsAsAConstantRate) {
   EXPECT_EQ(old.warmup_steps, 0);
   EXPECT_DOUBLE_EQ(old.ema_decay, 0.0);
   EXPECT_EQ(PolicyConfig{}.lr_schedule, nn::LrSchedule::kCosine);
+  // A checkpoint from before the unconditional set was a choice learnt it from every frame.
+  json s = json::parse([] {
+    PolicyConfig c;
+    c.unconditional_set = UnconditionalSet::kSuccesses;
+    return c.to_json();
+  }());
+  s.erase("unconditional_set");
+  EXPECT_EQ(PolicyConfig::from_json(s.dump()).unconditional_set, UnconditionalSet::kAll);
   // Any other missing key is still an error.
   j.erase("hidden");
   EXPECT_THROW(PolicyConfig::from_json(j.dump()), Error);

@@ -325,12 +325,15 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
     part.condition = b.condition.slice(0, begin, end);
     part.task = b.task.slice(0, begin, end);
     part.demo = b.demo.slice(0, begin, end);
+    part.success = b.success.slice(0, begin, end);
     return part;
   };
+  for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses})
   for (PolicyObjective objective :
        {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
     torch::manual_seed(4);
     PolicyConfig config = small_config(objective);
+    config.unconditional_set = set;
     FlowPolicy policy(config, constant_layout());
     PolicyBatch b;
     b.obs.obs["state"] = torch::randn({n, 1});
@@ -339,6 +342,7 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
     b.condition = torch::randint(0, 3, {n}, torch::kInt64);
     b.task = torch::randint(0, 2, {n}, torch::kInt64);
     b.demo = torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool);
+    b.success = b.demo.logical_or(torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool));
     at::Generator whole_gen = at::detail::createCPUGenerator(11);
     policy->zero_grad();
     const torch::Tensor whole = objective_loss(policy, objective, b, config, whole_gen).loss;
@@ -350,7 +354,7 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
       double total = 0.0;
       for (int rank = 0; rank < world; ++rank) {
         const int64_t begin = n * rank / world, end = n * (rank + 1) / world;
-        BatchShard shard{b.condition, b.task, b.demo, begin, end};
+        BatchShard shard{b.condition, b.task, b.demo, b.success, begin, end};
         at::Generator gen = at::detail::createCPUGenerator(11);  // every rank draws the same
         ObjectiveLoss part = objective_loss(policy, objective, rows_of(b, begin, end), config, gen, &shard);
         part.loss.backward();
@@ -365,6 +369,59 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
       }
     }
   }
+}
+
+// unconditional_set = successes: the g = none term of eq (14) and (16) covers the rows of
+// successful episodes only, as a mean over them. Checked against an independent computation:
+// PR-CFG on a batch whose failed rows hold no positive equals PR-CFG with every row
+// unconditional on the batch of its successful rows alone (the same rows, the same draws).
+TEST(PolicyObjectives, SuccessesOnlyUnconditionalTermIsTheMeanOverSuccessfulRows) {
+  const int64_t n = 12;
+  torch::manual_seed(5);
+  PolicyConfig config = small_config(PolicyObjective::kPrcfg);
+  FlowPolicy policy(config, constant_layout());
+  PolicyBatch b;
+  b.obs.obs["state"] = torch::randn({n, 1});
+  b.actions = torch::randn({n, 1, 1});
+  b.mask = torch::ones({n, 1});
+  b.success = torch::tensor(std::vector<int64_t>{1, 0, 1, 1, 0, 0, 1, 0, 1, 1, 0, 1}).to(torch::kBool);
+  // Positives only among the successes; failures hold none and negatives.
+  b.condition = torch::tensor(std::vector<int64_t>{1, 2, 0, 1, 0, 2, 1, 2, 0, 0, 2, 1});
+  b.task = torch::tensor(std::vector<int64_t>{0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1});
+  b.demo = torch::zeros({n}, torch::kBool);
+  torch::Tensor keep = b.success.nonzero().reshape({-1});
+  PolicyBatch successes;
+  successes.obs.obs["state"] = b.obs.obs["state"].index_select(0, keep);
+  successes.actions = b.actions.index_select(0, keep);
+  successes.mask = b.mask.index_select(0, keep);
+  successes.condition = b.condition.index_select(0, keep);
+  successes.task = b.task.index_select(0, keep);
+  successes.demo = b.demo.index_select(0, keep);
+  successes.success = b.success.index_select(0, keep);
+
+  PolicyConfig only = config;
+  only.unconditional_set = UnconditionalSet::kSuccesses;
+  at::Generator g1 = at::detail::createCPUGenerator(3), g2 = at::detail::createCPUGenerator(3);
+  const ObjectiveLoss restricted = objective_loss(policy, PolicyObjective::kPrcfg, b, only, g1);
+  const ObjectiveLoss reference = objective_loss(policy, PolicyObjective::kPrcfg, successes, config, g2);
+  EXPECT_EQ(restricted.unconditional_terms, keep.numel());
+  EXPECT_EQ(restricted.conditional_terms, 4);
+  EXPECT_NEAR(restricted.loss.item<double>(), reference.loss.item<double>(), 1e-6);
+  EXPECT_NEAR(restricted.unconditional, reference.unconditional, 1e-6);
+
+  // FACD: the conditional terms still see every labelled row, failures' negatives included.
+  PolicyConfig facd = only;
+  facd.drop_prob = 0.0;
+  at::Generator g3 = at::detail::createCPUGenerator(3);
+  const ObjectiveLoss f = objective_loss(policy, PolicyObjective::kFacd, b, facd, g3);
+  EXPECT_EQ(f.unconditional_terms, keep.numel());
+  EXPECT_EQ(f.conditional_terms, (b.condition != 0).sum().item<int64_t>());
+
+  // Without outcomes the set cannot be taken: an error, not a silent fallback to every row.
+  PolicyBatch unlabelled = b;
+  unlabelled.success = torch::Tensor();
+  at::Generator g4 = at::detail::createCPUGenerator(3);
+  EXPECT_THROW(objective_loss(policy, PolicyObjective::kPrcfg, unlabelled, only, g4), Error);
 }
 
 // In-process shards (threads > 1, issue 14): the master's gradient after
@@ -481,6 +538,13 @@ TEST(PolicyChunks, PadsWithTheLastActionAndMasksThePadding) {
   EXPECT_TRUE(torch::equal(b.condition, torch::tensor(std::vector<int64_t>{2, 1, 2})));
   EXPECT_TRUE(torch::equal(b.task, torch::tensor(std::vector<int64_t>{0, 0, 1})));
   EXPECT_TRUE(torch::equal(b.demo.to(torch::kInt64), torch::tensor(std::vector<int64_t>{0, 0, 1})));
+  // A failed rollout's frames are not successes; a demonstration's always are.
+  EXPECT_TRUE(torch::equal(b.success.to(torch::kInt64), torch::tensor(std::vector<int64_t>{0, 0, 1})));
+  Episode won = e;
+  won.info.success = true;
+  PolicyChunks with_success({&won, &d}, constant_layout(), 3, 1024, 16, cond);
+  EXPECT_TRUE(torch::equal(with_success.batch(torch::tensor(std::vector<int64_t>{2, 3, 4})).success.to(torch::kInt64),
+                           torch::tensor(std::vector<int64_t>{1, 1, 1})));
   std::map<std::string, std::vector<int16_t>> bad = {{"demo_0", {0, 1, 7, 1}}, {"demo_1", {0, 0, 0, 0}}};
   EXPECT_THROW(PolicyChunks({&e, &d}, constant_layout(), 3, 1024, 16, bad), Error);
 }

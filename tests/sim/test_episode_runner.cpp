@@ -94,6 +94,40 @@ TEST(EpisodeRunner, RestoredJobsReproduceTheRecordedStateAndRefuseAForeignOne) {
   }
 }
 
+// Continuations of one frame replay it once and start the others from its snapshot: the
+// episodes are those that each job gives when run alone (replayed), and the stats count one
+// replay per distinct frame while the frame stays among the last num_envs saved.
+TEST(EpisodeRunner, ContinuationsOfOneFrameReplayItOnceAndMatchSeparateReplays) {
+  const auto recorded = run_recorded({EpisodeJob::from_init_state(2, 5)}, 1, 1, 1.0);
+  const Episode& e = recorded.at(0).episode;
+  ASSERT_GE(e.length(), 40);
+  const int64_t a = e.length() / 4, b = e.length() / 2;
+  std::vector<EpisodeJob> jobs;
+  for (uint64_t n = 0; n < 4; ++n) jobs.push_back(EpisodeJob::restored(2, e.actions.row(0), a, 10 + n));
+  for (uint64_t n = 0; n < 4; ++n) jobs.push_back(EpisodeJob::restored(2, e.actions.row(0), b, 20 + n));
+  std::vector<FinishedEpisode> shared;
+  const RunnerStats stats = run_episodes(kTask, {}, jobs, expert(0.5), {3, 2, true},
+                                         [&](FinishedEpisode&& f) { shared.push_back(std::move(f)); });
+  // Three slots take a, a, a (one replay, two copies); then a (saved), b (replayed), b, b.
+  EXPECT_EQ(stats.replays, 2);
+  EXPECT_EQ(stats.copies, 6);
+  EXPECT_EQ(stats.replayed_steps, a + b);
+  ASSERT_EQ(shared.size(), jobs.size());
+  for (size_t j = 0; j < jobs.size(); ++j) {
+    const auto alone = run_recorded({jobs[j]}, 1, 1, 0.5);
+    EXPECT_EQ(shared[j].episode.actions.values, alone.at(0).episode.actions.values) << "job " << j;
+    EXPECT_EQ(shared[j].episode.float_obs.at(kObsState).values, alone.at(0).episode.float_obs.at(kObsState).values)
+        << "job " << j;
+    EXPECT_EQ(shared[j].outcome.end_step, alone.at(0).outcome.end_step) << "job " << j;
+  }
+  // One environment keeps one frame: a, a, b, a replays a, b and a again.
+  RunnerStats one;
+  run_episode_outcomes(kTask, {}, {jobs[0], jobs[1], jobs[4], jobs[2]}, expert(0.5), {1, 1}, {}, &one);
+  EXPECT_EQ(one.replays, 3);
+  EXPECT_EQ(one.copies, 1);
+  EXPECT_EQ(one.replayed_steps, a + b + a);
+}
+
 TEST(EpisodeRunner, AFrameRestoredOntoTheEndHasNothingLeftToRun) {
   const auto recorded = run_recorded({EpisodeJob::from_init_state(1, 3)}, 1, 1, 0.0);
   const Episode& e = recorded.at(0).episode;

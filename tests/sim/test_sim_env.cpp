@@ -95,6 +95,48 @@ TEST(SimEnv, SameInitAndActionsGiveBitwiseSameTrajectory) {
   EXPECT_NE(run(second, 8), a);  // another noise seed, another trajectory
 }
 
+// A snapshot loaded into another Env continues bitwise as the Env it was taken from and as a
+// replay of the same frame (mjData's warm starts included): the episode runner starts
+// continuations of one frame from one replay's copy. Another task's snapshot is refused.
+TEST(SimEnv, ALoadedSnapshotContinuesBitwiseAsTheReplayWould) {
+  auto task = make_task(kStoveTask);
+  Env recorder(task, kStoveTask);
+  ExpertSettings noisy;
+  noisy.noise = 0.5;
+  recorder.reset(5);
+  auto expert = recorder.task().make_expert(noisy, 7);
+  std::vector<float> actions;
+  while (!recorder.done() && recorder.steps() < 200) {
+    std::vector<float> a = expert->act(recorder.world(), recorder.phase());
+    actions.insert(actions.end(), a.begin(), a.end());
+    recorder.step(a);
+  }
+  const int64_t t = 25, k = 40;
+  ASSERT_GE(static_cast<int64_t>(actions.size()) / kActionSize, t + k);
+  Env replayed(task, kStoveTask), copied(task, kStoveTask);
+  replayed.restore(5, actions.data(), t);
+  EnvSnapshot snapshot;
+  replayed.save(snapshot);
+  copied.reset(9);  // elsewhere first: load must overwrite everything
+  copied.step(std::vector<float>(kActionSize, 0.3f));
+  copied.load(snapshot);
+  EXPECT_EQ(copied.steps(), t);
+  EXPECT_EQ(copied.phase(), replayed.phase());
+  EXPECT_EQ(copied.init_state(), 5);
+  EXPECT_EQ(copied.observation().state, replayed.observation().state);
+  for (int64_t i = t; i < t + k; ++i) {
+    replayed.step(actions.data() + i * kActionSize, kActionSize);
+    copied.step(actions.data() + i * kActionSize, kActionSize);
+    ASSERT_EQ(0, std::memcmp(replayed.observation().state.data(), copied.observation().state.data(),
+                             replayed.observation().state.size() * sizeof(float)))
+        << "step " << i;
+    ASSERT_EQ(copied.phase(), replayed.phase());
+  }
+  Env other(make_task(kDrawerTask), kDrawerTask);
+  EXPECT_THROW(other.load(snapshot), Error);
+  EXPECT_THROW(other.load(EnvSnapshot{}), Error);
+}
+
 TEST(SimVecEnv, MatchesSingleEnvsForAnyThreadCount) {
   auto task = make_task(kBasketTask);
   auto rollout = [&](size_t threads) {
