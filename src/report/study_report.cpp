@@ -88,21 +88,25 @@ std::string study_table_text(const loop::StudyResult& r) {
   char line[256];
   t << "Development success rate (%), mean +- SE over " << seeds_line(r) << ", " << trials_per_seed(r)
     << " trials per policy\n";
-  std::snprintf(line, sizeof line, "%-14s %16s\n", "Method", "SR");
+  // Columns as wide as the longest name, so that long display names keep the rows aligned.
+  int method_width = 14, pair_width = 26;
+  for (const auto& m : r.methods) method_width = std::max(method_width, static_cast<int>(m.display_name.size()));
+  for (const auto& p : r.pairs) pair_width = std::max(pair_width, static_cast<int>(pair_name(r, p).size()));
+  std::snprintf(line, sizeof line, "%-*s %16s\n", method_width, "Method", "SR");
   t << line;
   for (const auto& m : r.methods) {
-    std::snprintf(line, sizeof line, "%-14s %16s\n", m.display_name.c_str(),
+    std::snprintf(line, sizeof line, "%-*s %16s\n", method_width, m.display_name.c_str(),
                   (points(m.mean) + " +- " + points(m.se)).c_str());
     t << line;
   }
   if (!r.pairs.empty()) {
-    std::snprintf(line, sizeof line, "%-26s %16s %9s %12s %12s\n", "Pair (points)", "mean +- SE", "+/-/0",
+    std::snprintf(line, sizeof line, "%-*s %16s %9s %12s %12s\n", pair_width, "Pair (points)", "mean +- SE", "+/-/0",
                   "sign p", "sign-flip p");
     t << line;
     for (const auto& p : r.pairs) {
       const std::string counts =
           std::to_string(p.positive) + "/" + std::to_string(p.negative) + "/" + std::to_string(p.ties);
-      std::snprintf(line, sizeof line, "%-26s %16s %9s %12s %12s\n", pair_name(r, p).c_str(),
+      std::snprintf(line, sizeof line, "%-*s %16s %9s %12s %12s\n", pair_width, pair_name(r, p).c_str(),
                     (signed_points(p.mean) + " +- " + points(p.se)).c_str(), counts.c_str(), p_value(p.sign_p).c_str(),
                     p_value(p.sign_flip_p).c_str());
       t << line;
