@@ -60,9 +60,8 @@ void Env::reset(int64_t init_state) {
   data_->qpos[model_->jnt_qposadr[left]] = geom::kFingerOpen_m;
   data_->qpos[model_->jnt_qposadr[right]] = geom::kFingerOpen_m;
   mj_forward(model_, data_);
-  init_state_ = init_state;
-  steps_ = 0;
-  phase_ = 0;
+  episode_ = EpisodeState{};
+  episode_.init_state = init_state;
   refresh();
 }
 
@@ -99,18 +98,12 @@ EnvSnapshot& EnvSnapshot::operator=(EnvSnapshot&& other) noexcept {
   if (data_) mj_deleteData(data_);
   data_ = std::exchange(other.data_, nullptr);
   task_id_ = other.task_id_;
-  nbuffer_ = other.nbuffer_;
-  nstack_ = other.nstack_;
-  phase_ = other.phase_;
-  phase_progress_ = other.phase_progress_;
-  success_ = other.success_;
-  steps_ = other.steps_;
-  init_state_ = other.init_state_;
+  episode_ = other.episode_;
   return *this;
 }
 
 void Env::save(EnvSnapshot& snapshot) const {
-  if (snapshot.data_ && (snapshot.nbuffer_ != data_->nbuffer || snapshot.nstack_ != data_->nstack)) {
+  if (snapshot.data_ && (snapshot.data_->nbuffer != data_->nbuffer || snapshot.data_->nstack != data_->nstack)) {
     mj_deleteData(snapshot.data_);
     snapshot.data_ = nullptr;
   }
@@ -118,35 +111,27 @@ void Env::save(EnvSnapshot& snapshot) const {
   // Every array of mjData (warm starts and contacts included), so stepping on is bitwise the same.
   mj_copyData(snapshot.data_, model_, data_);
   snapshot.task_id_ = task_id_;
-  snapshot.nbuffer_ = data_->nbuffer;
-  snapshot.nstack_ = data_->nstack;
-  snapshot.phase_ = phase_;
-  snapshot.phase_progress_ = phase_progress_;
-  snapshot.success_ = success_;
-  snapshot.steps_ = steps_;
-  snapshot.init_state_ = init_state_;
+  snapshot.episode_ = episode_;
 }
 
 void Env::load(const EnvSnapshot& snapshot) {
   if (snapshot.empty()) throw Error("cannot load an empty environment snapshot");
-  if (snapshot.task_id_ != task_id_ || snapshot.nbuffer_ != data_->nbuffer || snapshot.nstack_ != data_->nstack) {
+  if (snapshot.task_id_ != task_id_ || snapshot.data_->nbuffer != data_->nbuffer ||
+      snapshot.data_->nstack != data_->nstack) {
     throw Error("an environment snapshot of task " + std::to_string(snapshot.task_id_) +
                 " cannot be loaded into an environment of task " + std::to_string(task_id_));
   }
   mj_copyData(data_, model_, snapshot.data_);
-  phase_ = snapshot.phase_;
-  phase_progress_ = snapshot.phase_progress_;
-  success_ = snapshot.success_;
-  steps_ = snapshot.steps_;
-  init_state_ = snapshot.init_state_;
+  episode_ = snapshot.episode_;
   observe();
 }
 
 void Env::refresh() {
-  phase_ = task_->transition(*world_, phase_);
-  success_ = task_->success(*world_);
-  if (success_) phase_ = task_->num_phases() - 1;
-  phase_progress_ = success_ ? 1.0f : task_->phase_progress(*world_, phase_);
+  EpisodeState& e = episode_;
+  e.phase = task_->transition(*world_, e.phase);
+  e.success = task_->success(*world_);
+  if (e.success) e.phase = task_->num_phases() - 1;
+  e.phase_progress = e.success ? 1.0f : task_->phase_progress(*world_, e.phase);
   if (observe_on_step_) observe();
 }
 
@@ -187,9 +172,9 @@ StepResult Env::step(const float* action, size_t size) {
     data_->ctrl[a] = kFingerOpen_m + (kFingerClosedTarget_m - kFingerOpen_m) * (grip + 1.0) / 2.0;
   }
   for (int s = 0; s < kSubsteps; ++s) mj_step(model_, data_);
-  ++steps_;
+  ++episode_.steps;
   refresh();
-  return {phase_, phase_progress_, success_, done()};
+  return {episode_.phase, episode_.phase_progress, episode_.success, done()};
 }
 
 void Env::observe() {

@@ -45,6 +45,17 @@ struct StepResult {
 class Renderer;
 class Env;
 
+// Where an episode stands beyond its mjData: the phase latch, the privileged progress, the
+// outcome and the step count, and the initial state it started from. One struct, so that an
+// environment and its snapshot (below) copy it whole.
+struct EpisodeState {
+  int phase = 0;
+  float phase_progress = 0;
+  bool success = false;
+  int64_t steps = 0;
+  int64_t init_state = -1;
+};
+
 // A copy of one environment's whole simulation state (its mjData, phase latch, step count),
 // from which other environments of the same task continue bitwise as the original would
 // (Env::save / Env::load): the episode runner restores a recorded frame once by replay and
@@ -63,12 +74,7 @@ class EnvSnapshot {
   friend class Env;
   mjData* data_ = nullptr;
   int64_t task_id_ = -1;
-  int nbuffer_ = 0, nstack_ = 0;
-  int phase_ = 0;
-  float phase_progress_ = 0;
-  bool success_ = false;
-  int64_t steps_ = 0;
-  int64_t init_state_ = -1;
+  EpisodeState episode_;
 };
 
 class Env {
@@ -97,12 +103,12 @@ class Env {
   StepResult step(const std::vector<float>& action) { return step(action.data(), action.size()); }
 
   const Observation& observation() const { return observation_; }
-  int phase() const { return phase_; }
-  float phase_progress() const { return phase_progress_; }
-  bool success() const { return success_; }
-  bool done() const { return success_ || steps_ >= task_->step_limit(); }
-  int64_t steps() const { return steps_; }
-  int64_t init_state() const { return init_state_; }
+  int phase() const { return episode_.phase; }
+  float phase_progress() const { return episode_.phase_progress; }
+  bool success() const { return episode_.success; }
+  bool done() const { return episode_.success || episode_.steps >= task_->step_limit(); }
+  int64_t steps() const { return episode_.steps; }
+  int64_t init_state() const { return episode_.init_state; }
 
   const Task& task() const { return *task_; }
   int64_t task_id() const { return task_id_; }
@@ -136,11 +142,7 @@ class Env {
   std::vector<int> finger_actuators_;
   int hand_mocap_ = -1;
   Observation observation_;
-  int phase_ = 0;
-  float phase_progress_ = 0;
-  bool success_ = false;
-  int64_t steps_ = 0;
-  int64_t init_state_ = -1;
+  EpisodeState episode_;
 };
 
 // Compiles MJCF text into a model; a compile error is a pace::Error naming MuJoCo's message.
