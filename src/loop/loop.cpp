@@ -308,8 +308,10 @@ class Runner {
   void label(const MethodSpec& method, const RoundPaths& p) {
     const std::string &critic_path = p.critic, &train_path = p.train, &labels_path = p.labels;
     const Critic critic = Critic::load(critic_path);
+    CreditConfig credit = c_.credit;
+    if (method.credit_origin == CreditOrigin::kCriticHeads) credit.source = CreditSource::kPhaseProgress;
     CreditLabelling l;
-    if (!cross_fits(method)) l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, c_.credit);
+    if (!cross_fits(method)) l = label_episodes_sharded(sync_.group().get(), critic, critic_path, train_path, credit);
     sync_.on_root("writing " + labels_path, [&] {
       if (cross_fits(method)) l = label_cross_fitted(CrossFit::read(p.cross_fit), p.cross_fit, train_path, c_.credit);
       if (method.credit_origin == CreditOrigin::kPrivileged) {

@@ -71,6 +71,11 @@ std::vector<MethodSpec> make_method_specs() {
     MethodSpec outcome = critic_method("pace-outcome", "PACE (outcome credit)", 10, CriticVariant::kFull);
     outcome.credit_origin = CreditOrigin::kOutcome;
     specs.push_back(outcome);
+    // The same critic's credit read from its phase and progress heads instead of C_hat: in the
+    // credit leaderboard they rank steps better than C_hat (docs/credit-eval.md).
+    MethodSpec heads = critic_method("pace-heads", "PACE (phase-progress credit)", 11, CriticVariant::kFull);
+    heads.credit_origin = CreditOrigin::kCriticHeads;
+    specs.push_back(heads);
   }
   return specs;
 }

@@ -24,6 +24,7 @@ enum class TrainingSet {
 // bound what credit can buy through the same distillation (docs/results.md).
 enum class CreditOrigin {
   kCritic,      // eq (10) on the round's critic (the paper)
+  kCriticHeads, // eq (10) on the round's critic's own phase and progress heads ([credit] source = "phase_progress")
   kPrivileged,  // eq (10) on the simulator's privileged phase and progress: the best credit here
   kOutcome,     // +1 on every frame of a success, -1 of a failure: no step-level credit at all
 };

@@ -150,7 +150,7 @@ TEST(MethodRegistry, SpecsSayWhatEachMethodDoes) {
 // The bound methods: PACE's loop with the credit from elsewhere, and Filtered BC on Delta_R.
 TEST(MethodRegistry, BoundMethodsChangeOneThingEach) {
   const MethodSpec& pace = method_spec("pace");
-  for (const char* name : {"pace-privileged", "pace-outcome"}) {
+  for (const char* name : {"pace-privileged", "pace-outcome", "pace-heads"}) {
     const MethodSpec& m = method_spec(name);
     EXPECT_EQ(m.critic, pace.critic) << name;
     EXPECT_TRUE(m.uses_router()) << name;
@@ -159,6 +159,7 @@ TEST(MethodRegistry, BoundMethodsChangeOneThingEach) {
   EXPECT_EQ(pace.credit_origin, CreditOrigin::kCritic);
   EXPECT_EQ(method_spec("pace-privileged").credit_origin, CreditOrigin::kPrivileged);
   EXPECT_EQ(method_spec("pace-outcome").credit_origin, CreditOrigin::kOutcome);
+  EXPECT_EQ(method_spec("pace-heads").credit_origin, CreditOrigin::kCriticHeads);
   const MethodSpec& latest = method_spec("filtered-bc-latest");
   EXPECT_FALSE(latest.critic.has_value());
   EXPECT_EQ(latest.training_set, TrainingSet::kSuccessfulLatest);

@@ -229,6 +229,35 @@ TEST_F(PretrainLoop, CrossFittedLabelsComeFromTheFoldCriticsThatHeldTheirEpisode
   }
 }
 
+// pace-heads is PACE with eq (10) on its critic's phase and progress heads: a resume that adds
+// it runs only its loop, and its labels are what `pace credit label --source phase_progress`
+// gives with the same round's critic.
+TEST_F(PretrainLoop, PhaseProgressCreditMethodLabelsFromItsCriticsHeads) {
+  ASSERT_EQ(first_.exit_code, 0) << first_.output;
+  const fs::path run = dir_ / "run-heads";
+  fs::copy(dir_ / "run", run, fs::copy_options::recursive);
+  auto r = run_command(kPace + " --log-level warn loop --config " + (dir_ / "tiny.toml").string() + " --out " +
+                       run.string() + " --resume --methods sft,pace,pace-heads");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path round = run / "pace-heads" / "seed_0" / "round_1";
+  const LabelsFile labels = read_labels((round / "labels.h5").string());
+  EXPECT_EQ(labels.string_attrs.at("credit_source"), "phase_progress");
+  const fs::path relabelled = dir_ / "heads-relabelled.h5";
+  r = run_command(kPace + " --log-level warn credit label --critic " + (round / "critic.pt").string() + " --data " +
+                  (round / "train.h5").string() + " --config " + (dir_ / "tiny.toml").string() +
+                  " --source phase_progress --out " + relabelled.string());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const LabelsFile again = read_labels(relabelled.string());
+  ASSERT_EQ(again.episodes.size(), labels.episodes.size());
+  for (const auto& [name, l] : labels.episodes) {
+    EXPECT_EQ(again.episodes.at(name).floats.at("credit"), l.floats.at("credit")) << name;
+    EXPECT_EQ(again.episodes.at(name).ints.at("condition"), l.ints.at("condition")) << name;
+  }
+  // PACE's own labels (the C_hat credit) are not these.
+  const LabelsFile pace = read_labels((run / "pace" / "seed_0" / "round_1" / "labels.h5").string());
+  EXPECT_EQ(pace.string_attrs.at("credit_source"), "cost");
+}
+
 // The run folder records the kernels it was computed on, and a resume on other kernels is
 // told and reported (the figures of a seed depend on them: nn/compute_kernels.h).
 TEST_F(PretrainLoop, TheKernelsAreRecordedAndAResumeOnOtherKernelsIsReported) {
