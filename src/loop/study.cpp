@@ -41,6 +41,19 @@ std::string seed_done_path(const std::string& study_dir, int64_t seed) {
 
 namespace {
 
+// A seed is finished for these methods when its seed_done.json and every method's development
+// result exist: a resume that adds methods runs the finished seeds' loops again for the new
+// methods only (the loop keeps every finished step). `exists` answers for one path.
+template <class Exists>
+bool seed_finished(const std::string& study_dir, int64_t seed, const std::vector<std::string>& methods,
+                   const Exists& exists) {
+  if (!exists(seed_done_path(study_dir, seed))) return false;
+  for (const std::string& m : methods) {
+    if (!exists(development_result_path(study_dir, seed, m))) return false;
+  }
+  return true;
+}
+
 std::string pretrain_run_dir(const std::string& study_dir) { return (fs::path(study_dir) / "pretrain").string(); }
 
 // Mean and standard error (sample sd / sqrt(n)) of `values`; SE is NaN for one value.
@@ -187,7 +200,7 @@ StudyResult collect(const StudyOptions& o, const LoopConfig& c, const std::strin
   r.first_state = c.study.first_state;
   r.eval_seed = c.study.seed;
   for (int64_t s : seeds) {
-    if (fs::exists(seed_done_path(o.out_dir, s))) r.seeds.push_back(s);
+    if (seed_finished(o.out_dir, s, methods, [](const std::string& p) { return fs::exists(p); })) r.seeds.push_back(s);
   }
   for (const std::string& m : methods) {
     StudyMethod sm;
@@ -372,7 +385,9 @@ StudyResult run_study(const StudyOptions& options) {
     // The unfinished seeds, as rank 0 sees them, in contiguous blocks over the ranks.
     std::vector<int64_t> todo;
     for (int64_t s : seeds) {
-      if (!sync.exists(seed_done_path(options.out_dir, s))) todo.push_back(s);
+      if (!seed_finished(options.out_dir, s, methods, [&](const std::string& p) { return sync.exists(p); })) {
+        todo.push_back(s);
+      }
     }
     const auto [begin, end] = dist::shard_range(static_cast<int64_t>(todo.size()), rank, world);
     for (int64_t i = begin; i < end; ++i) runner.run_seed(todo[static_cast<size_t>(i)]);

@@ -272,6 +272,28 @@ TEST_F(TinyStudy, KilledAfterItsFirstSeedResumesToTheSameStudy) {
   EXPECT_EQ(read_file((run / "study.json").string()), read_file((dir_ / "one" / "study.json").string()));
 }
 
+// A finished study resumed with one more method runs that method's loop and development
+// evaluation on every seed, and keeps every other method's files and figures.
+TEST_F(TinyStudy, AMethodAddedOnResumeRunsOnEveryFinishedSeed) {
+  const fs::path run = dir_ / "more";
+  fs::copy(dir_ / "one", run, fs::copy_options::recursive);
+  const std::string sft0 = read_file((run / "seed_0" / "development" / "sft.json").string());
+  auto r = run_command(study_command(run, "--resume --methods sft,filtered-bc,recap,filtered-bc-latest"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    EXPECT_TRUE(fs::exists(run / seed / "development" / "filtered-bc-latest.json")) << seed;
+    EXPECT_TRUE(fs::exists(run / seed / "filtered-bc-latest" / seed / "round_1" / "policy.pt")) << seed;
+  }
+  EXPECT_EQ(read_file((run / "seed_0" / "development" / "sft.json").string()), sft0);
+  const json before = json::parse(read_file((dir_ / "one" / "study.json").string()));
+  const json after = json::parse(read_file((run / "study.json").string()));
+  EXPECT_EQ(after.at("seeds").get<std::vector<int64_t>>(), (std::vector<int64_t>{0, 1}));
+  ASSERT_EQ(after.at("methods").size(), before.at("methods").size() + 1);
+  for (size_t i = 0; i < before.at("methods").size(); ++i) {
+    EXPECT_EQ(after.at("methods")[i], before.at("methods")[i]) << i;
+  }
+}
+
 TEST_F(TinyStudy, TwoRanksGiveTheSameStudyAsOne) {
   const fs::path run = dir_ / "ranks";
   const int port = pace::testing_support::free_port();
