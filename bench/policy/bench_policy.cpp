@@ -133,6 +133,7 @@ void BM_TrainStep(benchmark::State& state) {
   config.objective = pace::PolicyObjective::kFacd;
   config.threads = static_cast<int>(state.range(0));
   config.steps = static_cast<int>(state.range(1));
+  config.fused_kernels = state.range(2) != 0;
   const int threads = static_cast<int>(state.range(0));
   const double gemm_peak = pace::bench::sgemm_gflops(threads) * 1e9;  // before the timed loop
   double flops_per_chunk = 0.0;
@@ -247,12 +248,17 @@ void BM_Sample(benchmark::State& state) {
   pace::set_torch_threads(1);
   static const pace::Dataset data = make_data();
   static const pace::LabelsFile labels = make_labels(data);
-  static const pace::Policy policy = [] {
+  const bool fused = state.range(1) != 0;
+  static std::map<bool, pace::Policy> policies;
+  if (!policies.count(fused)) {
     pace::PolicyConfig config;
     config.objective = pace::PolicyObjective::kFacd;
     config.steps = 5;
-    return pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels);
-  }();
+    config.fused_kernels = fused;
+    policies.emplace(fused,
+                     pace::Policy::train(data, pace::policy_train_request(config, "bench.h5", "labels.h5"), &labels));
+  }
+  const pace::Policy& policy = policies.at(fused);
   pace::GuidanceRule rule;
   rule.kind = static_cast<pace::GuidanceKind>(state.range(0));
   std::vector<int64_t> frames;
@@ -302,18 +308,25 @@ void BM_SampleGemms(benchmark::State& state) {
 }  // namespace
 
 // Args: threads, optimiser steps per Policy::train (20 as before issue 14's shards; 100 spreads
-// the set-up, chunk tables and normalisation, over more steps).
+// the set-up, chunk tables and normalisation, over more steps), fused kernels (1) or LibTorch's
+// autograd path (0; PolicyConfig::fused_kernels).
 BENCHMARK(BM_TrainStep)
-    ->Args({1, 20})
-    ->Args({2, 20})
-    ->Args({1, 100})
-    ->Args({2, 100})
+    ->Args({1, 20, 0})
+    ->Args({2, 20, 0})
+    ->Args({1, 100, 0})
+    ->Args({2, 100, 0})
+    ->Args({1, 100, 1})
+    ->Args({2, 100, 1})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 // Args: threads.
 BENCHMARK(BM_StepGemms)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_StepFloor)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-// 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind.
-BENCHMARK(BM_Sample)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+// Args: 0 none, 1 PR-CFG (positive), 2 FACD: the order of pace::GuidanceKind; fused kernels (1)
+// or LibTorch's operators (0).
+BENCHMARK(BM_Sample)
+    ->ArgsProduct({{0, 1, 2}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(BM_SampleGemms)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_MAIN();

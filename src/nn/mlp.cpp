@@ -3,11 +3,12 @@
 #include <cmath>
 
 #include "core/error.h"
+#include "nn/fused_mlp.h"
 
 namespace pace::nn {
 
 MlpImpl::MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_dim, bool layer_norm, double dropout)
-    : in_dim_(in_dim), out_dim_(out_dim) {
+    : in_dim_(in_dim), out_dim_(out_dim), plain_(!layer_norm && dropout <= 0.0) {
   if (in_dim <= 0 || out_dim <= 0) {
     throw Error("MLP dimensions must be positive, got in " + std::to_string(in_dim) + " out " + std::to_string(out_dim));
   }
@@ -15,17 +16,43 @@ MlpImpl::MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_d
   int64_t prev = in_dim;
   for (int64_t h : hidden_dims) {
     if (h <= 0) throw Error("MLP hidden dimension must be positive, got " + std::to_string(h));
-    seq->push_back(torch::nn::Linear(prev, h));
+    linears_.push_back(torch::nn::Linear(prev, h));
+    seq->push_back(linears_.back());
     if (layer_norm) seq->push_back(torch::nn::LayerNorm(torch::nn::LayerNormOptions({h})));
     seq->push_back(torch::nn::GELU());
     if (dropout > 0.0) seq->push_back(torch::nn::Dropout(dropout));
     prev = h;
   }
-  seq->push_back(torch::nn::Linear(prev, out_dim));
+  linears_.push_back(torch::nn::Linear(prev, out_dim));
+  seq->push_back(linears_.back());
   layers_ = register_module("layers", seq);
 }
 
-torch::Tensor MlpImpl::forward(torch::Tensor x) { return layers_->forward(x); }
+torch::Tensor MlpImpl::forward(torch::Tensor x) {
+  if (!fused_) return layers_->forward(x);
+  // The fused operator reads [N, in]; a batch of any leading shape is flattened around it.
+  if (x.dim() == 2) return fused_mlp(x, weights(), biases());
+  std::vector<int64_t> shape = x.sizes().vec();
+  shape.back() = out_dim_;
+  return fused_mlp(x.reshape({-1, in_dim_}), weights(), biases()).reshape(shape);
+}
+
+void MlpImpl::set_fused(bool fused) {
+  if (fused && !plain_) throw Error("only an MLP without LayerNorm and dropout can run fused");
+  fused_ = fused;
+}
+
+std::vector<torch::Tensor> MlpImpl::weights() const {
+  std::vector<torch::Tensor> out;
+  for (const auto& l : linears_) out.push_back(l->weight);
+  return out;
+}
+
+std::vector<torch::Tensor> MlpImpl::biases() const {
+  std::vector<torch::Tensor> out;
+  for (const auto& l : linears_) out.push_back(l->bias);
+  return out;
+}
 
 torch::nn::Linear MlpImpl::first_linear() const {
   return torch::nn::Linear(layers_->ptr<torch::nn::LinearImpl>(0));

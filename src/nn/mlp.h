@@ -15,6 +15,16 @@ class MlpImpl : public torch::nn::Module {
   MlpImpl(int64_t in_dim, std::vector<int64_t> hidden_dims, int64_t out_dim, bool layer_norm = false,
           double dropout = 0.0);
   torch::Tensor forward(torch::Tensor x);
+  // Whether forward() runs as nn::fused_mlp (nn/fused_mlp.h: one autograd operator over BLAS
+  // GEMMs and fused bias + GELU passes) instead of LibTorch's per-operator graph, the
+  // reference. The two agree within float tolerance, not bit for bit. Only a plain MLP (no
+  // LayerNorm, no dropout) can be fused: set_fused(true) on another is a pace::Error.
+  void set_fused(bool fused);
+  bool fused() const { return fused_; }
+  bool plain() const { return plain_; }
+  // Every Linear's weight [out, in] and bias [out], in order.
+  std::vector<torch::Tensor> weights() const;
+  std::vector<torch::Tensor> biases() const;
   // Zeroes the output layer, so the MLP starts as the constant 0: a residual branch added
   // this way begins as the identity of what it corrects.
   void zero_init_output();
@@ -35,6 +45,9 @@ class MlpImpl : public torch::nn::Module {
  private:
   int64_t in_dim_;
   int64_t out_dim_;
+  bool plain_ = true;
+  bool fused_ = false;
+  std::vector<torch::nn::Linear> linears_;
   torch::nn::Sequential layers_{nullptr};
 };
 TORCH_MODULE(Mlp);

@@ -71,8 +71,9 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
       if (k.key == "features") {
         branches_[k.key] = torch::nn::AnyModule(register_module(name, torch::nn::Linear(dim, options_.key_embed)));
       } else {
-        branches_[k.key] = torch::nn::AnyModule(
+        mlps_.push_back(
             register_module(name, Mlp(dim, std::vector<int64_t>{options_.vector_hidden}, options_.key_embed)));
+        branches_[k.key] = torch::nn::AnyModule(mlps_.back());
       }
     }
     joint += options_.key_embed;
@@ -88,6 +89,10 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
   if (joint == 0) throw Error("observation encoder has no inputs");
   project_ = register_module("project", torch::nn::Linear(joint, options_.out_dim));
   norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({options_.out_dim})));
+}
+
+void ObservationEncoderImpl::set_fused_mlps(bool fused) {
+  for (auto& mlp : mlps_) mlp->set_fused(fused);
 }
 
 void ObservationEncoderImpl::fit_normalization(const std::map<std::string, torch::Tensor>& frames) {

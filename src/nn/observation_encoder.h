@@ -50,11 +50,15 @@ class ObservationEncoderImpl : public torch::nn::Module {
   // (near-)constant dimension cannot turn a small deviation at inference into a huge input.
   void fit_normalization(const std::map<std::string, torch::Tensor>& frames);
   const ObservationEncoderOptions& options() const { return options_; }
+  // Runs the MLPs over state-like keys as nn::fused_mlp (MlpImpl::set_fused); the rest of the
+  // encoder stays LibTorch's.
+  void set_fused_mlps(bool fused);
 
  private:
   static std::string module_name(const std::string& key);
   ObservationEncoderOptions options_;
   std::map<std::string, torch::nn::AnyModule> branches_;  // by obs key
+  std::vector<Mlp> mlps_;                                 // the branches that are MLPs
   std::map<std::string, torch::Tensor> mean_, inv_std_;  // buffers, vector keys only
   torch::nn::Embedding instruction_{nullptr};
   torch::nn::Linear project_{nullptr};

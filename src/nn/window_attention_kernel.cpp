@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "nn/vector_math.h"
 
 // Compiled with -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt): nothing here reads
 // errno or the floating-point exception flags, and the selects below then vectorise.
@@ -24,31 +25,6 @@ namespace pace::nn {
 namespace {
 const float* token(const TokenArray& a, int64_t n, int64_t t) {
   return a.data + n * a.window_stride + t * a.token_stride;
-}
-
-// exp(x) for x <= 0 (a softmax's shifted scores), in a form the compiler vectorises: glibc's
-// expf is a call per element. Cody-Waite reduction x = k ln2 + r, |r| <= ln2 / 2, and
-// Cephes' degree-6 polynomial for exp(r) (about 1 ulp, as LibTorch's Sleef expf_u10); k is
-// rounded with the 1.5 * 2^23 trick, and below -87.3 (where 2^k leaves the normal floats) the
-// result is 0, as is exp(-inf). Inputs above 0 are taken as 0 (the caller never passes one;
-// the clamp keeps 2^k's integer arithmetic in range). NaN gives 0: callers handle NaN rows
-// before (forward_impl).
-inline float exp_nonpositive(float x) {
-  // Arithmetic selects only (no branches), so that the loop over keys vectorises.
-  const float xc = std::min(std::max(x, -87.3f), 0.0f);
-  const float k = (xc * 1.44269504088896341f + 12582912.0f) - 12582912.0f;  // round(x / ln2)
-  const float r = (xc - k * 0.693359375f) - k * -2.12194440e-4f;            // ln2 in two parts
-  float p = 1.9875691500e-4f;
-  p = p * r + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  p = p * (r * r) + r + 1.0f;
-  const int32_t bits = (static_cast<int32_t>(k) + 127) << 23;  // 2^k
-  float scale;
-  std::memcpy(&scale, &bits, sizeof(scale));
-  return x >= -87.3f ? p * scale : 0.0f;  // 0 below, and for -inf
 }
 
 int64_t round_up4(int64_t n) { return (n + 3) / 4 * 4; }

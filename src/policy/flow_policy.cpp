@@ -1,6 +1,7 @@
 #include "policy/flow_policy.h"
 
 #include "core/error.h"
+#include "nn/mlp_kernel.h"
 
 namespace pace {
 
@@ -28,6 +29,8 @@ FlowPolicyImpl::FlowPolicyImpl(const PolicyConfig& config, const nn::Observation
   const int64_t chunk = static_cast<int64_t>(config_.chunk_len) * config_.action_dim;
   const int64_t in = config_.obs_dim + config_.time_embed_dim + config_.condition_embed_dim + chunk;
   head_ = register_module("head", nn::Mlp(in, config_.hidden, chunk));
+  head_->set_fused(config_.fused_kernels);
+  encoder_->set_fused_mlps(config_.fused_kernels);
   action_mean_ = register_buffer("action_mean", torch::zeros({config_.action_dim}));
   action_std_ = register_buffer("action_std", torch::ones({config_.action_dim}));
   set_encoder_frozen(config_.freeze_encoder);
@@ -128,9 +131,13 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   torch::Tensor weights = torch::tensor(weight_values).reshape({1, b});
   const bool hidden = head_->has_hidden_layers();
   torch::nn::Linear last = head_->last_linear();
-  torch::Tensor w_last = last->weight.t();  // [width of the last hidden layer, H*A]
   // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
-  torch::Tensor a = noise.reshape({n, -1}).clone();  // [n, H*A], standardised
+  torch::Tensor a = noise.reshape({n, -1}).to(torch::kFloat32).contiguous().clone();  // [n, H*A], standardised
+  if (config_.fused_kernels) {
+    euler_steps_fused(obs_time.contiguous(), cond_term.contiguous(), g.weights, dt, a);
+    return a.reshape(noise.sizes());
+  }
+  torch::Tensor w_last = last->weight.t();  // [width of the last hidden layer, H*A]
   for (int k = 0; k < steps; ++k) {
     torch::Tensor pre = torch::addmm(obs_time[k], a, w_action);  // [n, width]
     // Branch-major rows [j n, (j+1) n): branch j, as guided_velocity stacks them.
@@ -145,6 +152,85 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
     }
   }
   return a.reshape(noise.sizes());
+}
+
+void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torch::Tensor& cond_term,
+                                       const std::vector<double>& branch_weights, double dt, torch::Tensor& a) {
+  // The fused path (PolicyConfig::fused_kernels): sample_from_noise's steps (a) and (b) with
+  // nn/mlp_kernel.h's BLAS GEMMs and fused bias + GELU passes, one pass per layer and step, no
+  // LibTorch operator inside the loop. The same arithmetic as the reference loop below it, up
+  // to float summation order and the erf of nn/vector_math.h (tested against it).
+  const std::vector<torch::Tensor> weights = head_->weights(), biases = head_->biases();
+  const size_t L = weights.size();
+  const int64_t steps = obs_time.size(0), n = a.size(0), chunk = a.size(1);
+  const int64_t b = static_cast<int64_t>(branch_weights.size());
+  const int64_t in = weights[0].size(1), width = weights[0].size(0);
+  const int64_t action_offset = in - chunk;  // the action's columns of the first Linear, last in velocity()'s input
+  int64_t widest = width;
+  for (size_t l = 0; l + 1 < L; ++l) widest = std::max(widest, weights[l].size(0));
+  // Two buffers of [b n, widest] taking turns as a layer's input and output, and the mix.
+  std::vector<float> buffer0(static_cast<size_t>(b * n * widest)), buffer1(buffer0.size());
+  std::vector<float> mixed(static_cast<size_t>(n * widest));
+  std::vector<float> weight(branch_weights.begin(), branch_weights.end());
+  const float* w0 = weights[0].data_ptr<float>();
+  const float* base = obs_time.data_ptr<float>();
+  const float* cond = cond_term.data_ptr<float>();
+  float* pa = a.data_ptr<float>();
+  const float step = static_cast<float>(dt);
+  for (int64_t k = 0; k < steps; ++k) {
+    // First layer: [f(o); emb(tau)] share (and emb(g)'s for one branch) + a W_action^T.
+    float* pre = buffer0.data();
+    std::copy(base + k * n * width, base + (k + 1) * n * width, pre);
+    nn::sgemm(false, true, n, width, chunk, 1.0f, pa, chunk, w0 + action_offset, in, 1.0f, pre, width);
+    if (L == 1) {
+      // No hidden layers: the first Linear is the velocity; the branches mix linearly.
+      for (int64_t i = 0; i < n * chunk; ++i) {
+        float v = 0.0f;
+        for (int64_t j = 0; j < b; ++j) v += weight[static_cast<size_t>(j)] * (pre[i] + (b > 1 ? cond[j * width + i % width] : 0.0f));
+        pa[i] += step * v;
+      }
+      continue;
+    }
+    // Branch-major rows [j n, (j + 1) n): branch j's emb(g) share added with the GELU.
+    float* h = buffer1.data();
+    if (b == 1) {
+      std::swap(pre, h);
+      nn::bias_gelu(h, n, width, width, nullptr, nullptr);
+    } else {
+      for (int64_t j = 0; j < b; ++j) {
+        std::copy(pre, pre + n * width, h + j * n * width);
+        nn::bias_gelu(h + j * n * width, n, width, width, cond + j * width, nullptr);
+      }
+    }
+    int64_t h_width = width;
+    for (size_t l = 1; l + 1 < L; ++l) {
+      float* next = h == buffer0.data() ? buffer1.data() : buffer0.data();
+      const int64_t out = weights[l].size(0);
+      nn::sgemm(false, true, b * n, out, h_width, 1.0f, h, h_width, weights[l].data_ptr<float>(), h_width, 0.0f, next,
+                out);
+      nn::bias_gelu(next, b * n, out, out, biases[l].data_ptr<float>(), nullptr);
+      h = next;
+      h_width = out;
+    }
+    // eq (15) / (17): the branches' last hidden activations weighed, branch by branch in order.
+    const float* last_in = h;
+    if (b > 1) {
+      float* mix = mixed.data();
+      for (int64_t i = 0; i < n * h_width; ++i) mix[i] = weight[0] * h[i];
+      for (int64_t j = 1; j < b; ++j) {
+        const float* hj = h + j * n * h_width;
+        const float wj = weight[static_cast<size_t>(j)];
+        for (int64_t i = 0; i < n * h_width; ++i) mix[i] += wj * hj[i];
+      }
+      last_in = mix;
+    }
+    // a <- a + dt (W h + bias).
+    nn::sgemm(false, true, n, chunk, h_width, step, last_in, h_width, weights[L - 1].data_ptr<float>(), h_width, 1.0f,
+              pa, chunk);
+    const float* bias = biases[L - 1].data_ptr<float>();
+    for (int64_t r = 0; r < n; ++r)
+      for (int64_t c = 0; c < chunk; ++c) pa[r * chunk + c] += step * bias[c];
+  }
 }
 
 torch::Tensor FlowPolicyImpl::act(const nn::ObsBatch& obs, const GuidanceRule& rule, int steps,

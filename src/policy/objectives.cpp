@@ -1,5 +1,6 @@
 #include "policy/objectives.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -26,6 +27,111 @@ torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& featu
   torch::Tensor sq = (v - (actions - eps)).pow(2).mean(2);                     // eq (12), [M, H]
   return (sq * mask).sum(1) / mask.sum(1).clamp_min(1.0);
 }
+
+namespace {
+// eq (12) and the loss of a batch, sum_m weight_m L_FM(m), as ONE autograd operator (the
+// fused path, PolicyConfig::fused_kernels): the same arithmetic as flow_matching_terms'
+// element-wise chain and the weighted sum after it (about a dozen operators and as many graph
+// nodes), in one pass forward and one backward. Inputs v [M, H, A] (requires grad), actions and
+// eps [M, H, A], mask [M, H], weight [M]; outputs the loss (scalar, differentiable) and the
+// terms L_FM [M] (not differentiable). Equal to the reference within float tolerance: the sums
+// are in another order (the loss in double).
+class FlowMatchingLossFunction : public torch::autograd::Function<FlowMatchingLossFunction> {
+ public:
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& v_in,
+                                                const torch::Tensor& actions_in, const torch::Tensor& eps_in,
+                                                const torch::Tensor& mask_in, const torch::Tensor& weight_in) {
+    const torch::Tensor v = v_in.contiguous(), actions = actions_in.contiguous(), eps = eps_in.contiguous();
+    const torch::Tensor mask = mask_in.to(torch::kFloat32).contiguous(), weight = weight_in.to(torch::kFloat32).contiguous();
+    const int64_t M = v.size(0), H = v.size(1), A = v.size(2);
+    torch::Tensor diff = torch::empty_like(v);    // v - (a - eps), kept for the backward
+    torch::Tensor scale = torch::empty({M}, v.options());  // weight_m / max(sum_h mask, 1)
+    torch::Tensor terms = torch::empty({M}, v.options());
+    const float *pv = v.data_ptr<float>(), *pa = actions.data_ptr<float>(), *pe = eps.data_ptr<float>();
+    const float *pm = mask.data_ptr<float>(), *pw = weight.data_ptr<float>();
+    float *pd = diff.data_ptr<float>(), *ps = scale.data_ptr<float>(), *pt = terms.data_ptr<float>();
+    double loss = 0.0;
+    for (int64_t m = 0; m < M; ++m) {
+      float masked = 0.0f, real_steps = 0.0f;
+      for (int64_t h = 0; h < H; ++h) {
+        const int64_t row = (m * H + h) * A;
+        float sq = 0.0f;
+        for (int64_t a = 0; a < A; ++a) {
+          const float d = pv[row + a] - (pa[row + a] - pe[row + a]);  // v - (a - eps), eq (12)
+          pd[row + a] = d;
+          sq += d * d;
+        }
+        masked += pm[m * H + h] * (sq / static_cast<float>(A));  // mean over A, then the mask
+        real_steps += pm[m * H + h];
+      }
+      const float denom = std::max(real_steps, 1.0f);
+      pt[m] = masked / denom;
+      ps[m] = pw[m] / denom;
+      loss += static_cast<double>(pw[m]) * pt[m];
+    }
+    ctx->save_for_backward({diff, scale, mask});
+    ctx->mark_non_differentiable({terms});
+    return {torch::tensor(static_cast<float>(loss)), terms};
+  }
+
+  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
+                                               torch::autograd::tensor_list grad_outputs) {
+    if (torch::GradMode::is_enabled()) throw Error("the fused flow-matching loss has no second derivative");
+    const auto saved = ctx->get_saved_variables();
+    const torch::Tensor &diff = saved[0], &scale = saved[1], &mask = saved[2];
+    const int64_t M = diff.size(0), H = diff.size(1), A = diff.size(2);
+    const float g = grad_outputs[0].item<float>();
+    torch::Tensor grad_v = torch::empty_like(diff);
+    const float *pd = diff.data_ptr<float>(), *ps = scale.data_ptr<float>(), *pm = mask.data_ptr<float>();
+    float* pg = grad_v.data_ptr<float>();
+    const float two_over_a = 2.0f / static_cast<float>(A);
+    for (int64_t m = 0; m < M; ++m) {
+      for (int64_t h = 0; h < H; ++h) {
+        // d loss / d v = g weight_m mask_mh / max(sum mask, 1) (2 / A) (v - (a - eps)).
+        const float f = g * ps[m] * pm[m * H + h] * two_over_a;
+        const int64_t row = (m * H + h) * A;
+        for (int64_t a = 0; a < A; ++a) pg[row + a] = f * pd[row + a];
+      }
+    }
+    return {grad_v, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+// The loss of a batch of terms, sum_m weight_m L_FM(m), and the terms (detached).
+struct WeightedTerms {
+  torch::Tensor loss, terms;
+};
+
+WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                     const torch::Tensor& mask, const torch::Tensor& condition,
+                                     const torch::Tensor& eps, const torch::Tensor& tau, const torch::Tensor& weight) {
+  if (!policy->config().fused_kernels) {
+    torch::Tensor terms = flow_matching_terms(policy, features, actions, mask, condition, eps, tau);
+    return {(terms * weight).sum(), terms.detach()};
+  }
+  const int64_t m = actions.size(0);
+  torch::Tensor a_tau;
+  {
+    torch::NoGradGuard no_grad;  // data and noise: no gradient flows into eq (11)'s interpolation
+    torch::Tensor t = tau.reshape({m, 1, 1});
+    a_tau = (1.0 - t) * eps + t * actions;  // eq (11)
+  }
+  torch::Tensor v = policy->velocity(features, a_tau, tau, condition);
+  torch::autograd::variable_list out = FlowMatchingLossFunction::apply(v, actions, eps, mask, weight);
+  return {out[0], out[1]};
+}
+
+WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
+                                     const torch::Tensor& mask, const torch::Tensor& condition,
+                                     const torch::Tensor& weight, at::Generator& generator) {
+  const int64_t m = actions.size(0);
+  auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
+  // The draws of flow_matching_terms(..., generator), in its order.
+  torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
+  torch::Tensor tau = torch::rand({m}, generator, f32);
+  return weighted_flow_matching(policy, features, actions, mask, condition, eps, tau, weight);
+}
+}  // namespace
 
 torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo) {
   torch::Tensor positive = (condition == kBranchPositive).logical_or(demo);
@@ -113,9 +219,11 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
   torch::Tensor terms;
   if (!shard) {
     torch::Tensor features = policy->encode(batch_rows.obs);
-    terms = flow_matching_terms(policy, features.index_select(0, rows), batch_rows.actions.index_select(0, rows),
-                                batch_rows.mask.index_select(0, rows), cond, generator);
-    out.loss = (terms * weight).sum();
+    WeightedTerms w = weighted_flow_matching(policy, features.index_select(0, rows),
+                                             batch_rows.actions.index_select(0, rows),
+                                             batch_rows.mask.index_select(0, rows), cond, weight, generator);
+    out.loss = w.loss;
+    terms = w.terms;
   } else {
     // The noise of every term of the global batch, in the order one process draws it.
     const int64_t m = rows.size(0);
@@ -131,13 +239,15 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
     } else {
       torch::Tensor local = rows.index_select(0, mine) - shard->row_begin;
       torch::Tensor features = policy->encode(batch_rows.obs);
-      terms = flow_matching_terms(policy, features.index_select(0, local), batch_rows.actions.index_select(0, local),
-                                  batch_rows.mask.index_select(0, local), cond, eps.index_select(0, mine),
-                                  tau.index_select(0, mine));
-      out.loss = (terms * weight.index_select(0, mine)).sum();
+      WeightedTerms w = weighted_flow_matching(
+          policy, features.index_select(0, local), batch_rows.actions.index_select(0, local),
+          batch_rows.mask.index_select(0, local), cond, eps.index_select(0, mine), tau.index_select(0, mine),
+          weight.index_select(0, mine));
+      out.loss = w.loss;
+      terms = w.terms;
     }
   }
-  torch::Tensor detached = terms.detach();
+  const torch::Tensor& detached = terms;
   torch::Tensor is_unc = cond == kBranchNone;
   torch::Tensor unc = detached.masked_select(is_unc), con = detached.masked_select(is_unc.logical_not());
   out.unconditional = mean_or_nan(unc);

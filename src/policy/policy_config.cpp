@@ -198,7 +198,9 @@ PolicyConfig PolicyConfig::from_json(const std::string& json) {
         // Trained before thin branches fell back: it had no fallback.
         {"min_branch_fraction", 0.0},
         // Trained before the unconditional set was a choice: on every frame (the paper).
-        {"unconditional_set", "all"}};
+        {"unconditional_set", "all"},
+        // Written before the fused kernels: LibTorch's autograd path, as it was trained and sampled.
+        {"fused_kernels", false}};
     for (const auto& [key, value] : before_schedules.items()) {
       if (j.is_object() && !j.contains(key)) j[key] = value;
     }

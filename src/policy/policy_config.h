@@ -147,6 +147,13 @@ struct PolicyConfig {
   double grad_clip = 1.0;      // max gradient norm, 0 = off
   int64_t seed = 0;
   int threads = 1;  // > 1: in-process shards of every batch (nn/data_parallel_shards.h)
+  // Native fused kernels (issue 34) for the velocity MLP and the encoder's state MLPs
+  // (nn/fused_mlp.h), the flow-matching loss of eq (12) and the Euler sampler; false runs
+  // LibTorch's per-operator autograd graph, the reference. The two agree within float
+  // tolerance, not bit for bit (tests/policy/test_fused_policy.cpp). Not architecture: a
+  // checkpoint trained either way loads and samples either way; one without the key (written
+  // before it existed) samples on the reference path, as it did.
+  bool fused_kernels = false;
 
   // Every field once: the TOML keys of [policy] and the checkpoint's JSON keys, the checks a
   // config file must pass, and which fields are architecture (kept by `--init`).
@@ -185,6 +192,7 @@ struct PolicyConfig {
     v("grad_clip", grad_clip, InRange{0.0, 1e9});
     v("seed", seed);
     v("threads", threads, Positive{});
+    v("fused_kernels", fused_kernels);
   }
 
   // Reads [policy]; unknown keys and out-of-range values are pace::Errors naming the key.

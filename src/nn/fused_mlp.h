@@ -1,0 +1,25 @@
+#pragma once
+// A plain MLP, Linear -> GELU (exact) -> ... -> Linear, as ONE autograd operator over the
+// loops of nn/mlp_kernel.h: a BLAS GEMM per Linear and one fused pass per layer (bias, GELU and
+// its derivative forward; the derivative's product and the bias gradient backward). The rest
+// of a graph around it (encoders, embeddings, losses) stays LibTorch's.
+//
+// Numerics: the same function as nn::Mlp's autograd path (the reference), equal within float
+// tolerance, not bit for bit: the GEMMs sum in the same BLAS, the bias is added after the
+// product instead of into it, and erf is nn/vector_math.h's (|error| <= 1.5e-7). Tested in
+// tests/nn/test_fused_mlp.cpp (values and the gradients of the input, weights and biases).
+// The same inputs give the same bits every time. Learning code only (includes LibTorch).
+#include <torch/torch.h>
+
+#include <vector>
+
+namespace pace::nn {
+
+// x [N, in] float CPU; weights[l] [out_l, in_l], biases[l] [out_l] (LibTorch's Linear
+// parameters, in order), a GELU after every layer but the last. Returns [N, out of the last].
+// Gradients flow to x, every weight and every bias that requires one; no second derivative
+// (a backward with create_graph is a pace::Error).
+torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>& weights,
+                        const std::vector<torch::Tensor>& biases);
+
+}  // namespace pace::nn
