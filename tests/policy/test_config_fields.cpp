@@ -62,6 +62,7 @@ warmup_steps = 12
 ema_decay = 0.995
 unconditional_set = "successes"
 seed = 5
+fused_kernels = true
 )";
   const PolicyConfig c = overlay_of<PolicyConfig>(text, "policy");
   EXPECT_EQ(c.objective, PolicyObjective::kFacd);
@@ -83,6 +84,7 @@ seed = 5
   EXPECT_DOUBLE_EQ(back.ema_decay, 0.995);
   EXPECT_EQ(back.seed, 5);
   EXPECT_EQ(back.unconditional_set, UnconditionalSet::kSuccesses);
+  EXPECT_TRUE(back.fused_kernels);
 }
 
 TEST(ConfigFields, APolicyCheckpointFromBeforeSchedulesReadsAsAConstantRate) {
@@ -103,6 +105,14 @@ TEST(ConfigFields, APolicyCheckpointFromBeforeSchedulesReadsAsAConstantRate) {
   }());
   s.erase("unconditional_set");
   EXPECT_EQ(PolicyConfig::from_json(s.dump()).unconditional_set, UnconditionalSet::kAll);
+  // A checkpoint from before the fused kernels samples on the autograd path it was trained on.
+  json f = json::parse([] {
+    PolicyConfig c;
+    c.fused_kernels = true;
+    return c.to_json();
+  }());
+  f.erase("fused_kernels");
+  EXPECT_FALSE(PolicyConfig::from_json(f.dump()).fused_kernels);
   // Any other missing key is still an error.
   j.erase("hidden");
   EXPECT_THROW(PolicyConfig::from_json(j.dump()), Error);

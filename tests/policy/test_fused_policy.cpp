@@ -1,0 +1,205 @@
+// The fused path (PolicyConfig::fused_kernels: nn::fused_mlp for the velocity MLP and the
+// encoder's state MLPs, the fused flow-matching loss, the fused Euler sampler) against
+// LibTorch's autograd path, the reference, on the same weights, batches and draws: every
+// objective's loss, term statistics, gradients and the weights after one AdamW step with
+// condition dropout, on one process and as data-parallel shares; and the sampler for every
+// guidance rule and depth.
+//
+// Tolerances (stated once, used below). Loss and term means: relative 1e-5. Gradients:
+// |fused - reference| <= 1e-5 + 1e-3 |reference| element-wise, and the whole gradient's
+// relative 2-norm error below 1e-4 (float sums of a few hundred terms in another order; an
+// objective weighted differently or a mask ignored is off by far more). Weights after one step:
+// 1e-5 absolute (AdamW's first step moves each weight by about lr sign(g), so a flipped or
+// missing gradient moves it by 2e-3). Sampler: allclose rtol 1e-4, atol 1e-5, as the reference
+// sampler is checked against separate passes in test_flow_policy.cpp.
+#include <ATen/CPUGeneratorImpl.h>
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "nn/fused_adamw.h"
+#include "policy/flow_policy.h"
+#include "policy/objectives.h"
+
+namespace pace {
+namespace {
+
+nn::ObservationLayout two_key_layout() {
+  nn::ObservationLayout layout;
+  layout.keys = {{"proprio", {4}, false}, {"state", {9}, false}};
+  layout.instruction = true;
+  return layout;
+}
+
+PolicyConfig config_for(PolicyObjective objective, bool fused) {
+  PolicyConfig c;
+  c.objective = objective;
+  c.chunk_len = 5;
+  c.execute_steps = 3;
+  c.action_dim = 3;
+  c.obs_dim = 24;
+  c.encoder.vector_hidden = 20;
+  c.encoder.key_embed = 16;
+  c.encoder.instruction_vocab = 32;
+  c.encoder.max_words = 4;
+  c.hidden = {48, 40};
+  c.drop_prob = 0.3;  // condition dropout in facd and recap
+  c.fused_kernels = fused;
+  return c;
+}
+
+// A policy of `config` whose weights are those of `seed`, whatever the path.
+FlowPolicy policy_of(const PolicyConfig& config, uint64_t seed) {
+  torch::manual_seed(seed);
+  FlowPolicy policy(config, two_key_layout());
+  torch::NoGradGuard no_grad;
+  for (auto& p : policy->parameters()) p.normal_(0.0, 0.2);  // away from the init: every branch's weights differ
+  return policy;
+}
+
+PolicyBatch random_batch(int64_t n, const PolicyConfig& config, uint64_t seed) {
+  torch::manual_seed(seed);
+  PolicyBatch b;
+  b.obs.obs["proprio"] = torch::randn({n, 4});
+  b.obs.obs["state"] = torch::randn({n, 9});
+  b.obs.instruction_words = torch::randint(0, config.encoder.instruction_vocab + 1, {n, config.encoder.max_words},
+                                           torch::kInt64);
+  b.actions = torch::randn({n, config.chunk_len, config.action_dim});
+  // Chunks that run past their episode's end: the last steps are padding.
+  b.mask = (torch::arange(config.chunk_len).unsqueeze(0) < torch::randint(1, config.chunk_len + 1, {n, 1}))
+               .to(torch::kFloat32);
+  b.condition = torch::randint(0, 3, {n}, torch::kInt64);
+  b.task = torch::randint(0, 3, {n}, torch::kInt64);
+  b.demo = torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool);
+  b.success = b.demo.logical_or(torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool));
+  return b;
+}
+
+void expect_close_gradients(const std::vector<torch::Tensor>& fused, const std::vector<torch::Tensor>& reference,
+                            const std::string& what) {
+  ASSERT_EQ(fused.size(), reference.size()) << what;
+  double diff2 = 0.0, ref2 = 0.0;
+  for (size_t i = 0; i < fused.size(); ++i) {
+    ASSERT_TRUE(fused[i].defined()) << what << ": parameter " << i;
+    const torch::Tensor d = (fused[i] - reference[i]).abs();
+    EXPECT_LE((d - 1e-3 * reference[i].abs()).max().item<double>(), 1e-5)
+        << what << ": parameter " << i << " differs by " << d.max().item<double>();
+    diff2 += d.pow(2).sum().item<double>();
+    ref2 += reference[i].pow(2).sum().item<double>();
+  }
+  EXPECT_GT(ref2, 0.0) << what;
+  EXPECT_LT(std::sqrt(diff2 / ref2), 1e-4) << what;
+}
+
+std::vector<torch::Tensor> gradients(FlowPolicy& policy) {
+  std::vector<torch::Tensor> out;
+  for (auto& p : policy->trainable_parameters()) out.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+  return out;
+}
+
+TEST(FusedPolicy, EveryObjectiveGivesTheReferenceLossGradientsAndStep) {
+  torch::set_num_threads(1);
+  const int64_t n = 37;
+  for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses}) {
+    for (PolicyObjective objective :
+         {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+      const std::string what = objective_name(objective) + ", unconditional set " + unconditional_set_name(set);
+      PolicyConfig ref_config = config_for(objective, false), fused_config = config_for(objective, true);
+      ref_config.unconditional_set = fused_config.unconditional_set = set;
+      FlowPolicy reference = policy_of(ref_config, 5), fused = policy_of(fused_config, 5);
+      const PolicyBatch batch = random_batch(n, ref_config, 9);
+      at::Generator ref_gen = at::detail::createCPUGenerator(13), fused_gen = at::detail::createCPUGenerator(13);
+      nn::FusedAdamW ref_opt(reference->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
+      nn::FusedAdamW fused_opt(fused->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
+      ref_opt.zero_grad();
+      fused_opt.zero_grad();
+      const ObjectiveLoss ref_loss = objective_loss(reference, objective, batch, ref_config, ref_gen);
+      const ObjectiveLoss fused_loss = objective_loss(fused, objective, batch, fused_config, fused_gen);
+      ref_loss.loss.backward();
+      fused_loss.loss.backward();
+      EXPECT_NEAR(fused_loss.loss.item<double>(), ref_loss.loss.item<double>(), 1e-5 * ref_loss.loss.item<double>())
+          << what;
+      EXPECT_EQ(fused_loss.unconditional_terms, ref_loss.unconditional_terms) << what;
+      EXPECT_EQ(fused_loss.conditional_terms, ref_loss.conditional_terms) << what;
+      EXPECT_NEAR(fused_loss.unconditional_sum, ref_loss.unconditional_sum, 1e-5 * ref_loss.unconditional_sum) << what;
+      EXPECT_NEAR(fused_loss.conditional_sum, ref_loss.conditional_sum, 1e-5 * std::abs(ref_loss.conditional_sum))
+          << what;
+      if (objective == PolicyObjective::kFacd || objective == PolicyObjective::kRecap) {
+        EXPECT_GT(ref_loss.conditional_terms, 0) << what;  // the dropout kept some conditions
+      }
+      expect_close_gradients(gradients(fused), gradients(reference), what);
+      ref_opt.step();
+      fused_opt.step();
+      const auto ref_params = reference->trainable_parameters(), fused_params = fused->trainable_parameters();
+      for (size_t i = 0; i < ref_params.size(); ++i) {
+        EXPECT_LE((fused_params[i] - ref_params[i]).abs().max().item<double>(), 1e-5)
+            << what << ": parameter " << i << " after one step";
+      }
+    }
+  }
+}
+
+TEST(FusedPolicy, DataParallelSharesGiveTheReferenceGradients) {
+  torch::set_num_threads(1);
+  const int64_t n = 23;
+  for (PolicyObjective objective : {PolicyObjective::kPrcfg, PolicyObjective::kFacd}) {
+    const PolicyConfig ref_config = config_for(objective, false), fused_config = config_for(objective, true);
+    const PolicyBatch batch = random_batch(n, ref_config, 3);
+    auto shares = [&](const PolicyConfig& config) {
+      FlowPolicy policy = policy_of(config, 8);
+      policy->zero_grad();
+      double total = 0.0;
+      for (int rank = 0; rank < 2; ++rank) {
+        const int64_t begin = n * rank / 2, end = n * (rank + 1) / 2;
+        BatchShard shard{batch.condition, batch.task, batch.demo, batch.success, begin, end};
+        PolicyBatch part;
+        for (const auto& [key, t] : batch.obs.obs) part.obs.obs[key] = t.slice(0, begin, end);
+        part.obs.instruction_words = batch.obs.instruction_words.slice(0, begin, end);
+        part.actions = batch.actions.slice(0, begin, end);
+        part.mask = batch.mask.slice(0, begin, end);
+        at::Generator gen = at::detail::createCPUGenerator(21);
+        ObjectiveLoss loss = objective_loss(policy, objective, part, config, gen, &shard);
+        loss.loss.backward();
+        total += loss.loss.item<double>();
+      }
+      return std::make_pair(total, gradients(policy));
+    };
+    const auto [ref_total, ref_grads] = shares(ref_config);
+    const auto [fused_total, fused_grads] = shares(fused_config);
+    EXPECT_NEAR(fused_total, ref_total, 1e-5 * ref_total) << objective_name(objective);
+    expect_close_gradients(fused_grads, ref_grads, objective_name(objective) + " in two shares");
+  }
+}
+
+TEST(FusedPolicy, SamplerGivesTheReferenceChunksForEveryRuleAndDepth) {
+  torch::set_num_threads(1);
+  GuidanceRule none, pos, facd;
+  pos.kind = GuidanceKind::kPositive;
+  pos.eta = 2.5;
+  facd.kind = GuidanceKind::kFacd;
+  facd.eta_plus = 1.5;
+  facd.eta_minus = 0.8;
+  for (const std::vector<int64_t>& hidden : {std::vector<int64_t>{}, {64}, {64, 32, 48}, {256, 256}}) {
+    PolicyConfig ref_config = config_for(PolicyObjective::kFacd, false), fused_config = ref_config;
+    ref_config.hidden = fused_config.hidden = hidden;
+    fused_config.fused_kernels = true;
+    FlowPolicy reference = policy_of(ref_config, 4), fused = policy_of(fused_config, 4);
+    for (const int64_t n : {1, 7}) {
+      const PolicyBatch batch = random_batch(n, ref_config, 6);
+      torch::Tensor noise = torch::randn({n, ref_config.chunk_len, ref_config.action_dim});
+      for (const GuidanceRule& rule : {none, pos, facd}) {
+        const std::string what = "hidden layers " + std::to_string(hidden.size()) + ", rows " + std::to_string(n) +
+                                 ", rule " + guidance_name(rule.kind);
+        torch::Tensor want = reference->act_from_noise(batch.obs, noise, rule, 9);
+        torch::Tensor got = fused->act_from_noise(batch.obs, noise, rule, 9);
+        ASSERT_EQ(got.sizes(), want.sizes()) << what;
+        EXPECT_TRUE(torch::allclose(got, want, 1e-4, 1e-5))
+            << what << ": max difference " << (got - want).abs().max().item<double>();
+        // The same call again: the same bits.
+        EXPECT_TRUE(torch::equal(fused->act_from_noise(batch.obs, noise, rule, 9), got)) << what;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace pace
