@@ -14,10 +14,12 @@ torch::Tensor contiguous_float(const torch::Tensor& t, const char* what) {
   return t.contiguous();
 }
 
-std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights, const std::vector<torch::Tensor>& biases) {
+std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights,
+                                     const std::vector<torch::Tensor>& biases) {
   std::vector<DenseLayer> layers;
   for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back({weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
+    layers.push_back(
+        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
   return layers;
 }
 
@@ -105,20 +107,21 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
 
 torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>& weights,
                         const std::vector<torch::Tensor>& biases) {
-  if (weights.empty() || weights.size() != biases.size()) throw Error("fused MLP: one bias per weight, at least one layer");
-  if (x.dim() != 2 || x.size(1) != weights[0].size(1)) throw Error("fused MLP: the input must be [N, in of the first layer]");
+  if (weights.empty() || weights.size() != biases.size())
+    throw Error("fused MLP: one bias per weight, at least one layer");
+  if (x.dim() != 2 || x.size(1) != weights[0].size(1))
+    throw Error("fused MLP: the input must be [N, in of the first layer]");
   for (size_t l = 0; l < weights.size(); ++l) {
     if (weights[l].dim() != 2 || biases[l].dim() != 1 || biases[l].size(0) != weights[l].size(0) ||
         (l > 0 && weights[l].size(1) != weights[l - 1].size(0))) {
       throw Error("fused MLP: layer " + std::to_string(l) + "'s weight and bias do not chain");
     }
   }
-  const bool needs_graph = torch::GradMode::is_enabled() &&
-                           (x.requires_grad() || std::any_of(weights.begin(), weights.end(), [](const torch::Tensor& w) {
-                              return w.requires_grad();
-                            }) || std::any_of(biases.begin(), biases.end(), [](const torch::Tensor& b) {
-                              return b.requires_grad();
-                            }));
+  const bool needs_graph =
+      torch::GradMode::is_enabled() &&
+      (x.requires_grad() ||
+       std::any_of(weights.begin(), weights.end(), [](const torch::Tensor& w) { return w.requires_grad(); }) ||
+       std::any_of(biases.begin(), biases.end(), [](const torch::Tensor& b) { return b.requires_grad(); }));
   if (!needs_graph) {
     // Inference (the sampler, evaluation): no saved activations, no derivative pass.
     torch::NoGradGuard no_grad;

@@ -30,8 +30,8 @@ void sgemm(bool transpose_a, bool transpose_b, int64_t m, int64_t n, int64_t k, 
     return;
   }
   cblas_sgemm(kRowMajor, transpose_a ? kTrans : kNoTrans, transpose_b ? kTrans : kNoTrans, static_cast<int>(m),
-              static_cast<int>(n), static_cast<int>(k), alpha, a, static_cast<int>(lda), b, static_cast<int>(ldb),
-              beta, c, static_cast<int>(ldc));
+              static_cast<int>(n), static_cast<int>(k), alpha, a, static_cast<int>(lda), b, static_cast<int>(ldb), beta,
+              c, static_cast<int>(ldc));
 }
 
 // The element-wise passes in two builds, chosen once by the CPU: AVX2 with FMA (every x86-64
@@ -97,8 +97,7 @@ PACE_AVX2_FMA void bias_gelu_avx2(float* z, int64_t rows, int64_t cols, int64_t 
 void bias_gelu_baseline(float* z, int64_t rows, int64_t cols, int64_t ld, const float* bias, float* derivative) {
   bias_gelu_body(z, rows, cols, ld, bias, derivative);
 }
-PACE_AVX2_FMA void gelu_backward_avx2(float* g, const float* derivative, int64_t rows, int64_t cols,
-                                      float* grad_bias) {
+PACE_AVX2_FMA void gelu_backward_avx2(float* g, const float* derivative, int64_t rows, int64_t cols, float* grad_bias) {
   gelu_backward_body(g, derivative, rows, cols, grad_bias);
 }
 void gelu_backward_baseline(float* g, const float* derivative, int64_t rows, int64_t cols, float* grad_bias) {

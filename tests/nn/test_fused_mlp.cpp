@@ -21,9 +21,9 @@ namespace pace::nn {
 namespace {
 
 TEST(FusedMlpKernel, GeluAndItsDerivativeMatchLibTorch) {
-  torch::Tensor z = torch::cat({torch::linspace(-12.0, 12.0, 20001), torch::randn({4096}) * 3.0,
-                                torch::tensor({0.0f, -0.0f, 1e-30f, -1e-30f, 1e-4f, -1e-4f, 50.0f, -50.0f, 1e4f, -1e4f,
-                                               3e38f, -3e38f})});
+  torch::Tensor z = torch::cat(
+      {torch::linspace(-12.0, 12.0, 20001), torch::randn({4096}) * 3.0,
+       torch::tensor({0.0f, -0.0f, 1e-30f, -1e-30f, 1e-4f, -1e-4f, 50.0f, -50.0f, 1e4f, -1e4f, 3e38f, -3e38f})});
   const int64_t n = z.numel();
   torch::Tensor bias = torch::zeros({n});
   torch::Tensor value = z.clone(), derivative = torch::empty({n});
@@ -62,11 +62,11 @@ struct Shape {
 TEST(FusedMlp, OutputsAndGradientsMatchLibTorchAutograd) {
   torch::set_num_threads(1);
   const std::vector<Shape> shapes = {
-      {1, 5, {7}, 3},               // batch 1, odd widths
-      {376, 182, {256, 256}, 70},   // the policy's velocity MLP at a FACD step
-      {64, 13, {}, 9},              // no hidden layer: one Linear
-      {3, 17, {33, 9, 21}, 1},      // three hidden layers, one output
-      {256, 9, {64}, 64},           // the encoder's state MLP
+      {1, 5, {7}, 3},              // batch 1, odd widths
+      {376, 182, {256, 256}, 70},  // the policy's velocity MLP at a FACD step
+      {64, 13, {}, 9},             // no hidden layer: one Linear
+      {3, 17, {33, 9, 21}, 1},     // three hidden layers, one output
+      {256, 9, {64}, 64},          // the encoder's state MLP
   };
   for (const Shape& s : shapes) {
     torch::manual_seed(7);
@@ -74,7 +74,8 @@ TEST(FusedMlp, OutputsAndGradientsMatchLibTorchAutograd) {
     Mlp fused(s.in, s.hidden, s.out);
     {
       torch::NoGradGuard no_grad;
-      for (auto& p : reference->parameters()) p.normal_(0.0, 0.3);  // larger than the default init: GELU's curve matters
+      for (auto& p : reference->parameters())
+        p.normal_(0.0, 0.3);  // larger than the default init: GELU's curve matters
       auto target = fused->parameters();
       auto source = reference->parameters();
       for (size_t i = 0; i < source.size(); ++i) target[i].copy_(source[i]);

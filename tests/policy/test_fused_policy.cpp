@@ -61,8 +61,8 @@ PolicyBatch random_batch(int64_t n, const PolicyConfig& config, uint64_t seed) {
   PolicyBatch b;
   b.obs.obs["proprio"] = torch::randn({n, 4});
   b.obs.obs["state"] = torch::randn({n, 9});
-  b.obs.instruction_words = torch::randint(0, config.encoder.instruction_vocab + 1, {n, config.encoder.max_words},
-                                           torch::kInt64);
+  b.obs.instruction_words =
+      torch::randint(0, config.encoder.instruction_vocab + 1, {n, config.encoder.max_words}, torch::kInt64);
   b.actions = torch::randn({n, config.chunk_len, config.action_dim});
   // Chunks that run past their episode's end: the last steps are padding.
   b.mask = (torch::arange(config.chunk_len).unsqueeze(0) < torch::randint(1, config.chunk_len + 1, {n, 1}))
