@@ -102,6 +102,15 @@ std::multimap<int64_t, int64_t> init_states(const fs::path& store) {
   return out;
 }
 
+// Every episode of `expected` has the same credit and conditions in `actual`, and no other.
+void expect_same_credit(const LabelsFile& actual, const LabelsFile& expected) {
+  ASSERT_EQ(actual.episodes.size(), expected.episodes.size());
+  for (const auto& [name, l] : expected.episodes) {
+    EXPECT_EQ(actual.episodes.at(name).floats.at("credit"), l.floats.at("credit")) << name;
+    EXPECT_EQ(actual.episodes.at(name).ints.at("condition"), l.ints.at("condition")) << name;
+  }
+}
+
 class PretrainLoop : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -218,12 +227,7 @@ TEST_F(PretrainLoop, CrossFittedLabelsComeFromTheFoldCriticsThatHeldTheirEpisode
                        " --data " + (round / "train.h5").string() + " --config " + (dir_ / "tiny.toml").string() +
                        " --out " + relabelled.string());
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const LabelsFile again = read_labels(relabelled.string());
-  ASSERT_EQ(again.episodes.size(), labels.episodes.size());
-  for (const auto& [name, l] : labels.episodes) {
-    EXPECT_EQ(again.episodes.at(name).floats.at("credit"), l.floats.at("credit")) << name;
-    EXPECT_EQ(again.episodes.at(name).ints.at("condition"), l.ints.at("condition")) << name;
-  }
+  expect_same_credit(read_labels(relabelled.string()), labels);
   for (const EpisodeInfo& info : train.episodes()) {
     EXPECT_TRUE(folds.at("fold_of").contains(episode_identity(info))) << episode_identity(info);
   }
@@ -247,12 +251,7 @@ TEST_F(PretrainLoop, PhaseProgressCreditMethodLabelsFromItsCriticsHeads) {
                   (round / "train.h5").string() + " --config " + (dir_ / "tiny.toml").string() +
                   " --source phase_progress --out " + relabelled.string());
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const LabelsFile again = read_labels(relabelled.string());
-  ASSERT_EQ(again.episodes.size(), labels.episodes.size());
-  for (const auto& [name, l] : labels.episodes) {
-    EXPECT_EQ(again.episodes.at(name).floats.at("credit"), l.floats.at("credit")) << name;
-    EXPECT_EQ(again.episodes.at(name).ints.at("condition"), l.ints.at("condition")) << name;
-  }
+  expect_same_credit(read_labels(relabelled.string()), labels);
   // PACE's own labels (the C_hat credit) are not these.
   const LabelsFile pace = read_labels((run / "pace" / "seed_0" / "round_1" / "labels.h5").string());
   EXPECT_EQ(pace.string_attrs.at("credit_source"), "cost");
