@@ -9,15 +9,6 @@
 namespace pace {
 
 torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
-                                  const torch::Tensor& mask, const torch::Tensor& condition, at::Generator& generator) {
-  const int64_t m = actions.size(0);
-  auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
-  torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
-  torch::Tensor tau = torch::rand({m}, generator, f32);                        // tau ~ U(0, 1)
-  return flow_matching_terms(policy, features, actions, mask, condition, eps, tau);
-}
-
-torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
                                   const torch::Tensor& mask, const torch::Tensor& condition, const torch::Tensor& eps,
                                   const torch::Tensor& tau) {
   const int64_t m = actions.size(0);
@@ -126,7 +117,7 @@ WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& fe
                                      const torch::Tensor& weight, at::Generator& generator) {
   const int64_t m = actions.size(0);
   auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
-  // The draws of flow_matching_terms(..., generator), in its order.
+  // Each term's noise and time, drawn in this order (the one place the unsharded batch draws them).
   torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
   torch::Tensor tau = torch::rand({m}, generator, f32);
   return weighted_flow_matching(policy, features, actions, mask, condition, eps, tau, weight);

@@ -44,10 +44,8 @@ struct ObjectiveLoss {
 };
 
 // eq (11)-(12) per term: a^tau = (1 - tau) eps + tau a, loss ||v - (a - eps)||^2 averaged over
-// the real steps of the chunk (mask) and the action dimensions. Returns [M].
-torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
-                                  const torch::Tensor& mask, const torch::Tensor& condition, at::Generator& generator);
-// The same with the noise given: eps [M, H, A] ~ N(0, I), tau [M] ~ U(0, 1).
+// the real steps of the chunk (mask) and the action dimensions, with the noise given:
+// eps [M, H, A] ~ N(0, I), tau [M] ~ U(0, 1). Returns [M]. LibTorch's autograd path, the reference.
 torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
                                   const torch::Tensor& mask, const torch::Tensor& condition, const torch::Tensor& eps,
                                   const torch::Tensor& tau);
