@@ -151,16 +151,28 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
           shard ? shard->demo : batch_rows.demo, shard ? shard->success : batch_rows.success};
   const int64_t n = batch.condition.size(0);
   if (n == 0) throw Error("empty policy batch");
-  torch::Tensor all = torch::arange(n, torch::kInt64);
-  torch::Tensor none = torch::zeros({n}, torch::kInt64);
-  const double inv_n = 1.0 / static_cast<double>(n);
+  // Rows [0, n_main) are the batch every term reads; rows [n_main, n), if any, the
+  // unconditional term's own (PolicyConfig::unconditional_batch).
+  const int64_t own = shard ? shard->unconditional_only : batch_rows.unconditional_only;
+  const bool has_unconditional_term = objective == PolicyObjective::kPrcfg || objective == PolicyObjective::kFacd;
+  if (own < 0 || own >= n || (own > 0 && !has_unconditional_term)) {
+    throw Error("a batch of " + std::to_string(n) + " rows cannot give " + std::to_string(own) +
+                    " to the unconditional term of " + objective_name(objective),
+                {"", "", "unconditional_batch"});
+  }
+  const int64_t n_main = n - own;
+  torch::Tensor all = torch::arange(n_main, torch::kInt64);
+  torch::Tensor none = torch::zeros({n_main}, torch::kInt64);
+  torch::Tensor main_condition = batch.condition.slice(0, 0, n_main);
+  const double inv_n = 1.0 / static_cast<double>(n_main);
   // The unconditional term of eq (14) and (16): every row (the paper), or the rows of
-  // successful episodes, each weighing 1 / (their number) so that the term stays a mean.
-  torch::Tensor unc_rows = all;
-  double unc_weight = inv_n;
+  // successful episodes, each weighing 1 / (their number) so that the term stays a mean; of
+  // the shared batch, or of its own.
+  torch::Tensor unc_rows = own > 0 ? torch::arange(n_main, n, torch::kInt64) : all;
+  double unc_weight = 1.0 / static_cast<double>(unc_rows.numel());
   if (config.unconditional_set == UnconditionalSet::kSuccesses) {
     if (!batch.success.defined()) throw Error("the batch has no episode outcomes", {"", "", "unconditional_set"});
-    unc_rows = batch.success.nonzero().reshape({-1});
+    unc_rows = unc_rows.masked_select(batch.success.index_select(0, unc_rows));
     unc_weight = unc_rows.numel() > 0 ? 1.0 / static_cast<double>(unc_rows.numel()) : 0.0;
   }
 
@@ -170,11 +182,11 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
     case PolicyObjective::kSft: {  // eq (12), g = none
       rows = all;
       cond = none;
-      weight = torch::full({n}, inv_n);
+      weight = torch::full({n_main}, inv_n);
       break;
     }
     case PolicyObjective::kPrcfg: {  // eq (14)
-      torch::Tensor pos_rows = (batch.condition == kBranchPositive).nonzero().reshape({-1});
+      torch::Tensor pos_rows = (main_condition == kBranchPositive).nonzero().reshape({-1});
       torch::Tensor pos_weight = torch::empty({0});
       if (pos_rows.numel() > 0) {
         // E_k E_{i in P^(k)}: each task with positives in the batch weighs 1 / K, shared by its positives.
@@ -190,7 +202,7 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
       break;
     }
     case PolicyObjective::kFacd: {  // eq (16), w = facd_w
-      torch::Tensor dropped = drop_conditions(batch.condition, config.drop_prob, generator);
+      torch::Tensor dropped = drop_conditions(main_condition, config.drop_prob, generator);
       torch::Tensor cond_rows = (dropped != kBranchNone).nonzero().reshape({-1});
       const int64_t u = unc_rows.numel();
       rows = torch::cat({unc_rows, cond_rows});
@@ -200,8 +212,8 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
     }
     case PolicyObjective::kRecap: {  // one term per sample with the dropped indicator
       rows = all;
-      cond = drop_conditions(recap_indicator(batch.condition, batch.demo), config.drop_prob, generator);
-      weight = torch::full({n}, inv_n);
+      cond = drop_conditions(recap_indicator(main_condition, batch.demo), config.drop_prob, generator);
+      weight = torch::full({n_main}, inv_n);
       break;
     }
   }

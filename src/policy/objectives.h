@@ -23,6 +23,10 @@ struct PolicyBatch {
   torch::Tensor task;       // [N] int64: dense task index, for the task-wise mean of eq (14)
   torch::Tensor demo;       // [N] bool: the chunk comes from an expert demonstration
   torch::Tensor success;    // [N] bool: the chunk's episode succeeded (every demonstration does)
+  // The last this many rows of the (global) batch train PR-CFG's and FACD's unconditional term
+  // alone, the rows before them the conditional terms (PolicyConfig::unconditional_batch);
+  // 0: every term reads the one batch.
+  int64_t unconditional_only = 0;
 };
 
 // One rank's part of a data-parallel batch: the labels of the whole global batch (the
@@ -31,6 +35,7 @@ struct PolicyBatch {
 struct BatchShard {
   torch::Tensor condition, task, demo, success;  // [N_global], as in PolicyBatch
   int64_t row_begin = 0, row_end = 0;
+  int64_t unconditional_only = 0;  // as in PolicyBatch, of the global batch
 };
 
 struct ObjectiveLoss {

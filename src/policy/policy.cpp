@@ -263,7 +263,19 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
                            torch::optim::AdamWOptions(config.lr).weight_decay(config.weight_decay));
   optimizer.set_threads(shard_threads.get());
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(config.seed));
-  ChunkStartSampler sampler(chunks, config.batch_size, config.demo_fraction, static_cast<uint64_t>(config.seed));
+  // The unconditional term's own batch: PR-CFG and FACD have one; SFT and ReCAP train one term.
+  const bool own_unconditional_batch =
+      config.unconditional_batch > 0 &&
+      (config.objective == PolicyObjective::kPrcfg || config.objective == PolicyObjective::kFacd);
+  ChunkStartSampler sampler(chunks, config.batch_size, config.demo_fraction, static_cast<uint64_t>(config.seed),
+                            own_unconditional_batch ? config.unconditional_batch : 0,
+                            config.unconditional_set == UnconditionalSet::kSuccesses);
+  const int64_t unconditional_only = sampler.unconditional_only();
+  // The unconditional term alone for the first steps (PolicyConfig::unconditional_first_steps):
+  // the same terms, draws and batches, the conditional ones weighing 0.
+  PolicyConfig unconditional_alone = config;
+  unconditional_alone.beta_pos = 0.0;
+  unconditional_alone.facd_w = 0.0;
 
   std::unique_ptr<dist::GradientAllReduce> all_reduce;
   if (group) all_reduce = std::make_unique<dist::GradientAllReduce>(*group);
@@ -279,28 +291,31 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
     for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
     // Every rank draws the same global batch (the sampler is seeded alike) and takes its share.
     const torch::Tensor frames = sampler.next();
+    const PolicyConfig& step_config = step <= config.unconditional_first_steps ? unconditional_alone : config;
     ObjectiveLoss loss;
     double value = 0.0;
     if (replicas) {
       value = train_step.with_gradient([&] {
-        loss =
-            sharded_objective_gradient(*shard_threads, *replicas, chunks, frames, config.objective, config, generator);
+        loss = sharded_objective_gradient(*shard_threads, *replicas, chunks, frames, unconditional_only,
+                                          config.objective, step_config, generator);
         return loss.loss.item<double>();
       });
     } else if (!group) {
       PolicyBatch batch = chunks.batch(frames);
       batch.actions = impl->model->normalize_actions(batch.actions);
+      batch.unconditional_only = unconditional_only;
       value = train_step([&] {
-        loss = objective_loss(impl->model, config.objective, batch, config, generator);
+        loss = objective_loss(impl->model, config.objective, batch, step_config, generator);
         return loss.loss;
       });
     } else {
       const auto [begin, end] = dist::shard_range(frames.size(0), group->rank(), group->world_size());
-      const BatchShard shard = chunks.shard(frames, begin, end);
+      BatchShard shard = chunks.shard(frames, begin, end);
+      shard.unconditional_only = unconditional_only;
       PolicyBatch batch = chunks.batch(frames.slice(0, begin, end));
       batch.actions = impl->model->normalize_actions(batch.actions);
       train_step([&] {
-        loss = objective_loss(impl->model, config.objective, batch, config, generator, &shard);
+        loss = objective_loss(impl->model, config.objective, batch, step_config, generator, &shard);
         return loss.loss;
       });
       // The shares sum to the global batch's loss; every rank sees the same value (so a

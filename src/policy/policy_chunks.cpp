@@ -161,8 +161,26 @@ std::map<std::string, torch::Tensor> PolicyChunks::vector_obs() const {
 }
 
 ChunkStartSampler::ChunkStartSampler(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction,
-                                     uint64_t seed)
+                                     uint64_t seed, int64_t unconditional_batch, bool successes_only)
     : rng_(Rng(seed).split(1)) {
+  add_main_groups(chunks, batch_size, demo_fraction);
+  if (unconditional_batch <= 0) return;
+  const int64_t n = chunks.num_frames();
+  torch::Tensor take = successes_only ? chunks.success().to(torch::kUInt8).contiguous()
+                                      : torch::ones({n}, torch::kUInt8);
+  const uint8_t* t = take.data_ptr<uint8_t>();
+  std::vector<int64_t> frames;
+  for (int64_t i = 0; i < n; ++i) {
+    if (t[i]) frames.push_back(i);
+  }
+  // No successful frame (a data set of failures alone): the term has no batch of its own, and
+  // objective_loss finds no successful row in the shared one either (its weight is then 0).
+  if (frames.empty()) return;
+  unconditional_only_ = std::min<int64_t>(unconditional_batch, static_cast<int64_t>(frames.size()));
+  add_group(std::move(frames), unconditional_only_);
+}
+
+void ChunkStartSampler::add_main_groups(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction) {
   const int64_t n = chunks.num_frames();
   std::vector<int64_t> demo, other;
   if (demo_fraction > 0.0) {

@@ -40,6 +40,7 @@ class PolicyChunks {
   nn::ObsBatch observations(const torch::Tensor& frames) const;
   const torch::Tensor& actions() const { return actions_; }  // [N_total, A]
   const torch::Tensor& demo() const { return demo_; }        // [N_total] bool: frame of a demonstration
+  const torch::Tensor& success() const { return success_; }  // [N_total] bool: its episode succeeded
   // Vector observations of every frame, [N_total, D] per key: for the encoder's standardisation.
   std::map<std::string, torch::Tensor> vector_obs() const;
 
@@ -64,10 +65,17 @@ class PolicyChunks {
 // and the rest from the other frames, whatever the mix of the set.
 class ChunkStartSampler {
  public:
-  ChunkStartSampler(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction, uint64_t seed);
+  // unconditional_batch > 0 appends that many starts to every batch, a group of their own over
+  // every frame or, with `successes_only`, the frames of successful episodes: the
+  // unconditional term's own batch (PolicyConfig::unconditional_batch; PolicyBatch's
+  // unconditional_only rows).
+  ChunkStartSampler(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction, uint64_t seed,
+                    int64_t unconditional_batch = 0, bool successes_only = false);
   torch::Tensor next();  // [B] int64 global frame indices
-  // Starts per batch of each group: {all} or {demonstrations, others}.
+  // Starts per batch of each group: {all} or {demonstrations, others}, then the unconditional
+  // term's own group if any.
   std::vector<int64_t> per_batch() const;
+  int64_t unconditional_only() const { return unconditional_only_; }  // the last starts of a batch that are its own
 
  private:
   struct Group {
@@ -76,8 +84,10 @@ class ChunkStartSampler {
     size_t cursor = 0;
   };
   void add_group(std::vector<int64_t> frames, int64_t per_batch);
+  void add_main_groups(const PolicyChunks& chunks, int64_t batch_size, double demo_fraction);
   Rng rng_;
   std::vector<Group> groups_;
+  int64_t unconditional_only_ = 0;
 };
 
 }  // namespace pace

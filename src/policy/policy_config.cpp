@@ -199,6 +199,9 @@ PolicyConfig PolicyConfig::from_json(const std::string& json) {
         {"min_branch_fraction", 0.0},
         // Trained before the unconditional set was a choice: on every frame (the paper).
         {"unconditional_set", "all"},
+        // Trained before the unconditional term could have a batch of its own: it had none.
+        {"unconditional_batch", 0},
+        {"unconditional_first_steps", 0},
         // Written before the fused kernels: LibTorch's autograd path, as it was trained and sampled.
         {"fused_kernels", false}};
     for (const auto& [key, value] : before_schedules.items()) {

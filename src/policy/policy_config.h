@@ -116,6 +116,20 @@ struct PolicyConfig {
   double drop_prob = 0.3;      // eq (16) and ReCAP's condition dropout (RLinf's code: 0.3)
   double facd_w = 1.0;         // eq (16)
   UnconditionalSet unconditional_set = UnconditionalSet::kAll;  // see UnconditionalSet
+  // PR-CFG's and FACD's unconditional term on a batch of its own: 0 (the paper) takes its rows
+  // from the one batch the conditional terms read (with "successes", only that batch's
+  // successful rows: about 60% of it on a round's Delta_R, whose failures run to the time
+  // limit); > 0 draws this many more chunk starts per step from `unconditional_set`'s frames
+  // for it alone, as many rows of successes per step as Filtered BC's batch. A deviation, for
+  // the gap between PACE's unconditional branch and Filtered BC on the same successes
+  // (docs/experiments.md, 2026-12-24).
+  int unconditional_batch = 0;
+  // PR-CFG's and FACD's first this many optimiser steps train the unconditional term alone (the
+  // conditional terms' weights beta_pos and facd_w at 0), Filtered BC on the same data, before
+  // the conditional terms join: the branches are then learned on top of a v_unc that already
+  // clones the successes. 0 (the paper): every step trains every term. A deviation, measured
+  // in docs/experiments.md (2026-12-24).
+  int unconditional_first_steps = 0;
   // A condition branch (positive, negative) with fewer frames than this fraction of the
   // training frames is not trained: FACD falls back to PR-CFG, PR-CFG to SFT (policy.cpp).
   double min_branch_fraction = 0.01;
@@ -175,6 +189,8 @@ struct PolicyConfig {
     v("drop_prob", drop_prob, InRange{0.0, 1.0, false, true});
     v("facd_w", facd_w, InRange{0.0, 1e6});
     v("unconditional_set", named(unconditional_set, unconditional_set_name, parse_unconditional_set));
+    v("unconditional_batch", unconditional_batch, AtLeast{0});
+    v("unconditional_first_steps", unconditional_first_steps, AtLeast{0});
     v("min_branch_fraction", min_branch_fraction, InRange{0.0, 1.0});
     v("guidance", named(guidance.kind, guidance_name, parse_guidance));
     v("eta", guidance.eta, InRange{0.0, kMaxGuidanceWeight});

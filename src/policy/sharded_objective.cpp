@@ -6,7 +6,7 @@ namespace pace {
 
 ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardReplicas<FlowPolicy>& replicas,
                                          const PolicyChunks& chunks, const torch::Tensor& frames,
-                                         PolicyObjective objective, const PolicyConfig& config,
+                                         int64_t unconditional_only, PolicyObjective objective, const PolicyConfig& config,
                                          at::Generator& generator) {
   replicas.link();
   const int shards = threads.shards();
@@ -16,7 +16,8 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
   std::vector<double> values(static_cast<size_t>(shards), 0.0);
   threads.run([&](int s) {
     const auto [begin, end] = nn::shard_bounds(frames.size(0), s, shards);
-    const BatchShard shard = chunks.shard(frames, begin, end);
+    BatchShard shard = chunks.shard(frames, begin, end);
+    shard.unconditional_only = unconditional_only;
     FlowPolicy& model = replicas.module(s);
     PolicyBatch batch = chunks.batch(frames.slice(0, begin, end));
     batch.actions = model->normalize_actions(batch.actions);

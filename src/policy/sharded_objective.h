@@ -17,10 +17,11 @@
 namespace pace {
 
 // Accumulates into the master's (replicas.module(0)) gradients and returns the batch's loss
-// (`loss` a detached scalar) with the term means and counts of all shards.
+// (`loss` a detached scalar) with the term means and counts of all shards. The last
+// `unconditional_only` rows of `frames` are the unconditional term's own (PolicyBatch).
 ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardReplicas<FlowPolicy>& replicas,
                                          const PolicyChunks& chunks, const torch::Tensor& frames,
-                                         PolicyObjective objective, const PolicyConfig& config,
+                                         int64_t unconditional_only, PolicyObjective objective, const PolicyConfig& config,
                                          at::Generator& generator);
 
 }  // namespace pace

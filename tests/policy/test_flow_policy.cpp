@@ -328,9 +328,11 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
     part.success = b.success.slice(0, begin, end);
     return part;
   };
+  for (const int64_t own : {0, 3})  // the last 3 rows the unconditional term's own batch
   for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses})
   for (PolicyObjective objective :
        {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+    if (own > 0 && (objective == PolicyObjective::kSft || objective == PolicyObjective::kRecap)) continue;
     torch::manual_seed(4);
     PolicyConfig config = small_config(objective);
     config.unconditional_set = set;
@@ -343,6 +345,7 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
     b.task = torch::randint(0, 2, {n}, torch::kInt64);
     b.demo = torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool);
     b.success = b.demo.logical_or(torch::randint(0, 2, {n}, torch::kInt64).to(torch::kBool));
+    b.unconditional_only = own;
     at::Generator whole_gen = at::detail::createCPUGenerator(11);
     policy->zero_grad();
     const torch::Tensor whole = objective_loss(policy, objective, b, config, whole_gen).loss;
@@ -354,7 +357,7 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
       double total = 0.0;
       for (int rank = 0; rank < world; ++rank) {
         const int64_t begin = n * rank / world, end = n * (rank + 1) / world;
-        BatchShard shard{b.condition, b.task, b.demo, b.success, begin, end};
+        BatchShard shard{b.condition, b.task, b.demo, b.success, begin, end, own};
         at::Generator gen = at::detail::createCPUGenerator(11);  // every rank draws the same
         ObjectiveLoss part = objective_loss(policy, objective, rows_of(b, begin, end), config, gen, &shard);
         part.loss.backward();
@@ -424,6 +427,61 @@ TEST(PolicyObjectives, SuccessesOnlyUnconditionalTermIsTheMeanOverSuccessfulRows
   EXPECT_THROW(objective_loss(policy, PolicyObjective::kPrcfg, unlabelled, only, g4), Error);
 }
 
+// unconditional_batch: the last rows of a batch are the unconditional term's own. Checked
+// against an independent computation: PR-CFG on [shared rows without a positive | own rows]
+// equals SFT on the own rows alone (the same rows, the same draws), so no shared row reaches
+// the unconditional term; FACD's conditional terms read the shared rows alone, its
+// unconditional term only the own rows' successes under "successes".
+TEST(PolicyObjectives, AnOwnUnconditionalBatchTrainsTheUnconditionalTermAlone) {
+  const int64_t n = 12, own = 5;
+  torch::manual_seed(6);
+  PolicyConfig config = small_config(PolicyObjective::kPrcfg);
+  FlowPolicy policy(config, constant_layout());
+  PolicyBatch b;
+  b.obs.obs["state"] = torch::randn({n, 1});
+  b.actions = torch::randn({n, 1, 1});
+  b.mask = torch::ones({n, 1});
+  // Shared rows 0..6: none and negatives only; own rows 7..11: positives that must be ignored.
+  b.condition = torch::tensor(std::vector<int64_t>{0, 2, 2, 0, 2, 0, 2, 1, 1, 0, 1, 2});
+  b.task = torch::tensor(std::vector<int64_t>{0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1});
+  b.demo = torch::zeros({n}, torch::kBool);
+  b.success = torch::tensor(std::vector<int64_t>{1, 0, 0, 1, 0, 1, 0, 1, 1, 0, 1, 1}).to(torch::kBool);
+  b.unconditional_only = own;
+  PolicyBatch mine;
+  mine.obs.obs["state"] = b.obs.obs["state"].slice(0, n - own);
+  mine.actions = b.actions.slice(0, n - own);
+  mine.mask = b.mask.slice(0, n - own);
+  mine.condition = b.condition.slice(0, n - own);
+  mine.task = b.task.slice(0, n - own);
+  mine.demo = b.demo.slice(0, n - own);
+  mine.success = b.success.slice(0, n - own);
+
+  at::Generator g1 = at::detail::createCPUGenerator(3), g2 = at::detail::createCPUGenerator(3);
+  const ObjectiveLoss split = objective_loss(policy, PolicyObjective::kPrcfg, b, config, g1);
+  const ObjectiveLoss reference = objective_loss(policy, PolicyObjective::kSft, mine, config, g2);
+  EXPECT_EQ(split.unconditional_terms, own);
+  EXPECT_EQ(split.conditional_terms, 0);  // the own rows' positives train nothing
+  EXPECT_NEAR(split.loss.item<double>(), reference.loss.item<double>(), 1e-6);
+
+  PolicyConfig facd = config;
+  facd.drop_prob = 0.0;
+  at::Generator g3 = at::detail::createCPUGenerator(3);
+  const ObjectiveLoss f = objective_loss(policy, PolicyObjective::kFacd, b, facd, g3);
+  EXPECT_EQ(f.unconditional_terms, own);
+  EXPECT_EQ(f.conditional_terms, 4);  // the shared rows' negatives
+  facd.unconditional_set = UnconditionalSet::kSuccesses;
+  at::Generator g4 = at::detail::createCPUGenerator(3);
+  EXPECT_EQ(objective_loss(policy, PolicyObjective::kFacd, b, facd, g4).unconditional_terms, 4);
+
+  // SFT and ReCAP have no unconditional term to give rows to; a batch of own rows alone has
+  // no shared rows for the conditional terms: errors, not a silent reading.
+  at::Generator g5 = at::detail::createCPUGenerator(3);
+  EXPECT_THROW(objective_loss(policy, PolicyObjective::kSft, b, config, g5), Error);
+  PolicyBatch all_own = b;
+  all_own.unconditional_only = n;
+  EXPECT_THROW(objective_loss(policy, PolicyObjective::kPrcfg, all_own, config, g5), Error);
+}
+
 // In-process shards (threads > 1, issue 14): the master's gradient after
 // sharded_objective_gradient is the whole batch's gradient, the loss the whole batch's loss,
 // and the generator ends where one unsharded step leaves it; for every objective, an uneven
@@ -480,7 +538,7 @@ TEST(PolicyObjectives, InProcessShardsGiveTheWholeBatchGradient) {
         policy->zero_grad();
         at::Generator gen = at::detail::createCPUGenerator(11);
         const ObjectiveLoss sharded =
-            sharded_objective_gradient(threads, replicas, chunks, frames, objective, config, gen);
+            sharded_objective_gradient(threads, replicas, chunks, frames, 0, objective, config, gen);
         const std::string what = objective_name(objective) + " in " + std::to_string(shards) + " shards";
         EXPECT_NEAR(sharded.loss.item<double>(), whole.loss.item<double>(), 1e-5) << what;
         EXPECT_EQ(sharded.conditional_terms, whole.conditional_terms) << what;
@@ -591,6 +649,25 @@ TEST(ChunkStartSampler, UniformEpochsByDefaultAndAFixedDemoShareOnRequest) {
   EXPECT_EQ(ChunkStartSampler(demos_only, 8, 0.5, 7).per_batch(), (std::vector<int64_t>{8}));
   // The same seed draws the same batches.
   ChunkStartSampler again(chunks, 20, 0.5, 7), other(chunks, 20, 0.5, 8);
+  {
+    // An own unconditional batch: 6 more starts per batch, all of them from successful
+    // episodes under `successes_only` (here the demonstrations, 0..9; the rollout failed).
+    ChunkStartSampler own(chunks, 20, 0.0, 7, 6, true);
+    EXPECT_EQ(own.per_batch(), (std::vector<int64_t>{20, 6}));
+    EXPECT_EQ(own.unconditional_only(), 6);
+    for (int b = 0; b < 4; ++b) {
+      torch::Tensor s = own.next();
+      ASSERT_EQ(s.numel(), 26);
+      EXPECT_EQ(count_demo(s.slice(0, 20)), 6) << "batch " << b;
+    }
+    // Over every frame: the group holds all 100; none without a successful frame.
+    EXPECT_EQ(ChunkStartSampler(chunks, 20, 0.0, 7, 6, false).per_batch(), (std::vector<int64_t>{20, 6}));
+    PolicyChunks failures({&rollout}, constant_layout(), 3, 1024, 16, {});
+    EXPECT_EQ(ChunkStartSampler(failures, 20, 0.0, 7, 6, true).unconditional_only(), 0);
+    // Without one, the batches are those of the plain sampler.
+    ChunkStartSampler plain(chunks, 20, 0.0, 7), zero(chunks, 20, 0.0, 7, 0, true);
+    EXPECT_TRUE(torch::equal(plain.next(), zero.next()));
+  }
   ChunkStartSampler first(chunks, 20, 0.5, 7);
   const torch::Tensor a = first.next();
   EXPECT_TRUE(torch::equal(a, again.next()));

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -167,6 +168,54 @@ TEST_F(PolicyTraining, AThinBranchFallsBackInsteadOfBeingTrained) {
   EXPECT_EQ(kept.config().objective, PolicyObjective::kFacd);
   EXPECT_TRUE(kept.trained().negative);
   EXPECT_TRUE(s.fallback.empty()) << s.fallback;
+}
+
+// [policy] unconditional_first_steps: PR-CFG's first steps train the unconditional term alone,
+// so their loss is that term's mean; after them the positive terms add theirs.
+TEST_F(PolicyTraining, TheUnconditionalTermTrainsAloneForItsFirstSteps) {
+  PolicyConfig c = config(6);
+  c.objective = PolicyObjective::kPrcfg;
+  c.unconditional_first_steps = 3;
+  const LabelsFile labels = labels_with(data_, 60, 0);
+  PolicyTrainRequest request = policy_train_request(c, "demos.h5", "labels.h5");
+  request.log_every = 1;
+  PolicyTrainSummary s;
+  Policy::train(data_, request, &labels, nullptr, &s);
+  ASSERT_EQ(s.log.size(), 6u);
+  for (const PolicyTrainLog& l : s.log) {
+    ASSERT_TRUE(std::isfinite(l.conditional)) << "step " << l.step;  // positive terms in every batch
+    if (l.step <= 3) {
+      EXPECT_NEAR(l.loss, l.unconditional, 1e-5 * l.loss) << "step " << l.step;
+    } else {
+      EXPECT_GT(l.loss, l.unconditional * (1.0 + 1e-3)) << "step " << l.step;
+    }
+  }
+}
+
+// [policy] unconditional_batch through the trainer: the own rows reach the in-process shards
+// as they reach one thread (the same weights up to float summation order), and they change
+// what is trained.
+TEST_F(PolicyTraining, AnOwnUnconditionalBatchTrainsTheSameOnEveryShardCount) {
+  data_.episodes[2].info.source = EpisodeSource::kRollout;
+  data_.episodes[2].info.success = false;
+  const LabelsFile labels = labels_with(data_, 20, 20);
+  auto trained = [&](int own, int threads) {
+    PolicyConfig c = config(3);
+    c.objective = PolicyObjective::kFacd;
+    c.unconditional_set = UnconditionalSet::kSuccesses;
+    c.unconditional_batch = own;
+    c.threads = threads;
+    const Policy p = Policy::train(data_, policy_train_request(c, "demos.h5", "labels.h5"), &labels);
+    const std::string path = (dir_ / ("own" + std::to_string(own) + "_" + std::to_string(threads) + ".pt")).string();
+    p.save(path);
+    FlowPolicy model(c, p.layout());
+    nn::load_checkpoint_weights(path, *model);
+    return model->trainable_parameters();
+  };
+  const auto one = trained(8, 1), two = trained(8, 2);
+  ASSERT_EQ(one.size(), two.size());
+  for (size_t i = 0; i < one.size(); ++i) EXPECT_TRUE(torch::allclose(one[i], two[i], 1e-4, 1e-5)) << i;
+  EXPECT_FALSE(same(one, trained(0, 1)));
 }
 
 }  // namespace
