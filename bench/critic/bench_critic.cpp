@@ -12,6 +12,10 @@
 //     every layer (2.38 MFLOP per centre at the default size), as issue 14 counts them; the
 //     centre-only last layer does about 1.6x fewer, so gemm_frac can be read as "share of the
 //     sgemm-bound rate of the full computation".
+//   BM_CriticLabelFused: the same with CriticConfig::fused_kernels, the native labelling path
+//     (GlcCriticImpl::forward_labelling, nn/temporal_encoder_kernel.h), at the default pass
+//     size; gemm_frac counts the same nominal FLOPs (it computes fewer: its padding centres are
+//     skipped and its last layer has no key and value GEMM), so that the two rates compare.
 //   BM_LabelFloor: the TempEnc's share of a labelling pass (512 centres, 1 thread) that no
 //     implementation of this model avoids, as frames per second: its GEMMs (the per-frame
 //     first-layer projection, then for every window token the out-projection and feed-forward
@@ -142,13 +146,15 @@ void run_train(benchmark::State& state, int stage) {
 void BM_CriticTrainStage1(benchmark::State& state) { run_train(state, 1); }
 void BM_CriticTrainStage2(benchmark::State& state) { run_train(state, 2); }
 
-// Args: threads, centres per forward pass (CriticConfig::eval_batch_frames).
-void BM_CriticLabel(benchmark::State& state) {
+// Args: threads, centres per forward pass (CriticConfig::eval_batch_frames). fused:
+// CriticConfig::fused_kernels (training is the same either way; labelling takes the native path).
+void run_label(benchmark::State& state, bool fused) {
   Dataset data = make_data();
   CriticConfig config;
   config.stage1_epochs = 1;
   config.stage2_epochs = 1;
   config.eval_batch_frames = static_cast<int>(state.range(1));
+  config.fused_kernels = fused;
   Critic critic = Critic::train({{"bench", data}}, config);  // sets 1 thread; the benchmark's count follows
   const int threads = static_cast<int>(state.range(0));
   sgemm_gflops(threads);  // measured before, not inside, the timed loop
@@ -169,6 +175,9 @@ void BM_CriticLabel(benchmark::State& state) {
       static_cast<double>(processed) * temporal_flops_per_centre(config) / (sgemm_gflops(threads) * 1e9),
       benchmark::Counter::kIsRate);
 }
+
+void BM_CriticLabel(benchmark::State& state) { run_label(state, false); }
+void BM_CriticLabelFused(benchmark::State& state) { run_label(state, true); }
 
 void BM_LabelFloor(benchmark::State& state) {
   set_torch_threads(1);
@@ -256,6 +265,7 @@ BENCHMARK(BM_CriticLabel)
     ->Args({2, 2048})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+BENCHMARK(BM_CriticLabelFused)->Args({1, 512})->Args({2, 512})->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_LabelFloor)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_WindowAttention)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseRealTime();
 

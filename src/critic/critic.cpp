@@ -388,10 +388,19 @@ std::vector<CriticPrediction> Critic::predict(const std::vector<const Episode*>&
         chunks.begin() + static_cast<std::ptrdiff_t>(i),
         chunks.begin() + static_cast<std::ptrdiff_t>(std::min(chunks.size(), i + chunks_per_pass)));
     CriticBatch b = frames.batch(part, L, cfg.context_radius());
-    CriticOutput out = model->forward(b.input);
     torch::Tensor valid = b.valid.nonzero().squeeze(1);
     PassResult& r = passes[pass];
     r.where = b.frame.index_select(0, valid);
+    if (cfg.fused_kernels) {
+      // The native path computes the real centres alone, in valid's order.
+      CriticOutput out = model->forward_labelling(b.input, valid);
+      r.cost_raw = out.cost_raw;
+      r.cost_hat = out.cost_hat;
+      if (out.phase_log_probs.defined()) r.phase = out.phase_log_probs.argmax(1);
+      if (out.progress.defined()) r.progress = out.progress;
+      return;
+    }
+    CriticOutput out = model->forward(b.input);
     r.cost_raw = out.cost_raw.index_select(0, valid);
     r.cost_hat = out.cost_hat.index_select(0, valid);
     if (out.phase_log_probs.defined()) r.phase = out.phase_log_probs.index_select(0, valid).argmax(1);

@@ -55,7 +55,10 @@ std::string CriticConfig::to_json() const { return config_fields::fields_to_json
 CriticConfig CriticConfig::from_json(const std::string& json) {
   CriticConfig c;
   try {
-    config_fields::fields_from_json(c, nlohmann::json::parse(json));
+    nlohmann::json j = nlohmann::json::parse(json);
+    // Written before the fused labelling path: LibTorch's operators, as it labelled then.
+    if (j.is_object() && !j.contains("fused_kernels")) j["fused_kernels"] = false;
+    config_fields::fields_from_json(c, j);
   } catch (const Error&) {
     throw;
   } catch (const std::exception& e) {

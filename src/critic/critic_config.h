@@ -78,6 +78,14 @@ struct CriticConfig {
   double valid_fraction = 0.2;  // seeded per-task episode split when the store has no mask/valid
   int64_t seed = 0;
   int threads = 1;            // training: in-process shards of every batch (> 1); labelling: passes at once
+  // Labelling (Critic::predict) on native kernels: the TempEnc as nn/temporal_encoder_kernel.h
+  // (BLAS GEMMs and one fused pass per element-wise chain), the MLPs as nn::fused_mlp, padding
+  // centres skipped (GlcCriticImpl::forward_labelling); false runs forward()'s LibTorch
+  // operators, the reference. The two agree within float tolerance, not bit for bit
+  // (tests/critic/test_critic_labelling.cpp). Training always runs the reference path. Not
+  // architecture: a checkpoint without the key (written before it existed) labels on the
+  // reference path, as it did.
+  bool fused_kernels = false;
 
   bool uses_correction() const { return variant != CriticVariant::kRaw; }
   bool uses_temporal() const { return uses_correction() && variant != CriticVariant::kNoTemporal; }
@@ -126,6 +134,7 @@ struct CriticConfig {
     v("valid_fraction", valid_fraction, InRange{0.0, 1.0, false, true});
     v("seed", seed);
     v("threads", threads, Positive{});
+    v("fused_kernels", fused_kernels);
   }
 
   // Reads [critic]; unknown keys and out-of-range values are pace::Errors naming the key.

@@ -5,6 +5,8 @@
 #include <set>
 
 #include "core/error.h"
+#include "nn/fused_mlp.h"
+#include "nn/temporal_encoder_kernel.h"
 #include "nn/window_attention.h"
 
 namespace pace {
@@ -146,24 +148,38 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
     fused.push_back(f_t);
   }
   if (config_.uses_motion()) {
-    // eq (4): [f_t; f_t - f_{t-1}; f_{t+1} - f_t].
-    // A neighbour outside the episode stands in as f_t itself: zero motion at the edges,
-    // whatever the padding holds.
     torch::Tensor prev_out = input.outside.narrow(1, ctx - 1, L).reshape({N, 1});
     torch::Tensor next_out = input.outside.narrow(1, ctx + 1, L).reshape({N, 1});
-    torch::Tensor prev = torch::where(prev_out, f_t, f_all.narrow(1, ctx - 1, L).reshape({N, F}));
-    torch::Tensor next = torch::where(next_out, f_t, f_all.narrow(1, ctx + 1, L).reshape({N, F}));
-    fused.push_back(motion_->forward(torch::cat({f_t, f_t - prev, next - f_t}, 1)));
+    fused.push_back(motion_->forward(motion_input(f_t, f_all.narrow(1, ctx - 1, L).reshape({N, F}),
+                                                  f_all.narrow(1, ctx + 1, L).reshape({N, F}), prev_out, next_out)));
   }
   torch::Tensor h = fuse_->forward(torch::cat(fused, 1));  // h_t = MLP_p([h_temp; h_motion])
+  task_heads_forward(h, input.head, /*fused=*/false, out);
+  return out;
+}
 
+torch::Tensor GlcCriticImpl::motion_input(const torch::Tensor& f_t, const torch::Tensor& prev,
+                                          const torch::Tensor& next, const torch::Tensor& prev_outside,
+                                          const torch::Tensor& next_outside) {
+  // eq (4): [f_t; f_t - f_{t-1}; f_{t+1} - f_t].
+  torch::Tensor p = torch::where(prev_outside, f_t, prev);
+  torch::Tensor n = torch::where(next_outside, f_t, next);
+  return torch::cat({f_t, f_t - p, n - f_t}, 1);
+}
+
+void GlcCriticImpl::task_heads_forward(const torch::Tensor& h, const torch::Tensor& head, bool fused_mlps,
+                                       CriticOutput& out) {
+  const int64_t N = h.size(0);
+  auto mlp = [&](nn::Mlp& m, const torch::Tensor& x) {
+    return fused_mlps ? nn::fused_mlp(x, m->weights(), m->biases()) : m->forward(x);
+  };
   int64_t max_phases = 1;
   for (const auto& t : tasks_) max_phases = std::max(max_phases, t.num_phases);
-  out.delta = torch::zeros({N}, f_t.options());
-  if (config_.uses_phase()) out.phase_log_probs = torch::full({N, max_phases}, kMissingPhaseLogProb, f_t.options());
-  if (config_.uses_progress()) out.progress = torch::zeros({N}, f_t.options());
+  out.delta = torch::zeros({N}, h.options());
+  if (config_.uses_phase()) out.phase_log_probs = torch::full({N, max_phases}, kMissingPhaseLogProb, h.options());
+  if (config_.uses_progress()) out.progress = torch::zeros({N}, h.options());
   for (size_t k = 0; k < task_heads_.size(); ++k) {
-    torch::Tensor idx = (input.head == static_cast<int64_t>(k)).nonzero().squeeze(1);
+    torch::Tensor idx = (head == static_cast<int64_t>(k)).nonzero().squeeze(1);
     if (idx.numel() == 0) continue;
     TaskHeads& heads = task_heads_[k];
     torch::Tensor hk = h.index_select(0, idx);
@@ -187,11 +203,103 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
       out.progress = out.progress.index_copy(0, idx, pk);
       g_in.push_back(pk.unsqueeze(1));
     }
-    torch::Tensor dk = heads->correction->forward(torch::cat(g_in, 1)).squeeze(1);  // eq (7), Delta = G([l_raw; z; p])
+    torch::Tensor dk = mlp(heads->correction, torch::cat(g_in, 1)).squeeze(1);  // eq (7), Delta = G([l_raw; z; p])
     out.delta = out.delta.index_copy(0, idx, dk);
   }
   out.cost_hat = out.cost_raw + lambda_ * out.delta;  // eq (7)
+}
+
+CriticOutput GlcCriticImpl::forward_labelling(const CriticInput& input, const torch::Tensor& centres) {
+  if (torch::GradMode::is_enabled()) throw Error("the critic's fused labelling pass has no gradient (NoGradGuard)");
+  if (is_training() && config_.dropout > 0.0) throw Error("the critic's fused labelling pass needs dropout off (eval)");
+  const int64_t C = input.chunks, L = input.chunk_len, ctx = input.context, S = L + 2 * ctx;
+  if (ctx < config_.context_radius()) {
+    throw Error("critic input has " + std::to_string(ctx) + " context frames, the model needs " +
+                std::to_string(config_.context_radius()));
+  }
+  torch::Tensor f_all = encoder_->forward(input.frames).contiguous();  // [C S, F]
+  const int64_t F = f_all.size(1);
+  const torch::Tensor index = centres.to(torch::kInt64).contiguous();
+  const torch::Tensor chunk = index.div(L, "floor"), offset = index - chunk * L;  // centre (c, l): frame ctx + l of c
+  const torch::Tensor row = chunk * S + ctx + offset;                             // its row of f_all
+  const torch::Tensor f_t = f_all.index_select(0, row);
+
+  auto mlp = [](nn::Mlp& m, const torch::Tensor& x) { return nn::fused_mlp(x, m->weights(), m->biases()); };
+  CriticOutput out;
+  out.logits = mlp(base_, f_t);  // eq (6): single frame only
+  out.cost_raw = torch::softmax(out.logits, 1).matmul(centres_);
+  if (!config_.uses_correction()) {
+    out.delta = torch::zeros_like(out.cost_raw);
+    out.cost_hat = out.cost_raw;
+    return out;
+  }
+  std::vector<torch::Tensor> fused;
+  if (config_.uses_temporal()) {
+    fused.push_back(temporal_centre_fused(f_all.view({C, S, F}), input.outside, ctx, chunk, offset));  // h_temp, eq (3)
+  } else {
+    fused.push_back(f_t);
+  }
+  if (config_.uses_motion()) {
+    const torch::Tensor outside = input.outside.reshape({C * S});
+    fused.push_back(mlp(motion_, motion_input(f_t, f_all.index_select(0, row - 1), f_all.index_select(0, row + 1),
+                                              outside.index_select(0, row - 1).unsqueeze(1),
+                                              outside.index_select(0, row + 1).unsqueeze(1))));
+  }
+  torch::Tensor h = mlp(fuse_, torch::cat(fused, 1));  // h_t = MLP_p([h_temp; h_motion])
+  task_heads_forward(h, input.head.index_select(0, index), /*fused=*/true, out);
   return out;
+}
+
+torch::Tensor GlcCriticImpl::temporal_centre_fused(const torch::Tensor& frames, const torch::Tensor& outside,
+                                                   int64_t context, const torch::Tensor& chunk,
+                                                   const torch::Tensor& offset) {
+  const int64_t S = frames.size(1), F = frames.size(2), r = config_.window_radius, W = 2 * r + 1;
+  const int64_t M = chunk.size(0);
+  // Window of centre (c, l): frames context - r + l .. context + r + l of chunk c.
+  const torch::Tensor first = (offset + (context - r)).contiguous();
+  torch::Tensor pad = outside.to(torch::kBool).unfold(1, W, 1).reshape({-1, W});  // [C (S - W + 1), W]
+  pad = pad.index_select(0, chunk * (S - W + 1) + first).contiguous();
+  pad.select(1, r).fill_(false);  // as forward(): the centre token is never masked
+  std::vector<nn::EncoderLayerWeights> layers;
+  for (const auto& module : *temporal_->layers) {
+    auto layer = module->as<torch::nn::TransformerEncoderLayerImpl>();
+    auto ptr = [](const torch::Tensor& t) {
+      if (!t.is_contiguous() || t.scalar_type() != torch::kFloat32) throw Error("TempEnc parameters must be float");
+      return t.data_ptr<float>();
+    };
+    nn::EncoderLayerWeights w;
+    w.in_proj_weight = ptr(layer->self_attn->in_proj_weight);
+    w.in_proj_bias = ptr(layer->self_attn->in_proj_bias);
+    w.out_proj_weight = ptr(layer->self_attn->out_proj->weight);
+    w.out_proj_bias = ptr(layer->self_attn->out_proj->bias);
+    w.linear1_weight = ptr(layer->linear1->weight);
+    w.linear1_bias = ptr(layer->linear1->bias);
+    w.linear2_weight = ptr(layer->linear2->weight);
+    w.linear2_bias = ptr(layer->linear2->bias);
+    w.norm1_weight = ptr(layer->norm1->weight);
+    w.norm1_bias = ptr(layer->norm1->bias);
+    w.norm2_weight = ptr(layer->norm2->weight);
+    w.norm2_bias = ptr(layer->norm2->bias);
+    w.norm1_eps = static_cast<float>(layer->norm1->options.eps());
+    w.norm2_eps = static_cast<float>(layer->norm2->options.eps());
+    w.feed_forward = layer->linear1->weight.size(0);
+    layers.push_back(w);
+  }
+  const torch::Tensor chunk_index = chunk.contiguous();
+  nn::TemporalWindows windows;
+  windows.frames = frames.data_ptr<float>();
+  windows.chunks = frames.size(0);
+  windows.chunk_frames = S;
+  windows.chunk_stride = frames.stride(0);
+  windows.positions = positions_.data_ptr<float>();
+  windows.radius = r;
+  windows.windows = M;
+  windows.chunk = chunk_index.data_ptr<int64_t>();
+  windows.first = first.data_ptr<int64_t>();
+  windows.padding = pad.data_ptr<bool>();
+  torch::Tensor h_temp = torch::empty({M, F}, frames.options());
+  nn::temporal_encoder_centres(windows, layers, {F, config_.temporal_heads}, h_temp.data_ptr<float>());
+  return h_temp;
 }
 
 torch::Tensor GlcCriticImpl::temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad) {

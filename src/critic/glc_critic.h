@@ -60,6 +60,14 @@ class GlcCriticImpl : public torch::nn::Module {
  public:
   GlcCriticImpl(const CriticConfig& config, const nn::ObservationLayout& layout, const std::vector<CriticTask>& tasks);
   CriticOutput forward(const CriticInput& input);
+  // Labelling's native path (CriticConfig::fused_kernels): forward()'s outputs for the centres
+  // `centres` alone ([M] int64, indices into the input's C L centres; a padding centre's work
+  // is skipped), rows in that order. Inference only: under a NoGradGuard, with dropout off (a
+  // pace::Error otherwise). E_v and the heads' small Linears stay LibTorch's; the TempEnc is
+  // nn/temporal_encoder_kernel.h over the encoder's frames, the MLPs (F_theta, MLP_m, MLP_p,
+  // G_psi) nn::fused_mlp. Equal to forward() within float tolerance, not bit for bit (the
+  // deviations are those two kernels'; tests/critic/test_critic_labelling.cpp).
+  CriticOutput forward_labelling(const CriticInput& input, const torch::Tensor& centres);
 
   const CriticConfig& config() const { return config_; }
   const std::vector<CriticTask>& tasks() const { return tasks_; }
@@ -104,6 +112,19 @@ class GlcCriticImpl : public torch::nn::Module {
   torch::Tensor temporal_centre_reference(const torch::Tensor& windows, const torch::Tensor& pad);
 
  private:
+  // The TempEnc's centre outputs [M, F] by nn::temporal_encoder_centres: frames [C, S, F] (the
+  // encoder's, contiguous), outside [C, S], centre m at chunk[m], frame context + offset[m].
+  torch::Tensor temporal_centre_fused(const torch::Tensor& frames, const torch::Tensor& outside, int64_t context,
+                                      const torch::Tensor& chunk, const torch::Tensor& offset);
+  // eq (4)'s input [f_t; f_t - f_{t-1}; f_{t+1} - f_t], a neighbour outside its episode
+  // standing in as f_t itself (zero motion at the edges, whatever the padding holds).
+  static torch::Tensor motion_input(const torch::Tensor& f_t, const torch::Tensor& prev, const torch::Tensor& next,
+                                    const torch::Tensor& prev_outside, const torch::Tensor& next_outside);
+  // eq (5) and (7) per task from h [N, hidden] and l_raw: fills out's phase_log_probs, progress,
+  // delta and cost_hat (cost_raw and logits already set). head [N]: each row's task head. fused:
+  // G_psi through nn::fused_mlp.
+  void task_heads_forward(const torch::Tensor& h, const torch::Tensor& head, bool fused, CriticOutput& out);
+
   CriticConfig config_;
   std::vector<CriticTask> tasks_;
   nn::ObservationEncoder encoder_{nullptr};

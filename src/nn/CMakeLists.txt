@@ -3,6 +3,7 @@ target_sources(pace_base PRIVATE
   lr_schedule.cpp
   mlp_kernel.cpp
   observation_layout.cpp
+  temporal_encoder_kernel.cpp
   window_attention_kernel.cpp)
 target_sources(pace_learning PRIVATE
   checkpoint.cpp
@@ -26,6 +27,9 @@ set_source_files_properties(window_attention_kernel.cpp TARGET_DIRECTORY pace_ba
 # conditions as the attention loops. Its GEMMs call OpenBLAS's cblas_sgemm: the library LibTorch
 # itself loads (libopenblas.so.0; the executables find the OpenMP build through their RPATH).
 set_source_files_properties(mlp_kernel.cpp TARGET_DIRECTORY pace_base
+  PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
+# The critic's fused TempEnc for labelling: LayerNorm, softmax and GELU passes, the same conditions.
+set_source_files_properties(temporal_encoder_kernel.cpp TARGET_DIRECTORY pace_base
   PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 find_library(PACE_OPENBLAS_LIBRARY NAMES libopenblas.so.0 openblas
              PATHS ${PACE_OPENBLAS_OPENMP_DIR} /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE} REQUIRED)

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "nn/cpu_dispatch.h"
 #include "nn/vector_math.h"
 
 // OpenBLAS's C interface. Declared here rather than through <cblas.h>, which only the
@@ -34,19 +35,15 @@ void sgemm(bool transpose_a, bool transpose_b, int64_t m, int64_t n, int64_t k, 
               c, static_cast<int>(ldc));
 }
 
-// The element-wise passes in two builds, chosen once by the CPU: AVX2 with FMA (every x86-64
-// CPU since 2013, the kernels core/kernel_choice.h pins for LibTorch and OpenBLAS) and the
-// baseline SSE2. With AVX2 they run 8 floats at a time with fused multiply-adds, about 3x the
-// baseline for the GELU pass, which was otherwise ~14% of a training step (measured in
-// bench_policy). Every CPU with AVX2 and FMA runs the same build, so computes the same bits.
+// The element-wise passes in two builds, chosen once by the CPU (nn/cpu_dispatch.h). With AVX2
+// they run 8 floats at a time with fused multiply-adds, about 3x the baseline for the GELU
+// pass, which was otherwise ~14% of a training step (measured in bench_policy).
 #if defined(__GNUC__) && defined(__x86_64__)
-#define PACE_AVX2_FMA __attribute__((target("avx2,fma")))
 bool use_avx2_fma() {
   static const bool supported = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   return supported;
 }
 #else
-#define PACE_AVX2_FMA
 bool use_avx2_fma() { return false; }
 #endif
 

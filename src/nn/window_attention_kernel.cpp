@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "nn/cpu_dispatch.h"
 #include "nn/vector_math.h"
 
 // Compiled with -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt): nothing here reads
@@ -39,11 +40,16 @@ void transpose_head(const TokenArray& a, int64_t n, int64_t W, int64_t Wp, int64
   }
 }
 
-template <int D>
-void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
-                  const WindowAttentionShape& shape, float* probs, float* context) {
+// kNative: window_attention_forward_native's variant (window_attention_kernel.h): eight keys
+// at a time and the scores padded to a multiple of 8 with -inf, the softmax's max and sum over
+// them in eight lanes (the max is the same number; the sum is added in another order), for a
+// build with AVX2 and FMA. Otherwise the reference's loops, unchanged.
+template <int D, bool kNative>
+PACE_VECTOR_INLINE void forward_body(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                                     const WindowAttentionShape& shape, float* probs, float* context) {
+  constexpr int kKeys = kNative ? 8 : 4;  // keys per block of scores
   const int64_t N = shape.windows, Q = shape.queries, W = shape.keys, H = shape.heads;
-  const int64_t d = D > 0 ? D : shape.head_dim, F = H * d, Wp = round_up4(W);
+  const int64_t d = D > 0 ? D : shape.head_dim, F = H * d, Wp = (W + kKeys - 1) / kKeys * kKeys;
   std::vector<float> keys_t(static_cast<size_t>(d * Wp)), scores(static_cast<size_t>(Wp));
   std::vector<float> acc_store(static_cast<size_t>(d));
   const float minus_inf = -std::numeric_limits<float>::infinity();
@@ -54,15 +60,15 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
       for (int64_t i = 0; i < Q; ++i) {
         const float* qi = token(q, n, i) + h * d;
         float* s = scores.data();
-        // s_j = sum_e q_e k_je, e in order, four keys at a time in registers.
-        for (int64_t j0 = 0; j0 < Wp; j0 += 4) {
-          float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+        // s_j = sum_e q_e k_je, e in order, kKeys keys at a time in registers.
+        for (int64_t j0 = 0; j0 < Wp; j0 += kKeys) {
+          float acc[kKeys] = {};
           for (int64_t e = 0; e < d; ++e) {
             const float qe = qi[e];
             const float* kt = keys_t.data() + e * Wp + j0;
-            for (int jj = 0; jj < 4; ++jj) acc[jj] += qe * kt[jj];
+            for (int jj = 0; jj < kKeys; ++jj) acc[jj] += qe * kt[jj];
           }
-          for (int jj = 0; jj < 4; ++jj) s[j0 + jj] = acc[jj];
+          for (int jj = 0; jj < kKeys; ++jj) s[j0 + jj] = acc[jj];
         }
         // softmax over the keys that are not padding, as exp(s - max) / sum.
         if (pad) {
@@ -71,14 +77,32 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
         // The largest score (std::max skips NaN), and whether any score is NaN (an integer OR,
         // which vectorises).
         float top = minus_inf;
-        for (int64_t j = 0; j < W; ++j) top = std::max(top, s[j]);
+        float lanes[kKeys];
+        if (kNative) {
+          for (int64_t j = W; j < Wp; ++j) s[j] = minus_inf;  // the last block's tail: exp gives 0
+          for (int jj = 0; jj < kKeys; ++jj) lanes[jj] = minus_inf;
+          for (int64_t j0 = 0; j0 < Wp; j0 += kKeys)
+            for (int jj = 0; jj < kKeys; ++jj) lanes[jj] = max_of(lanes[jj], s[j0 + jj]);
+          for (int jj = 0; jj < kKeys; ++jj) top = max_of(top, lanes[jj]);
+        } else {
+          for (int64_t j = 0; j < W; ++j) top = std::max(top, s[j]);
+        }
         int nan_scores = 0;
         for (int64_t j = 0; j < W; ++j) nan_scores |= s[j] != s[j];
         const bool nan_row = nan_scores || top == minus_inf;
-        if (nan_row) top = 0.0f;                                             // computed through, then overwritten below
-        for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
+        if (nan_row) top = 0.0f;  // computed through, then overwritten below
         float sum = 0.0f;
-        for (int64_t j = 0; j < W; ++j) sum += s[j];
+        if (kNative) {
+          for (int64_t j = 0; j < Wp; ++j) s[j] = exp_nonpositive(s[j] - top);
+          for (int jj = 0; jj < kKeys; ++jj) lanes[jj] = 0.0f;
+          for (int64_t j0 = 0; j0 < Wp; j0 += kKeys)
+            for (int jj = 0; jj < kKeys; ++jj) lanes[jj] += s[j0 + jj];
+          sum = ((lanes[0] + lanes[kKeys / 2]) + (lanes[1] + lanes[kKeys / 2 + 1])) +
+                ((lanes[2] + lanes[kKeys / 2 + 2]) + (lanes[3] + lanes[kKeys / 2 + 3]));
+        } else {
+          for (int64_t j = 0; j < W; ++j) s[j] = exp_nonpositive(s[j] - top);  // exp(-inf) = 0: padding
+          for (int64_t j = 0; j < W; ++j) sum += s[j];
+        }
         const float inv = 1.0f / sum;
         for (int64_t j = 0; j < W; ++j) s[j] *= inv;
         if (probs) std::copy(s, s + W, probs + ((n * H + h) * Q + i) * W);
@@ -103,6 +127,32 @@ void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v,
       }
     }
   }
+}
+
+template <int D>
+void forward_impl(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                  const WindowAttentionShape& shape, float* probs, float* context) {
+  forward_body<D, false>(q, k, v, padding, shape, probs, context);
+}
+
+template <int D>
+PACE_AVX2_FMA void forward_native_avx2(const TokenArray& q, const TokenArray& k, const TokenArray& v,
+                                       const bool* padding, const WindowAttentionShape& shape, float* probs,
+                                       float* context) {
+  forward_body<D, true>(q, k, v, padding, shape, probs, context);
+}
+
+template <int D>
+void forward_native_baseline(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                             const WindowAttentionShape& shape, float* probs, float* context) {
+  forward_body<D, true>(q, k, v, padding, shape, probs, context);
+}
+
+template <int D>
+void forward_native(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                    const WindowAttentionShape& shape, float* probs, float* context) {
+  if (use_avx2_fma()) return forward_native_avx2<D>(q, k, v, padding, shape, probs, context);
+  forward_native_baseline<D>(q, k, v, padding, shape, probs, context);
 }
 
 template <int D>
@@ -198,24 +248,23 @@ void form_windows(const TokenArray& a, int64_t first, int64_t count, int64_t tok
 }
 
 void forward_stored(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
-                    const WindowAttentionShape& shape, float* probs, float* context) {
+                    const WindowAttentionShape& shape, float* probs, float* context, bool native) {
   switch (shape.head_dim) {
     case 8:
-      return forward_impl<8>(q, k, v, padding, shape, probs, context);
+      return (native ? forward_native<8> : forward_impl<8>)(q, k, v, padding, shape, probs, context);
     case 16:
-      return forward_impl<16>(q, k, v, padding, shape, probs, context);
+      return (native ? forward_native<16> : forward_impl<16>)(q, k, v, padding, shape, probs, context);
     case 32:
-      return forward_impl<32>(q, k, v, padding, shape, probs, context);
+      return (native ? forward_native<32> : forward_impl<32>)(q, k, v, padding, shape, probs, context);
     default:
-      return forward_impl<0>(q, k, v, padding, shape, probs, context);
+      return (native ? forward_native<0> : forward_impl<0>)(q, k, v, padding, shape, probs, context);
   }
 }
-}  // namespace
 
-void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
-                              const WindowAttentionShape& shape, float* probs, float* context) {
+void forward_any(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                 const WindowAttentionShape& shape, float* probs, float* context, bool native) {
   if (stored(q) && stored(k) && stored(v))
-    return forward_stored(plain(q), plain(k), plain(v), padding, shape, probs, context);
+    return forward_stored(plain(q), plain(k), plain(v), padding, shape, probs, context, native);
   const int64_t N = shape.windows, Q = shape.queries, W = shape.keys, H = shape.heads, F = H * shape.head_dim;
   const int64_t block = std::min(N, kFormedWindows);
   std::vector<float> q_formed(static_cast<size_t>(block * Q * F)), k_formed(static_cast<size_t>(block * W * F));
@@ -229,8 +278,19 @@ void window_attention_forward(const TokenArray& q, const TokenArray& k, const To
     part.windows = count;
     forward_stored({q_formed.data(), Q * F, F}, {k_formed.data(), W * F, F}, {v_formed.data(), W * F, F},
                    padding ? padding + first * W : nullptr, part, probs ? probs + first * H * Q * W : nullptr,
-                   context + first * Q * F);
+                   context + first * Q * F, native);
   }
+}
+}  // namespace
+
+void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                              const WindowAttentionShape& shape, float* probs, float* context) {
+  forward_any(q, k, v, padding, shape, probs, context, /*native=*/false);
+}
+
+void window_attention_forward_native(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
+                                     const WindowAttentionShape& shape, float* probs, float* context) {
+  forward_any(q, k, v, padding, shape, probs, context, /*native=*/true);
 }
 
 void window_attention_backward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const float* probs,

@@ -52,6 +52,16 @@ struct TokenArray {
 void window_attention_forward(const TokenArray& q, const TokenArray& k, const TokenArray& v, const bool* padding,
                               const WindowAttentionShape& shape, float* probs, float* context);
 
+// The same forward pass for the critic's fused labelling path (nn/temporal_encoder_kernel.h):
+// built for AVX2 + FMA where the CPU has them (nn/cpu_dispatch.h), scores eight keys at a time,
+// the softmax's max and sum over eight lanes. Not the bits of window_attention_forward (the
+// sum's order, fused multiply-adds): within float tolerance of it (tested in
+// tests/nn/test_temporal_encoder_kernel.cpp). window_attention_forward, which the LibTorch path
+// and training use, stays as it was.
+void window_attention_forward_native(const TokenArray& q, const TokenArray& k, const TokenArray& v,
+                                     const bool* padding, const WindowAttentionShape& shape, float* probs,
+                                     float* context);
+
 // (window_attention_backward reads stored windows only: a TokenArray there with groups, a
 // position or a scale is a pace::Error.)
 // Backward of the same, from the forward's probs and the gradient of context ([N, Q, H * d],
