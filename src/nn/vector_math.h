@@ -51,7 +51,7 @@ PACE_VECTOR_INLINE float exp_nonpositive(float x) {
 // erf), erf(u) = 1 - t (a1 + t (a2 + t (a3 + t (a4 + t a5)))) exp(-u^2), t = 1 / (1 + p u),
 // for u = |z| / sqrt 2 >= 0, so that exp(-u^2) = exp(-z^2 / 2) is phi's exponential too.
 // Both errors are absolute, about 1e-7 of Phi: GELU's values and derivative are within float
-// tolerance of LibTorch's (tested, tests/nn/test_mlp_kernel.cpp), not bitwise the same.
+// tolerance of LibTorch's (tested, tests/nn/test_fused_mlp.cpp), not bitwise the same.
 struct GeluValue {
   float value;       // gelu(z)
   float derivative;  // gelu'(z)

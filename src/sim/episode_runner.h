@@ -35,7 +35,12 @@ struct EpisodeJob {
   const float* expected_state = nullptr;
   std::string episode;  // the recorded episode's name, for errors
 
-  static EpisodeJob from_init_state(int64_t init_state, uint64_t seed) { return {init_state, seed}; }
+  static EpisodeJob from_init_state(int64_t init_state, uint64_t seed) {
+    EpisodeJob job;
+    job.init_state = init_state;
+    job.seed = seed;
+    return job;
+  }
   static EpisodeJob restored(int64_t init_state, const float* actions, int64_t frame, uint64_t seed,
                              const float* expected_state = nullptr, std::string episode = "") {
     return {init_state, seed, actions, frame, expected_state, std::move(episode)};
