@@ -115,13 +115,7 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
   torch::Tensor f_t = f_all.narrow(1, ctx, L).reshape({N, F});
 
   CriticOutput out;
-  out.logits = base_->forward(f_t);  // eq (6): single frame only
-  out.cost_raw = torch::softmax(out.logits, 1).matmul(centres_);
-  if (!config_.uses_correction()) {
-    out.delta = torch::zeros_like(out.cost_raw);
-    out.cost_hat = out.cost_raw;
-    return out;
-  }
+  if (!base_forward(f_t, /*fused_mlps=*/false, out)) return out;
 
   std::vector<torch::Tensor> fused;
   if (config_.uses_temporal()) {
@@ -156,6 +150,16 @@ CriticOutput GlcCriticImpl::forward(const CriticInput& input) {
   torch::Tensor h = fuse_->forward(torch::cat(fused, 1));  // h_t = MLP_p([h_temp; h_motion])
   task_heads_forward(h, input.head, /*fused=*/false, out);
   return out;
+}
+
+bool GlcCriticImpl::base_forward(const torch::Tensor& f_t, bool fused_mlps, CriticOutput& out) {
+  // eq (6): single frame only.
+  out.logits = fused_mlps ? nn::fused_mlp(f_t, base_->weights(), base_->biases()) : base_->forward(f_t);
+  out.cost_raw = torch::softmax(out.logits, 1).matmul(centres_);
+  if (config_.uses_correction()) return true;
+  out.delta = torch::zeros_like(out.cost_raw);
+  out.cost_hat = out.cost_raw;
+  return false;
 }
 
 torch::Tensor GlcCriticImpl::motion_input(const torch::Tensor& f_t, const torch::Tensor& prev,
@@ -226,13 +230,7 @@ CriticOutput GlcCriticImpl::forward_labelling(const CriticInput& input, const to
 
   auto mlp = [](nn::Mlp& m, const torch::Tensor& x) { return nn::fused_mlp(x, m->weights(), m->biases()); };
   CriticOutput out;
-  out.logits = mlp(base_, f_t);  // eq (6): single frame only
-  out.cost_raw = torch::softmax(out.logits, 1).matmul(centres_);
-  if (!config_.uses_correction()) {
-    out.delta = torch::zeros_like(out.cost_raw);
-    out.cost_hat = out.cost_raw;
-    return out;
-  }
+  if (!base_forward(f_t, /*fused_mlps=*/true, out)) return out;
   std::vector<torch::Tensor> fused;
   if (config_.uses_temporal()) {
     fused.push_back(temporal_centre_fused(f_all.view({C, S, F}), input.outside, ctx, chunk, offset));  // h_temp, eq (3)

@@ -116,6 +116,10 @@ class GlcCriticImpl : public torch::nn::Module {
   // encoder's, contiguous), outside [C, S], centre m at chunk[m], frame context + offset[m].
   torch::Tensor temporal_centre_fused(const torch::Tensor& frames, const torch::Tensor& outside, int64_t context,
                                       const torch::Tensor& chunk, const torch::Tensor& offset);
+  // eq (6) on the frames' features f_t [N, F]: out's logits and cost_raw (fused: F_theta through
+  // nn::fused_mlp); without the correction (the raw variant) also delta = 0 and cost_hat =
+  // cost_raw. Returns whether the correction follows.
+  bool base_forward(const torch::Tensor& f_t, bool fused_mlps, CriticOutput& out);
   // eq (4)'s input [f_t; f_t - f_{t-1}; f_{t+1} - f_t], a neighbour outside its episode
   // standing in as f_t itself (zero motion at the edges, whatever the padding holds).
   static torch::Tensor motion_input(const torch::Tensor& f_t, const torch::Tensor& prev, const torch::Tensor& next,

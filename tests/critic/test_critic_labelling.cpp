@@ -126,7 +126,9 @@ TEST(GlcCritic, FusedLabellingEqualsTheLibTorchForward) {
         EXPECT_TRUE(torch::equal(fast.phase_log_probs.le(-1e3), rows(reference.phase_log_probs).le(-1e3))) << what;
       }
       ASSERT_EQ(fast.progress.defined(), reference.progress.defined()) << what;
-      if (fast.progress.defined()) EXPECT_LE(scaled_error(fast.progress, rows(reference.progress)), kTolerance) << what;
+      if (fast.progress.defined()) {
+        EXPECT_LE(scaled_error(fast.progress, rows(reference.progress)), kTolerance) << what;
+      }
       if (variant != CriticVariant::kRaw) {
         EXPECT_GT(reference.delta.abs().max().item<double>(), 1e-3) << what;  // the correction is live
       }

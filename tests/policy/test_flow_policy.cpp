@@ -374,6 +374,19 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
   }
 }
 
+// The rows `index` of a batch of the "state" layout, as a batch of their own.
+PolicyBatch rows_at(const PolicyBatch& b, const torch::Tensor& index) {
+  PolicyBatch out;
+  out.obs.obs["state"] = b.obs.obs.at("state").index_select(0, index);
+  out.actions = b.actions.index_select(0, index);
+  out.mask = b.mask.index_select(0, index);
+  out.condition = b.condition.index_select(0, index);
+  out.task = b.task.index_select(0, index);
+  out.demo = b.demo.index_select(0, index);
+  out.success = b.success.index_select(0, index);
+  return out;
+}
+
 // unconditional_set = successes: the g = none term of eq (14) and (16) covers the rows of
 // successful episodes only, as a mean over them. Checked against an independent computation:
 // PR-CFG on a batch whose failed rows hold no positive equals PR-CFG with every row
@@ -393,14 +406,7 @@ TEST(PolicyObjectives, SuccessesOnlyUnconditionalTermIsTheMeanOverSuccessfulRows
   b.task = torch::tensor(std::vector<int64_t>{0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1});
   b.demo = torch::zeros({n}, torch::kBool);
   torch::Tensor keep = b.success.nonzero().reshape({-1});
-  PolicyBatch successes;
-  successes.obs.obs["state"] = b.obs.obs["state"].index_select(0, keep);
-  successes.actions = b.actions.index_select(0, keep);
-  successes.mask = b.mask.index_select(0, keep);
-  successes.condition = b.condition.index_select(0, keep);
-  successes.task = b.task.index_select(0, keep);
-  successes.demo = b.demo.index_select(0, keep);
-  successes.success = b.success.index_select(0, keep);
+  const PolicyBatch successes = rows_at(b, keep);
 
   PolicyConfig only = config;
   only.unconditional_set = UnconditionalSet::kSuccesses;
@@ -447,14 +453,7 @@ TEST(PolicyObjectives, AnOwnUnconditionalBatchTrainsTheUnconditionalTermAlone) {
   b.demo = torch::zeros({n}, torch::kBool);
   b.success = torch::tensor(std::vector<int64_t>{1, 0, 0, 1, 0, 1, 0, 1, 1, 0, 1, 1}).to(torch::kBool);
   b.unconditional_only = own;
-  PolicyBatch mine;
-  mine.obs.obs["state"] = b.obs.obs["state"].slice(0, n - own);
-  mine.actions = b.actions.slice(0, n - own);
-  mine.mask = b.mask.slice(0, n - own);
-  mine.condition = b.condition.slice(0, n - own);
-  mine.task = b.task.slice(0, n - own);
-  mine.demo = b.demo.slice(0, n - own);
-  mine.success = b.success.slice(0, n - own);
+  const PolicyBatch mine = rows_at(b, torch::arange(n - own, n, torch::kInt64));
 
   at::Generator g1 = at::detail::createCPUGenerator(3), g2 = at::detail::createCPUGenerator(3);
   const ObjectiveLoss split = objective_loss(policy, PolicyObjective::kPrcfg, b, config, g1);
