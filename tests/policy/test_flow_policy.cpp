@@ -374,6 +374,22 @@ TEST(PolicyObjectives, ShardsAddUpToTheWholeBatch) {
   }
 }
 
+// A batch of random one-step chunks with the given conditions, dense tasks and outcomes (no
+// demonstrations), drawn from LibTorch's global generator.
+PolicyBatch labelled_batch(const std::vector<int64_t>& condition, const std::vector<int64_t>& task,
+                           const std::vector<int64_t>& success) {
+  const int64_t n = static_cast<int64_t>(condition.size());
+  PolicyBatch b;
+  b.obs.obs["state"] = torch::randn({n, 1});
+  b.actions = torch::randn({n, 1, 1});
+  b.mask = torch::ones({n, 1});
+  b.condition = torch::tensor(condition);
+  b.task = torch::tensor(task);
+  b.demo = torch::zeros({n}, torch::kBool);
+  b.success = torch::tensor(success).to(torch::kBool);
+  return b;
+}
+
 // The rows `index` of a batch of the "state" layout, as a batch of their own.
 PolicyBatch rows_at(const PolicyBatch& b, const torch::Tensor& index) {
   PolicyBatch out;
@@ -392,19 +408,12 @@ PolicyBatch rows_at(const PolicyBatch& b, const torch::Tensor& index) {
 // PR-CFG on a batch whose failed rows hold no positive equals PR-CFG with every row
 // unconditional on the batch of its successful rows alone (the same rows, the same draws).
 TEST(PolicyObjectives, SuccessesOnlyUnconditionalTermIsTheMeanOverSuccessfulRows) {
-  const int64_t n = 12;
   torch::manual_seed(5);
   PolicyConfig config = small_config(PolicyObjective::kPrcfg);
   FlowPolicy policy(config, constant_layout());
-  PolicyBatch b;
-  b.obs.obs["state"] = torch::randn({n, 1});
-  b.actions = torch::randn({n, 1, 1});
-  b.mask = torch::ones({n, 1});
-  b.success = torch::tensor(std::vector<int64_t>{1, 0, 1, 1, 0, 0, 1, 0, 1, 1, 0, 1}).to(torch::kBool);
   // Positives only among the successes; failures hold none and negatives.
-  b.condition = torch::tensor(std::vector<int64_t>{1, 2, 0, 1, 0, 2, 1, 2, 0, 0, 2, 1});
-  b.task = torch::tensor(std::vector<int64_t>{0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1});
-  b.demo = torch::zeros({n}, torch::kBool);
+  const PolicyBatch b = labelled_batch({1, 2, 0, 1, 0, 2, 1, 2, 0, 0, 2, 1}, {0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1},
+                                       {1, 0, 1, 1, 0, 0, 1, 0, 1, 1, 0, 1});
   torch::Tensor keep = b.success.nonzero().reshape({-1});
   const PolicyBatch successes = rows_at(b, keep);
 
@@ -443,15 +452,9 @@ TEST(PolicyObjectives, AnOwnUnconditionalBatchTrainsTheUnconditionalTermAlone) {
   torch::manual_seed(6);
   PolicyConfig config = small_config(PolicyObjective::kPrcfg);
   FlowPolicy policy(config, constant_layout());
-  PolicyBatch b;
-  b.obs.obs["state"] = torch::randn({n, 1});
-  b.actions = torch::randn({n, 1, 1});
-  b.mask = torch::ones({n, 1});
   // Shared rows 0..6: none and negatives only; own rows 7..11: positives that must be ignored.
-  b.condition = torch::tensor(std::vector<int64_t>{0, 2, 2, 0, 2, 0, 2, 1, 1, 0, 1, 2});
-  b.task = torch::tensor(std::vector<int64_t>{0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1});
-  b.demo = torch::zeros({n}, torch::kBool);
-  b.success = torch::tensor(std::vector<int64_t>{1, 0, 0, 1, 0, 1, 0, 1, 1, 0, 1, 1}).to(torch::kBool);
+  PolicyBatch b = labelled_batch({0, 2, 2, 0, 2, 0, 2, 1, 1, 0, 1, 2}, {0, 0, 1, 1, 0, 1, 0, 1, 1, 0, 0, 1},
+                                 {1, 0, 0, 1, 0, 1, 0, 1, 1, 0, 1, 1});
   b.unconditional_only = own;
   const PolicyBatch mine = rows_at(b, torch::arange(n - own, n, torch::kInt64));
 
