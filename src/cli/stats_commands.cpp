@@ -12,6 +12,7 @@
 
 #include "cli/commands.h"
 #include "core/error.h"
+#include "core/json_number.h"
 #include "eval/statistics.h"
 
 namespace pace::cli {
@@ -71,9 +72,6 @@ std::vector<int64_t> parse_counts(const std::string& text, const std::string& op
   }
   return values;
 }
-
-// JSON has no infinity or NaN: a non-finite number is written as null.
-nlohmann::json json_number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 std::string text_number(double v) {
   if (std::isnan(v)) return "undefined";

@@ -67,7 +67,7 @@ int64_t check_sources(const EpisodeReader& store, const std::string& source_dir)
   return static_cast<int64_t>(by_file.size());
 }
 
-std::string number(double v) {
+std::string float_text(double v) {
   if (!std::isfinite(v)) return "nan";
   char buffer[32];
   std::snprintf(buffer, sizeof buffer, "%.9g", v);  // round-trips a float32
@@ -163,21 +163,21 @@ CreditExportResult export_credit(const std::string& store_path, const std::strin
       const std::string index = std::to_string(result.rows);
       if (want_csv) {
         csv += csv_head + std::to_string(t) + csv_mid + index + "," + facts + "," + std::to_string((*condition)[i]) +
-               "," + number((*credit)[i]);
+               "," + float_text((*credit)[i]);
         for (const auto& [k, is_float] : extra) {
           csv += ",";
-          csv += is_float ? number(columns.floats.at(k)[i]) : std::to_string(columns.ints.at(k)[i]);
+          csv += is_float ? float_text(columns.floats.at(k)[i]) : std::to_string(columns.ints.at(k)[i]);
         }
         csv += "\n";
       }
       if (want_jsonl) {
         jsonl += json_head + std::to_string(t) + json_mid + index + json_facts +
                  ",\"condition\":" + std::to_string((*condition)[i]) + ",\"credit\":";
-        auto json_number = [](double v) { return std::isfinite(v) ? number(v) : std::string("null"); };
-        jsonl += json_number((*credit)[i]);
+        auto jsonl_number = [](double v) { return std::isfinite(v) ? float_text(v) : std::string("null"); };
+        jsonl += jsonl_number((*credit)[i]);
         for (const auto& [k, is_float] : extra) {
           jsonl += "," + nlohmann::json(k).dump() + ":";
-          jsonl += is_float ? json_number(columns.floats.at(k)[i]) : std::to_string(columns.ints.at(k)[i]);
+          jsonl += is_float ? jsonl_number(columns.floats.at(k)[i]) : std::to_string(columns.ints.at(k)[i]);
         }
         jsonl += "}\n";
       }

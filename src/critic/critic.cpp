@@ -14,6 +14,7 @@
 #include <set>
 
 #include "core/error.h"
+#include "core/json_number.h"
 #include "core/log.h"
 #include "critic/critic_frames.h"
 #include "critic/critic_trainer.h"
@@ -60,12 +61,11 @@ std::string Critic::Impl::to_json() const {
     j["tasks"].push_back({{"task_id", t.task_id}, {"num_phases", t.num_phases}, {"name", t.name}});
   j["training_log"] = nlohmann::json::array();
   for (const auto& e : log) {
-    auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
     j["training_log"].push_back({{"stage", e.stage},
                                  {"epoch", e.epoch},
-                                 {"train_loss", num(e.train_loss)},
-                                 {"valid_loss", num(e.valid_loss)},
-                                 {"valid_mae", num(e.valid_mae)},
+                                 {"train_loss", json_number(e.train_loss)},
+                                 {"valid_loss", json_number(e.valid_loss)},
+                                 {"valid_mae", json_number(e.valid_mae)},
                                  {"improved", e.improved}});
   }
   j["validation_episodes"] = validation;

@@ -8,6 +8,7 @@
 #include <numeric>
 
 #include "core/error.h"
+#include "core/json_number.h"
 #include "targets/phase_progress.h"
 
 namespace pace {
@@ -64,13 +65,11 @@ CriticMetricGroup summarise(const Pool& p) {
   return g;
 }
 
-nlohmann::json number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
-
 nlohmann::json group_json(const CriticMetricGroup& g) {
   auto figures = [](const CostErrorFigures& f) {
-    return nlohmann::json{{"heldout_mae", number(f.heldout_mae)},
-                          {"boundary_mae", number(f.boundary_mae)},
-                          {"boundary_spearman", number(f.boundary_spearman)}};
+    return nlohmann::json{{"heldout_mae", json_number(f.heldout_mae)},
+                          {"boundary_mae", json_number(f.boundary_mae)},
+                          {"boundary_spearman", json_number(f.boundary_spearman)}};
   };
   return {{"episodes", g.episodes},
           {"frames", g.frames},
@@ -78,9 +77,9 @@ nlohmann::json group_json(const CriticMetricGroup& g) {
           {"cost_hat", figures(g.hat)},
           {"cost_raw", figures(g.raw)},
           {"phase_frames", g.phase_frames},
-          {"phase_accuracy", number(g.phase_accuracy)},
+          {"phase_accuracy", json_number(g.phase_accuracy)},
           {"progress_frames", g.progress_frames},
-          {"progress_mae", number(g.progress_mae)}};
+          {"progress_mae", json_number(g.progress_mae)}};
 }
 
 std::string group_line(const std::string& label, const CriticMetricGroup& g) {

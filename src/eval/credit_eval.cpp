@@ -12,6 +12,7 @@
 
 #include "core/enum_names.h"
 #include "core/error.h"
+#include "core/json_number.h"
 #include "core/progress.h"
 #include "core/rng.h"
 #include "critic/critic.h"
@@ -29,8 +30,6 @@ namespace pace::eval {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-nlohmann::json number_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 // sum_{i<k} gamma^i: the survival cost of k steps (c = 1 per step, eq (2)).
 double survival_cost(int64_t k, double gamma) {
@@ -325,32 +324,32 @@ nlohmann::json group_json(const CreditEvalGroup& g) {
           {"task_name", g.task_name},
           {"episodes", g.episodes},
           {"frames", g.frames},
-          {"mae_hat_mc", number_or_null(g.mae_hat_mc)},
-          {"mae_raw_mc", number_or_null(g.mae_raw_mc)},
-          {"mae_hat_realised", number_or_null(g.mae_hat_realised)},
-          {"mae_raw_realised", number_or_null(g.mae_raw_realised)},
-          {"mae_realised_mc", number_or_null(g.mae_realised_mc)},
-          {"credit_spearman", number_or_null(g.credit_spearman)},
-          {"credit_spearman_lo", number_or_null(g.credit_spearman_lo)},
-          {"credit_spearman_hi", number_or_null(g.credit_spearman_hi)},
-          {"mc_reliability", number_or_null(g.mc_reliability)},
-          {"within_spearman", number_or_null(g.within_spearman)},
-          {"within_spearman_lo", number_or_null(g.within_spearman_lo)},
-          {"within_spearman_hi", number_or_null(g.within_spearman_hi)},
-          {"within_mc_reliability", number_or_null(g.within_mc_reliability)},
+          {"mae_hat_mc", json_number(g.mae_hat_mc)},
+          {"mae_raw_mc", json_number(g.mae_raw_mc)},
+          {"mae_hat_realised", json_number(g.mae_hat_realised)},
+          {"mae_raw_realised", json_number(g.mae_raw_realised)},
+          {"mae_realised_mc", json_number(g.mae_realised_mc)},
+          {"credit_spearman", json_number(g.credit_spearman)},
+          {"credit_spearman_lo", json_number(g.credit_spearman_lo)},
+          {"credit_spearman_hi", json_number(g.credit_spearman_hi)},
+          {"mc_reliability", json_number(g.mc_reliability)},
+          {"within_spearman", json_number(g.within_spearman)},
+          {"within_spearman_lo", json_number(g.within_spearman_lo)},
+          {"within_spearman_hi", json_number(g.within_spearman_hi)},
+          {"within_mc_reliability", json_number(g.within_mc_reliability)},
           {"interior_frames", g.interior_frames},
-          {"interior_spearman", number_or_null(g.interior_spearman)},
-          {"interior_spearman_lo", number_or_null(g.interior_spearman_lo)},
-          {"interior_spearman_hi", number_or_null(g.interior_spearman_hi)},
-          {"interior_mc_reliability", number_or_null(g.interior_mc_reliability)},
+          {"interior_spearman", json_number(g.interior_spearman)},
+          {"interior_spearman_lo", json_number(g.interior_spearman_lo)},
+          {"interior_spearman_hi", json_number(g.interior_spearman_hi)},
+          {"interior_mc_reliability", json_number(g.interior_mc_reliability)},
           {"failed_tail_frames", g.failed_tail_frames},
           {"failed_tail_positives", g.failed_tail_positives},
           {"positives", g.positives},
           {"positives_agree", g.positives_agree},
-          {"positive_precision", number_or_null(g.positive_precision)},
+          {"positive_precision", json_number(g.positive_precision)},
           {"negatives", g.negatives},
           {"negatives_agree", g.negatives_agree},
-          {"negative_precision", number_or_null(g.negative_precision)}};
+          {"negative_precision", json_number(g.negative_precision)}};
 }
 
 }  // namespace
@@ -901,17 +900,17 @@ std::string CreditEvalResult::to_json() const {
                            {"length", f.length},
                            {"success", f.success},
                            {"phase", f.phase},
-                           {"value_mc", number_or_null(f.value_mc)},
-                           {"value_mc_std", number_or_null(f.value_mc_std)},
-                           {"value_mc_success", number_or_null(f.value_mc_success)},
-                           {"realised", number_or_null(f.realised)},
-                           {"cost_hat", number_or_null(f.cost_hat)},
-                           {"cost_raw", number_or_null(f.cost_raw)},
-                           {"credit_critic", number_or_null(f.credit_critic)},
-                           {"credit_mc", number_or_null(f.credit_mc)},
-                           {"bootstrap_mc", number_or_null(f.bootstrap_mc)},
-                           {"credit_mc_a", number_or_null(f.credit_mc_a)},
-                           {"credit_mc_b", number_or_null(f.credit_mc_b)},
+                           {"value_mc", json_number(f.value_mc)},
+                           {"value_mc_std", json_number(f.value_mc_std)},
+                           {"value_mc_success", json_number(f.value_mc_success)},
+                           {"realised", json_number(f.realised)},
+                           {"cost_hat", json_number(f.cost_hat)},
+                           {"cost_raw", json_number(f.cost_raw)},
+                           {"credit_critic", json_number(f.credit_critic)},
+                           {"credit_mc", json_number(f.credit_mc)},
+                           {"bootstrap_mc", json_number(f.bootstrap_mc)},
+                           {"credit_mc_a", json_number(f.credit_mc_a)},
+                           {"credit_mc_b", json_number(f.credit_mc_b)},
                            {"interior", f.interior},
                            {"label", f.label},
                            {"label_mc", f.label_mc}});
@@ -923,17 +922,17 @@ std::string CreditEvalResult::to_json() const {
       rows.push_back({{"source", r.source},
                       {"description", r.description},
                       {"frames", r.frames},
-                      {"spearman", number_or_null(r.spearman)},
-                      {"spearman_lo", number_or_null(r.spearman_lo)},
-                      {"spearman_hi", number_or_null(r.spearman_hi)},
+                      {"spearman", json_number(r.spearman)},
+                      {"spearman_lo", json_number(r.spearman_lo)},
+                      {"spearman_hi", json_number(r.spearman_hi)},
                       {"interior_frames", r.interior_frames},
-                      {"interior_spearman", number_or_null(r.interior_spearman)},
-                      {"interior_spearman_lo", number_or_null(r.interior_spearman_lo)},
-                      {"interior_spearman_hi", number_or_null(r.interior_spearman_hi)},
-                      {"within_spearman", number_or_null(r.within_spearman)},
-                      {"within_spearman_lo", number_or_null(r.within_spearman_lo)},
-                      {"within_spearman_hi", number_or_null(r.within_spearman_hi)},
-                      {"top_precision", number_or_null(r.top_precision)},
+                      {"interior_spearman", json_number(r.interior_spearman)},
+                      {"interior_spearman_lo", json_number(r.interior_spearman_lo)},
+                      {"interior_spearman_hi", json_number(r.interior_spearman_hi)},
+                      {"within_spearman", json_number(r.within_spearman)},
+                      {"within_spearman_lo", json_number(r.within_spearman_lo)},
+                      {"within_spearman_hi", json_number(r.within_spearman_hi)},
+                      {"top_precision", json_number(r.top_precision)},
                       {"failed_tail_frames", r.failed_tail_frames},
                       {"failed_tail_positives", r.failed_tail_positives}});
     }

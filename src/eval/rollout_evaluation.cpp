@@ -11,6 +11,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_number.h"
 #include "core/progress.h"
 #include "data/episode_store.h"
 #include "sim/rollout_video.h"
@@ -21,8 +22,6 @@ namespace pace::eval {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
 
 double number_or_nan(const nlohmann::json& j, const char* key) {
   const auto& v = j.at(key);
@@ -134,7 +133,7 @@ EvalResult evaluate_rollouts(const RolloutEvalOptions& options, const sim::Actio
 std::string EvalResult::to_json() const {
   nlohmann::json j;
   j["success_rate"] = success_rate;
-  j["avg_t_steps"] = number_or_null(avg_t_steps);
+  j["avg_t_steps"] = json_number(avg_t_steps);
   j["trials"] = trials;
   j["successes"] = successes;
   j["control_steps"] = control_steps;
@@ -148,7 +147,7 @@ std::string EvalResult::to_json() const {
     tj["trials"] = t.trials;
     tj["successes"] = t.successes;
     tj["success_rate"] = t.success_rate;
-    tj["avg_t_steps"] = number_or_null(t.avg_t_steps);
+    tj["avg_t_steps"] = json_number(t.avg_t_steps);
     tj["init_states"] = t.init_states;
     std::vector<int> success(t.success.begin(), t.success.end());
     tj["success"] = success;

@@ -10,6 +10,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_number.h"
 #include "core/log.h"
 #include "core/log_file.h"
 #include "core/progress.h"
@@ -68,8 +69,7 @@ std::pair<double, double> mean_se(const std::vector<double>& values) {
   return {mean, std::sqrt(ss / (n - 1.0)) / std::sqrt(n)};
 }
 
-// JSON has no NaN: written as null, read back as NaN.
-json number(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+// What json_number wrote, read back: null as NaN.
 double read_number(const json& j) { return j.is_null() ? std::nan("") : j.get<double>(); }
 
 // The pairs "a:b" of [study] pairs as indices into the study's methods; none configured:
@@ -273,17 +273,17 @@ std::string study_to_json(const StudyResult& r) {
                        {"display_name", m.display_name},
                        {"successes", m.successes},
                        {"trials", m.trials},
-                       {"success_rate_mean", number(m.mean)},
-                       {"success_rate_se", number(m.se)}});
+                       {"success_rate_mean", json_number(m.mean)},
+                       {"success_rate_se", json_number(m.se)}});
   }
   for (const StudyPair& p : r.pairs) {
     json d = json::array();
-    for (double v : p.differences) d.push_back(number(v));
+    for (double v : p.differences) d.push_back(json_number(v));
     pairs.push_back({{"a", p.a},
                      {"b", p.b},
                      {"differences", d},
-                     {"mean", number(p.mean)},
-                     {"se", number(p.se)},
+                     {"mean", json_number(p.mean)},
+                     {"se", json_number(p.se)},
                      {"sign_test",
                       {{"positive", p.positive}, {"negative", p.negative}, {"ties_dropped", p.ties},
                        {"p", p.sign_p}, {"p_holm", p.sign_p_holm}}},

@@ -1,0 +1,11 @@
+#pragma once
+// A double as a JSON value for pace's reports: NaN and the infinities (a metric with nothing to
+// measure) become null, the one JSON value that says "no number".
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+namespace pace {
+
+inline nlohmann::json json_number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+}  // namespace pace
