@@ -86,6 +86,18 @@ target_link_libraries(pace_cli PRIVATE pace CLI11::CLI11)
 target_compile_options(pace_cli PRIVATE ${PACE_WARNINGS})
 set_target_properties(pace_cli PROPERTIES OUTPUT_NAME pace RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
+# Unity builds: the program's units compile in batches (CMake's UNITY_BUILD), so each batch reads
+# the heavy headers (CLI11, nlohmann/json, spdlog, toml++, HDF5; LibTorch's inline code in
+# pace_learning) and instantiates their templates once. What it saves on a cold build is in
+# docs/performance.md. Off (-DPACE_UNITY_BUILD=OFF) for one unit per file, the faster
+# incremental build when one file changes.
+option(PACE_UNITY_BUILD "Compile libpace and the program in batches of units" ON)
+if(PACE_UNITY_BUILD)
+  set_target_properties(pace_base PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 16)
+  set_target_properties(pace_learning PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 6)
+  set_target_properties(pace_cli PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 10)
+endif()
+
 if(PACE_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
