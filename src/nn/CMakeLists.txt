@@ -3,6 +3,7 @@ target_sources(pace_base PRIVATE
   lr_schedule.cpp
   mlp_kernel.cpp
   observation_layout.cpp
+  packed_gemm.cpp
   temporal_encoder_kernel.cpp
   window_attention_kernel.cpp)
 target_sources(pace_learning PRIVATE

@@ -2,6 +2,7 @@
 
 #include "core/error.h"
 #include "nn/mlp_kernel.h"
+#include "nn/packed_gemm.h"
 
 namespace pace {
 
@@ -157,8 +158,8 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
 void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torch::Tensor& cond_term,
                                        const std::vector<double>& branch_weights, double dt, torch::Tensor& a) {
   // The fused path (PolicyConfig::fused_kernels): sample_from_noise's steps (a) and (b) with
-  // nn/mlp_kernel.h's BLAS GEMMs and fused bias + GELU passes, one pass per layer and step, no
-  // LibTorch operator inside the loop. The same arithmetic as the reference loop below it, up
+  // products over weights packed once per call (nn/packed_gemm.h) and nn/mlp_kernel.h's fused
+  // bias + GELU passes, one pass per layer and step, no LibTorch operator inside the loop. The same arithmetic as the reference loop below it, up
   // to float summation order and the erf of nn/vector_math.h (tested against it).
   const std::vector<torch::Tensor> weights = head_->weights(), biases = head_->biases();
   const size_t L = weights.size();
@@ -172,7 +173,14 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
   std::vector<float> buffer0(static_cast<size_t>(b * n * widest)), buffer1(buffer0.size());
   std::vector<float> mixed(static_cast<size_t>(n * widest));
   std::vector<float> weight(branch_weights.begin(), branch_weights.end());
-  const float* w0 = weights[0].data_ptr<float>();
+  // Every product of the loop has the same weights: packed once per call (nn/packed_gemm.h),
+  // the first layer's action columns, every hidden Linear after it and the last Linear. One
+  // set per thread, so that concurrent samplers share nothing and the storage is reused.
+  thread_local std::vector<nn::PackedWeight> packed;
+  packed.resize(L);
+  packed[0].pack(weights[0].data_ptr<float>() + action_offset, width, chunk, in);
+  for (size_t l = 1; l < L; ++l)
+    packed[l].pack(weights[l].data_ptr<float>(), weights[l].size(0), weights[l].size(1), weights[l].size(1));
   const float* base = obs_time.data_ptr<float>();
   const float* cond = cond_term.data_ptr<float>();
   float* pa = a.data_ptr<float>();
@@ -181,7 +189,7 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
     // First layer: [f(o); emb(tau)] share (and emb(g)'s for one branch) + a W_action^T.
     float* pre = buffer0.data();
     std::copy(base + k * n * width, base + (k + 1) * n * width, pre);
-    nn::sgemm(false, true, n, width, chunk, 1.0f, pa, chunk, w0 + action_offset, in, 1.0f, pre, width);
+    packed[0].multiply(pa, n, chunk, 1.0f, 1.0f, pre, width);
     if (L == 1) {
       // No hidden layers: the first Linear is the velocity; the branches mix linearly.
       for (int64_t i = 0; i < n * chunk; ++i) {
@@ -206,8 +214,7 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
     for (size_t l = 1; l + 1 < L; ++l) {
       float* next = h == buffer0.data() ? buffer1.data() : buffer0.data();
       const int64_t out = weights[l].size(0);
-      nn::sgemm(false, true, b * n, out, h_width, 1.0f, h, h_width, weights[l].data_ptr<float>(), h_width, 0.0f, next,
-                out);
+      packed[l].multiply(h, b * n, h_width, 1.0f, 0.0f, next, out);
       nn::bias_gelu(next, b * n, out, out, biases[l].data_ptr<float>(), nullptr);
       h = next;
       h_width = out;
@@ -225,8 +232,7 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
       last_in = mix;
     }
     // a <- a + dt (W h + bias).
-    nn::sgemm(false, true, n, chunk, h_width, step, last_in, h_width, weights[L - 1].data_ptr<float>(), h_width, 1.0f,
-              pa, chunk);
+    packed[L - 1].multiply(last_in, n, h_width, step, 1.0f, pa, chunk);
     const float* bias = biases[L - 1].data_ptr<float>();
     for (int64_t r = 0; r < n; ++r)
       for (int64_t c = 0; c < chunk; ++c) pa[r * chunk + c] += step * bias[c];
