@@ -4,6 +4,7 @@
 // kernels (window_attention_kernel.cpp, mlp_kernel.cpp), which are compiled with
 // -fno-math-errno -fno-trapping-math (src/nn/CMakeLists.txt) so that the selects vectorise.
 // Torch-free, header-only (inline).
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 
@@ -58,8 +59,11 @@ struct GeluValue {
 };
 
 PACE_VECTOR_INLINE GeluValue gelu_with_derivative(float z) {
-  const float u = min_of(max_of(z, -1e4f), 1e4f) * 0.70710678118654752f;  // z / sqrt 2, clamped for exp's range
-  const float au = u < 0.0f ? -u : u;
+  // z / sqrt 2 needs no clamp: beyond |u| = 9.35 exp_nonpositive gives 0 (u^2 = inf included),
+  // so erf_abs is exactly 1 whatever t is. |u| and erf's sign are bit operations (fabs,
+  // copysign), not selects: with selects GCC's vectorised loops computed t and poly twice.
+  const float u = z * 0.70710678118654752f;
+  const float au = std::fabs(u);
   const float t = 1.0f / (1.0f + 0.3275911f * au);
   float poly = 1.061405429f;
   poly = poly * t - 1.453152027f;
@@ -68,7 +72,7 @@ PACE_VECTOR_INLINE GeluValue gelu_with_derivative(float z) {
   poly = poly * t + 0.254829592f;
   const float gauss = exp_nonpositive(-(u * u));  // exp(-z^2 / 2)
   const float erf_abs = 1.0f - poly * t * gauss;
-  const float erf = u < 0.0f ? -erf_abs : erf_abs;
+  const float erf = std::copysign(erf_abs, u);
   const float phi_cdf = 0.5f * (1.0f + erf);  // Phi(z)
   return {z * phi_cdf, phi_cdf + z * (0.39894228040143268f * gauss)};
 }
