@@ -111,20 +111,25 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   //     activations: one small matrix product per step instead of a velocity per branch and
   //     a chain of element-wise differences.
   const int64_t F = features.size(1), T = config_.time_embed_dim, G = config_.condition_embed_dim;
+  const GuidanceBranches g = guidance_branches(rule);
+  // Each step's tau as velocity() gets it: k * dt in double, stored as float.
+  std::vector<float> tau_values(static_cast<size_t>(steps));
+  for (int k = 0; k < steps; ++k) tau_values[static_cast<size_t>(k)] = static_cast<float>(k * dt);
+  torch::Tensor time_embedding = nn::sinusoidal_embedding(torch::tensor(tau_values) * kTimeScale, T, kTimeMaxPeriod);
+  // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
+  torch::Tensor a = noise.reshape({n, -1}).to(torch::kFloat32).contiguous().clone();  // [n, H*A], standardised
+  if (config_.fused_kernels) {
+    euler_steps_fused(features.to(torch::kFloat32).contiguous(), time_embedding.contiguous(), g.branches, g.weights, dt, a);
+    return a.reshape(noise.sizes());
+  }
   torch::nn::Linear first = head_->first_linear();
   const torch::Tensor& w = first->weight;  // [hidden, F + T + G + H*A]
   const int64_t width = w.size(0);
   torch::Tensor w_action = w.narrow(1, F + T + G, w.size(1) - F - T - G).t();
-  const GuidanceBranches g = guidance_branches(rule);
   const int64_t b = static_cast<int64_t>(g.branches.size());
   torch::Tensor cond_term = torch::matmul(condition_embedding_->forward(torch::tensor(g.branches, torch::kInt64)),
                                           w.narrow(1, F + T, G).t());  // [b, width]
-  // Each step's tau as velocity() gets it: k * dt in double, stored as float.
-  std::vector<float> tau_values(static_cast<size_t>(steps));
-  for (int k = 0; k < steps; ++k) tau_values[static_cast<size_t>(k)] = static_cast<float>(k * dt);
-  torch::Tensor time_term = torch::matmul(
-      nn::sinusoidal_embedding(torch::tensor(tau_values) * kTimeScale, T, kTimeMaxPeriod),
-      w.narrow(1, F, T).t());                                       // [K, width]
+  torch::Tensor time_term = torch::matmul(time_embedding, w.narrow(1, F, T).t());  // [K, width]
   if (b == 1) time_term = time_term + cond_term[0];                 // one branch: emb(g)'s term is fixed too
   torch::Tensor obs_term = torch::addmm(first->bias, features, w.narrow(1, 0, F).t());  // [n, width]
   torch::Tensor obs_time = obs_term.unsqueeze(0) + time_term.unsqueeze(1);             // [K, n, width]
@@ -132,12 +137,6 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   torch::Tensor weights = torch::tensor(weight_values).reshape({1, b});
   const bool hidden = head_->has_hidden_layers();
   torch::nn::Linear last = head_->last_linear();
-  // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
-  torch::Tensor a = noise.reshape({n, -1}).to(torch::kFloat32).contiguous().clone();  // [n, H*A], standardised
-  if (config_.fused_kernels) {
-    euler_steps_fused(obs_time.contiguous(), cond_term.contiguous(), g.weights, dt, a);
-    return a.reshape(noise.sizes());
-  }
   torch::Tensor w_last = last->weight.t();  // [width of the last hidden layer, H*A]
   for (int k = 0; k < steps; ++k) {
     torch::Tensor pre = torch::addmm(obs_time[k], a, w_action);  // [n, width]
@@ -155,20 +154,41 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   return a.reshape(noise.sizes());
 }
 
-void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torch::Tensor& cond_term,
-                                       const std::vector<double>& branch_weights, double dt, torch::Tensor& a) {
+void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torch::Tensor& time_embedding,
+                                       const std::vector<int64_t>& branches, const std::vector<double>& branch_weights,
+                                       double dt, torch::Tensor& a) {
   // The fused path (PolicyConfig::fused_kernels): sample_from_noise's steps (a) and (b) with
   // products over weights packed once per call (nn/packed_gemm.h) and nn/mlp_kernel.h's fused
-  // bias + GELU passes, one pass per layer and step, no LibTorch operator inside the loop. The same arithmetic as the reference loop below it, up
-  // to float summation order and the erf of nn/vector_math.h (tested against it).
+  // bias + GELU passes, one pass per layer and step, no LibTorch operator inside. The same
+  // arithmetic as the reference loop in sample_from_noise, up to float summation order and the
+  // erf of nn/vector_math.h (tested against it).
   const std::vector<torch::Tensor> weights = head_->weights(), biases = head_->biases();
   const size_t L = weights.size();
-  const int64_t steps = obs_time.size(0), n = a.size(0), chunk = a.size(1);
-  const int64_t b = static_cast<int64_t>(branch_weights.size());
+  const int64_t steps = time_embedding.size(0), n = a.size(0), chunk = a.size(1);
+  const int64_t b = static_cast<int64_t>(branches.size());
   const int64_t in = weights[0].size(1), width = weights[0].size(0);
+  const int64_t F = features.size(1), T = time_embedding.size(1), G = config_.condition_embed_dim;
   const int64_t action_offset = in - chunk;  // the action's columns of the first Linear, last in velocity()'s input
   int64_t widest = width;
   for (size_t l = 0; l + 1 < L; ++l) widest = std::max(widest, weights[l].size(0));
+  const float* w0 = weights[0].data_ptr<float>();
+  // (a)'s shares of the first layer's pre-activation: the bias and f(o) per row [n, width],
+  // emb(tau) per step [K, width], emb(g) per branch [b, width] (for one branch folded into the
+  // step's share); the rows of the condition embedding are its weight's, as the lookup reads.
+  std::vector<float> obs_term(static_cast<size_t>(n * width)), time_term(static_cast<size_t>(steps * width));
+  std::vector<float> cond(static_cast<size_t>(b * width));
+  const float* bias0 = biases[0].data_ptr<float>();
+  for (int64_t r = 0; r < n; ++r) std::copy(bias0, bias0 + width, obs_term.data() + r * width);
+  nn::sgemm(false, true, n, width, F, 1.0f, features.data_ptr<float>(), F, w0, in, 1.0f, obs_term.data(), width);
+  nn::sgemm(false, true, steps, width, T, 1.0f, time_embedding.data_ptr<float>(), T, w0 + F, in, 0.0f,
+            time_term.data(), width);
+  const torch::Tensor table = condition_embedding_->weight.contiguous();  // [3, G]
+  for (int64_t j = 0; j < b; ++j)
+    nn::sgemm(false, true, 1, width, G, 1.0f, table.data_ptr<float>() + branches[static_cast<size_t>(j)] * G, G,
+              w0 + F + T, in, 0.0f, cond.data() + j * width, width);
+  if (b == 1)
+    for (int64_t k = 0; k < steps; ++k)
+      for (int64_t c = 0; c < width; ++c) time_term[static_cast<size_t>(k * width + c)] += cond[static_cast<size_t>(c)];
   // Two buffers of [b n, widest] taking turns as a layer's input and output, and the mix.
   std::vector<float> buffer0(static_cast<size_t>(b * n * widest)), buffer1(buffer0.size());
   std::vector<float> mixed(static_cast<size_t>(n * widest));
@@ -178,23 +198,23 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
   // set per thread, so that concurrent samplers share nothing and the storage is reused.
   thread_local std::vector<nn::PackedWeight> packed;
   packed.resize(L);
-  packed[0].pack(weights[0].data_ptr<float>() + action_offset, width, chunk, in);
+  packed[0].pack(w0 + action_offset, width, chunk, in);
   for (size_t l = 1; l < L; ++l)
     packed[l].pack(weights[l].data_ptr<float>(), weights[l].size(0), weights[l].size(1), weights[l].size(1));
-  const float* base = obs_time.data_ptr<float>();
-  const float* cond = cond_term.data_ptr<float>();
   float* pa = a.data_ptr<float>();
   const float step = static_cast<float>(dt);
   for (int64_t k = 0; k < steps; ++k) {
     // First layer: [f(o); emb(tau)] share (and emb(g)'s for one branch) + a W_action^T.
     float* pre = buffer0.data();
-    std::copy(base + k * n * width, base + (k + 1) * n * width, pre);
+    const float* tk = time_term.data() + k * width;
+    for (int64_t r = 0; r < n; ++r)
+      for (int64_t c = 0; c < width; ++c) pre[r * width + c] = obs_term[static_cast<size_t>(r * width + c)] + tk[c];
     packed[0].multiply(pa, n, chunk, 1.0f, 1.0f, pre, width);
     if (L == 1) {
       // No hidden layers: the first Linear is the velocity; the branches mix linearly.
       for (int64_t i = 0; i < n * chunk; ++i) {
         float v = 0.0f;
-        for (int64_t j = 0; j < b; ++j) v += weight[static_cast<size_t>(j)] * (pre[i] + (b > 1 ? cond[j * width + i % width] : 0.0f));
+        for (int64_t j = 0; j < b; ++j) v += weight[static_cast<size_t>(j)] * (pre[i] + (b > 1 ? cond[static_cast<size_t>(j * width + i % width)] : 0.0f));
         pa[i] += step * v;
       }
       continue;
@@ -207,7 +227,7 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& obs_time, const torc
     } else {
       for (int64_t j = 0; j < b; ++j) {
         std::copy(pre, pre + n * width, h + j * n * width);
-        nn::bias_gelu(h + j * n * width, n, width, width, cond + j * width, nullptr);
+        nn::bias_gelu(h + j * n * width, n, width, width, cond.data() + j * width, nullptr);
       }
     }
     int64_t h_width = width;

@@ -66,11 +66,12 @@ class FlowPolicyImpl : public torch::nn::Module {
   int64_t action_dim() const { return config_.action_dim; }
 
  private:
-  // sample_from_noise's Euler steps on the fused kernels: obs_time [K, n, width] (the first
-  // layer's bias, observation and time shares, and for one branch its emb(g) share),
-  // cond_term [b, width], a [n, H*A] contiguous, integrated in place.
-  void euler_steps_fused(const torch::Tensor& obs_time, const torch::Tensor& cond_term,
-                         const std::vector<double>& branch_weights, double dt, torch::Tensor& a);
+  // sample_from_noise's Euler steps on the fused kernels: features [n, F] and the steps' time
+  // embeddings [K, T] contiguous, the guidance rule's branches (condition ids) and their weights
+  // in eq (15) / (17), a [n, H*A] contiguous, integrated in place.
+  void euler_steps_fused(const torch::Tensor& features, const torch::Tensor& time_embedding,
+                         const std::vector<int64_t>& branches, const std::vector<double>& branch_weights, double dt,
+                         torch::Tensor& a);
 
   PolicyConfig config_;
   bool encoder_frozen_ = false;
