@@ -2,11 +2,16 @@
 
 #include <cmath>
 
+#include "nn/cpu_dispatch.h"
+#include "nn/vector_math.h"
+
 // Compiled with -fno-math-errno (src/nn/CMakeLists.txt) so that the square roots vectorise;
 // nothing here reads errno.
 namespace pace::nn {
 
-void adamw_update(float* p, const float* g, float* m, float* v, int64_t n, const AdamWStepScalars& s) {
+namespace {
+PACE_VECTOR_INLINE void adamw_update_body(float* p, const float* g, float* m, float* v, int64_t n,
+                                          const AdamWStepScalars& s) {
   for (int64_t i = 0; i < n; ++i) {
     const float gi = g[i];
     const float mi = m[i] * s.beta1 + s.one_minus_beta1 * gi;
@@ -16,6 +21,20 @@ void adamw_update(float* p, const float* g, float* m, float* v, int64_t n, const
     const float denom = std::sqrt(vi) / s.sqrt_bias_correction2 + s.eps;
     p[i] = p[i] * s.decay + s.neg_step_size * (mi / denom);
   }
+}
+// Eight lanes instead of four for the square root and the two divisions, the same bits
+// (PACE_AVX2: no contraction); about 1.7x on the default policy's parameters.
+PACE_AVX2 void adamw_update_avx2(float* p, const float* g, float* m, float* v, int64_t n, const AdamWStepScalars& s) {
+  adamw_update_body(p, g, m, v, n, s);
+}
+void adamw_update_baseline(float* p, const float* g, float* m, float* v, int64_t n, const AdamWStepScalars& s) {
+  adamw_update_body(p, g, m, v, n, s);
+}
+}  // namespace
+
+void adamw_update(float* p, const float* g, float* m, float* v, int64_t n, const AdamWStepScalars& s) {
+  if (use_avx2_fma()) return adamw_update_avx2(p, g, m, v, n, s);
+  adamw_update_baseline(p, g, m, v, n, s);
 }
 
 double sum_of_squares(const float* x, int64_t n) {

@@ -9,8 +9,15 @@
 
 #if defined(__GNUC__) && defined(__x86_64__)
 #define PACE_AVX2_FMA __attribute__((target("avx2,fma")))
+// AVX2 without FMA, for a loop that must round exactly as its baseline build does: with no
+// fused multiply-add instruction at hand the compiler cannot contract a * b + c, so the
+// per-element results of IEEE adds, multiplies, divides and square roots are the same bits
+// (nn/adamw_kernel.cpp: the optimiser of both the fused and the LibTorch paths). Chosen by
+// use_avx2_fma() all the same.
+#define PACE_AVX2 __attribute__((target("avx2")))
 #else
 #define PACE_AVX2_FMA
+#define PACE_AVX2
 #endif
 
 namespace pace::nn {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "nn/adamw_kernel.h"
 #include "nn/data_parallel_shards.h"
 
 namespace pace::nn {
@@ -69,6 +70,31 @@ TEST(FusedAdamW, SharedOutOverThreadsGivesTheSameBits) {
     ShardThreads threads(shards);
     const auto shared = run_steps<FusedAdamW>(clones(start), 10, &threads);
     for (size_t i = 0; i < start.size(); ++i) EXPECT_TRUE(torch::equal(shared[i], alone[i])) << shards << " " << i;
+  }
+}
+
+// The kernel's build for this CPU (eight lanes with AVX2) rounds as the formula does in plain
+// float, element by element: the same bits, for lengths that leave every tail of its lanes.
+TEST(FusedAdamW, KernelGivesTheBitsOfTheScalarFormula) {
+  AdamWStepScalars s;
+  s.decay = 1.0f - 3e-3f * 0.05f;
+  s.sqrt_bias_correction2 = std::sqrt(1.0f - 0.999f * 0.999f);
+  s.neg_step_size = -3e-3f / (1.0f - 0.9f * 0.9f);
+  for (int64_t n : {1, 7, 8, 9, 31, 1000}) {
+    torch::manual_seed(n);
+    const torch::Tensor g = torch::randn({n}), p0 = torch::randn({n}), m0 = torch::randn({n}) * 0.1,
+                        v0 = torch::rand({n}) * 0.01;
+    torch::Tensor p = p0.clone(), m = m0.clone(), v = v0.clone();
+    adamw_update(p.data_ptr<float>(), g.data_ptr<float>(), m.data_ptr<float>(), v.data_ptr<float>(), n, s);
+    for (int64_t i = 0; i < n; ++i) {
+      const float gi = g[i].item<float>();
+      const float mi = m0[i].item<float>() * s.beta1 + s.one_minus_beta1 * gi;
+      const float vi = v0[i].item<float>() * s.beta2 + s.one_minus_beta2 * (gi * gi);
+      const float pi = p0[i].item<float>() * s.decay + s.neg_step_size * (mi / (std::sqrt(vi) / s.sqrt_bias_correction2 + s.eps));
+      EXPECT_EQ(m[i].item<float>(), mi) << n << " " << i;
+      EXPECT_EQ(v[i].item<float>(), vi) << n << " " << i;
+      EXPECT_EQ(p[i].item<float>(), pi) << n << " " << i;
+    }
   }
 }
 
