@@ -92,6 +92,7 @@ ObservationEncoderImpl::ObservationEncoderImpl(ObservationEncoderOptions options
 }
 
 void ObservationEncoderImpl::set_fused_mlps(bool fused) {
+  fused_ = fused;
   for (auto& mlp : mlps_) mlp->set_fused(fused);
 }
 
@@ -122,7 +123,12 @@ torch::Tensor ObservationEncoderImpl::forward(const ObsBatch& batch) {
     torch::Tensor ids = batch.instruction_words;
     if (!ids.defined()) throw Error("batch lacks the instruction words the layout reads", {"", "", "instruction"});
     torch::Tensor present = (ids > 0).to(torch::kFloat32).unsqueeze(2);  // [N, L, 1]
-    torch::Tensor summed = (instruction_->forward(ids) * present).sum(1);
+    // The same rows either way; index_select's backward is one index_add into the table,
+    // Embedding's (embedding_dense_backward) a few passes more. The padding row's gradient is 0
+    // in both: every padding word is multiplied by present = 0.
+    torch::Tensor words = fused_ ? instruction_->weight.index_select(0, ids.reshape({-1})).reshape({ids.size(0), ids.size(1), -1})
+                                 : instruction_->forward(ids);
+    torch::Tensor summed = (words * present).sum(1);
     parts.push_back(summed / present.sum(1).clamp_min(1.0));  // mean over the words present
   }
   return norm_->forward(project_->forward(torch::cat(parts, 1)));

@@ -50,8 +50,9 @@ class ObservationEncoderImpl : public torch::nn::Module {
   // (near-)constant dimension cannot turn a small deviation at inference into a huge input.
   void fit_normalization(const std::map<std::string, torch::Tensor>& frames);
   const ObservationEncoderOptions& options() const { return options_; }
-  // Runs the MLPs over state-like keys as nn::fused_mlp (MlpImpl::set_fused); the rest of the
-  // encoder stays LibTorch's.
+  // Runs the MLPs over state-like keys as nn::fused_mlp (MlpImpl::set_fused) and looks the
+  // instruction's words up with index_select instead of Embedding's operator (the same values;
+  // the gradient summed in another order); the rest of the encoder stays LibTorch's.
   void set_fused_mlps(bool fused);
 
  private:
@@ -59,6 +60,7 @@ class ObservationEncoderImpl : public torch::nn::Module {
   ObservationEncoderOptions options_;
   std::map<std::string, torch::nn::AnyModule> branches_;  // by obs key
   std::vector<Mlp> mlps_;                                 // the branches that are MLPs
+  bool fused_ = false;                                    // set_fused_mlps
   std::map<std::string, torch::Tensor> mean_, inv_std_;  // buffers, vector keys only
   torch::nn::Embedding instruction_{nullptr};
   torch::nn::Linear project_{nullptr};

@@ -50,7 +50,11 @@ torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torc
   const int64_t n = a_tau.size(0);
   torch::Tensor t_emb =
       nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
-  torch::Tensor g_emb = condition_embedding_->forward(condition.reshape({-1}).to(torch::kInt64));
+  // On the fused path the lookup is an index_select, whose backward is one index_add (the
+  // same rows; Embedding's backward, embedding_dense_backward, was ~1% of a training step).
+  torch::Tensor ids = condition.reshape({-1}).to(torch::kInt64);
+  torch::Tensor g_emb = config_.fused_kernels ? condition_embedding_->weight.index_select(0, ids)
+                                              : condition_embedding_->forward(ids);
   torch::Tensor x = torch::cat({features, t_emb, g_emb, a_tau.reshape({n, -1})}, 1);
   return head_->forward(x).reshape({n, config_.chunk_len, config_.action_dim});
 }
