@@ -23,13 +23,33 @@ std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights,
   return layers;
 }
 
-// Inputs flattened as [x, w_0 .. w_{L-1}, b_0 .. b_{L-1}] (the autograd function's inputs).
+// The input's column blocks concatenated into one [rows, in] tensor (one block: itself).
+torch::Tensor concatenated_input(torch::TensorList blocks) {
+  if (blocks.size() == 1) return contiguous_float(blocks[0], "the input");
+  int64_t in = 0;
+  for (const auto& b : blocks) in += b.size(1);
+  const int64_t rows = blocks[0].size(0);
+  torch::Tensor x = torch::empty({rows, in}, blocks[0].options());
+  float* px = x.data_ptr<float>();
+  int64_t begin = 0;
+  for (const auto& block : blocks) {
+    const torch::Tensor b = contiguous_float(block, "an input block");
+    const int64_t w = b.size(1);
+    const float* pb = b.data_ptr<float>();
+    for (int64_t r = 0; r < rows; ++r) std::copy(pb + r * w, pb + (r + 1) * w, px + r * in + begin);
+    begin += w;
+  }
+  return x;
+}
+
+// Inputs flattened as [x_0 .. x_{B-1}, w_0 .. w_{L-1}, b_0 .. b_{L-1}] (the autograd function's
+// inputs): the input's column blocks, then the layers' weights and biases.
 class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
  public:
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, torch::TensorList x_blocks,
                                torch::TensorList weights_in, torch::TensorList biases_in) {
     const size_t L = weights_in.size();
-    torch::Tensor x = contiguous_float(x_in, "the input");
+    torch::Tensor x = concatenated_input(x_blocks);
     std::vector<torch::Tensor> weights, biases;
     for (size_t l = 0; l < L; ++l) {
       weights.push_back(contiguous_float(weights_in[l], "a weight"));
@@ -59,6 +79,9 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
       saved.insert(saved.end(), derivative.begin(), derivative.end());
       ctx->save_for_backward(saved);
       ctx->saved_data["layers"] = static_cast<int64_t>(L);
+      std::vector<int64_t> widths;
+      for (const auto& b : x_blocks) widths.push_back(b.size(1));
+      ctx->saved_data["block_widths"] = widths;
     }
     return out;
   }
@@ -83,8 +106,20 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
     const int64_t rows = x.size(0);
     torch::Tensor grad_out = grad_outputs[0].contiguous();
     const std::vector<DenseLayer> layers = dense_layers(weights, biases);
-    const bool want_x = ctx->needs_input_grad(0);
-    torch::Tensor grad_x = want_x ? torch::empty_like(x) : torch::Tensor();
+    // A gradient for each block of the input that requires one (inputs 0 .. B-1).
+    const std::vector<int64_t> widths = ctx->saved_data["block_widths"].toIntVector();
+    torch::autograd::tensor_list grads;
+    std::vector<InputGradBlock> grad_x;
+    int64_t begin = 0;
+    for (size_t i = 0; i < widths.size(); ++i) {
+      if (ctx->needs_input_grad(i)) {
+        grads.push_back(torch::empty({rows, widths[i]}, x.options()));
+        grad_x.push_back({grads.back().data_ptr<float>(), begin, widths[i]});
+      } else {
+        grads.emplace_back();
+      }
+      begin += widths[i];
+    }
     std::vector<torch::Tensor> grad_w, grad_b;
     std::vector<float*> grad_w_ptr, grad_b_ptr;
     for (size_t l = 0; l < L; ++l) {
@@ -94,9 +129,8 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
       grad_b_ptr.push_back(grad_b.back().data_ptr<float>());
     }
     torch::Tensor scratch = torch::empty({2 * rows * widest}, x.options());
-    mlp_backward(x.data_ptr<float>(), rows, layers, hidden, derivative, grad_out.data_ptr<float>(),
-                 want_x ? grad_x.data_ptr<float>() : nullptr, grad_w_ptr, grad_b_ptr, scratch.data_ptr<float>());
-    torch::autograd::tensor_list grads{grad_x};
+    mlp_backward(x.data_ptr<float>(), rows, layers, hidden, derivative, grad_out.data_ptr<float>(), grad_x, grad_w_ptr,
+                 grad_b_ptr, scratch.data_ptr<float>());
     grads.insert(grads.end(), grad_w.begin(), grad_w.end());
     grads.insert(grads.end(), grad_b.begin(), grad_b.end());
     return grads;
@@ -105,11 +139,16 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
 
 }  // namespace
 
-torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>& weights,
+torch::Tensor fused_mlp(const std::vector<torch::Tensor>& x_blocks, const std::vector<torch::Tensor>& weights,
                         const std::vector<torch::Tensor>& biases) {
   if (weights.empty() || weights.size() != biases.size())
     throw Error("fused MLP: one bias per weight, at least one layer");
-  if (x.dim() != 2 || x.size(1) != weights[0].size(1))
+  int64_t in = 0;
+  for (const auto& b : x_blocks) {
+    if (b.dim() != 2 || b.size(0) != x_blocks[0].size(0)) throw Error("fused MLP: the input blocks must be [N, in_i]");
+    in += b.size(1);
+  }
+  if (x_blocks.empty() || in != weights[0].size(1))
     throw Error("fused MLP: the input must be [N, in of the first layer]");
   for (size_t l = 0; l < weights.size(); ++l) {
     if (weights[l].dim() != 2 || biases[l].dim() != 1 || biases[l].size(0) != weights[l].size(0) ||
@@ -117,17 +156,23 @@ torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>
       throw Error("fused MLP: layer " + std::to_string(l) + "'s weight and bias do not chain");
     }
   }
-  const bool needs_graph =
-      torch::GradMode::is_enabled() &&
-      (x.requires_grad() ||
-       std::any_of(weights.begin(), weights.end(), [](const torch::Tensor& w) { return w.requires_grad(); }) ||
-       std::any_of(biases.begin(), biases.end(), [](const torch::Tensor& b) { return b.requires_grad(); }));
+  auto requires = [](const torch::Tensor& t) { return t.requires_grad(); };
+  const bool needs_graph = torch::GradMode::is_enabled() &&
+                           (std::any_of(x_blocks.begin(), x_blocks.end(), requires) ||
+                            std::any_of(weights.begin(), weights.end(), requires) ||
+                            std::any_of(biases.begin(), biases.end(), requires));
   if (!needs_graph) {
     // Inference (the sampler, evaluation): no saved activations, no derivative pass.
     torch::NoGradGuard no_grad;
-    return FusedMlpFunction::forward(nullptr, x, weights, biases);
+    return FusedMlpFunction::forward(nullptr, x_blocks, weights, biases);
   }
-  return FusedMlpFunction::apply(x, torch::TensorList(weights), torch::TensorList(biases));
+  return FusedMlpFunction::apply(torch::TensorList(x_blocks), torch::TensorList(weights), torch::TensorList(biases));
+}
+
+torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>& weights,
+                        const std::vector<torch::Tensor>& biases) {
+  if (x.dim() != 2) throw Error("fused MLP: the input must be [N, in of the first layer]");
+  return fused_mlp(std::vector<torch::Tensor>{x}, weights, biases);
 }
 
 }  // namespace pace::nn

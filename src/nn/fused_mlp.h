@@ -21,5 +21,11 @@ namespace pace::nn {
 // (a backward with create_graph is a pace::Error).
 torch::Tensor fused_mlp(const torch::Tensor& x, const std::vector<torch::Tensor>& weights,
                         const std::vector<torch::Tensor>& biases);
+// The same with the input given as column blocks [N, in_0], [N, in_1], ..., x = their
+// concatenation along dim 1, formed inside (no cat operator in the graph): each block gets a
+// gradient only if it requires one, one GEMM over its columns of the first weight (the
+// policy's head: f(o) and emb(g) do, emb(tau) and a^tau do not).
+torch::Tensor fused_mlp(const std::vector<torch::Tensor>& x_blocks, const std::vector<torch::Tensor>& weights,
+                        const std::vector<torch::Tensor>& biases);
 
 }  // namespace pace::nn

@@ -148,8 +148,8 @@ void mlp_forward(const float* x, int64_t rows, const std::vector<DenseLayer>& la
 
 void mlp_backward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers,
                   const std::vector<const float*>& hidden, const std::vector<const float*>& derivative,
-                  const float* grad_out, float* grad_x, const std::vector<float*>& grad_weight,
-                  const std::vector<float*>& grad_bias, float* scratch) {
+                  const float* grad_out, const std::vector<InputGradBlock>& grad_x,
+                  const std::vector<float*>& grad_weight, const std::vector<float*>& grad_bias, float* scratch) {
   const size_t L = layers.size();
   int64_t widest = 0;
   for (size_t l = 0; l + 1 < L; ++l) widest = std::max(widest, layers[l].out);
@@ -164,8 +164,9 @@ void mlp_backward(const float* x, int64_t rows, const std::vector<DenseLayer>& l
     // dL/dW_l = (dL/dz_l)^T input_l, [out, in].
     sgemm(true, false, d.out, d.in, rows, 1.0f, grad_z, d.out, input, d.in, 0.0f, grad_weight[l], d.in);
     if (l == 0) {
-      // dL/dx = dL/dz_0 W_0.
-      if (grad_x) sgemm(false, false, rows, d.in, d.out, 1.0f, grad_z, d.out, d.weight, d.in, 0.0f, grad_x, d.in);
+      // dL/dx = dL/dz_0 W_0, block by block: dL/dx[:, block] = dL/dz_0 W_0[:, block].
+      for (const InputGradBlock& b : grad_x)
+        sgemm(false, false, rows, b.width, d.out, 1.0f, grad_z, d.out, d.weight + b.begin, d.in, 0.0f, b.grad, b.width);
       break;
     }
     // dL/dh_{l-1} = dL/dz_l W_l, then through the GELU: dL/dz_{l-1} = dL/dh_{l-1} gelu'(z_{l-1}).

@@ -47,13 +47,22 @@ struct DenseLayer {
 void mlp_forward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers, const std::vector<float*>& hidden,
                  const std::vector<float*>& derivative, float* out);
 
+// The gradient of the input's columns [begin, begin + width): grad [rows, width] contiguous.
+// An input whose parts are computed apart (the policy's [f(o); emb(tau); emb(g); a]) asks for
+// the blocks that need one only: each block is one GEMM over its columns of the first weight.
+struct InputGradBlock {
+  float* grad = nullptr;
+  int64_t begin = 0, width = 0;
+};
+
 // Gradients. Written, not added (the caller accumulates them). grad_out [rows, out of the last
 // layer] is read only; x, hidden and derivative are the forward's; scratch holds at least
-// 2 * rows * (the widest hidden layer) floats. grad_x (nullptr: not wanted) [rows, in],
-// grad_weight[l] [out, in], grad_bias[l] [out].
+// 2 * rows * (the widest hidden layer) floats. grad_x: the blocks of the input's gradient
+// wanted (empty: none; {{g, 0, in}}: all of it, [rows, in]); grad_weight[l] [out, in],
+// grad_bias[l] [out].
 void mlp_backward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers,
                   const std::vector<const float*>& hidden, const std::vector<const float*>& derivative,
-                  const float* grad_out, float* grad_x, const std::vector<float*>& grad_weight,
-                  const std::vector<float*>& grad_bias, float* scratch);
+                  const float* grad_out, const std::vector<InputGradBlock>& grad_x,
+                  const std::vector<float*>& grad_weight, const std::vector<float*>& grad_bias, float* scratch);
 
 }  // namespace pace::nn

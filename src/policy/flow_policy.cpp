@@ -1,6 +1,7 @@
 #include "policy/flow_policy.h"
 
 #include "core/error.h"
+#include "nn/fused_mlp.h"
 #include "nn/mlp_kernel.h"
 #include "nn/packed_gemm.h"
 
@@ -55,8 +56,12 @@ torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torc
   torch::Tensor ids = condition.reshape({-1}).to(torch::kInt64);
   torch::Tensor g_emb = config_.fused_kernels ? condition_embedding_->weight.index_select(0, ids)
                                               : condition_embedding_->forward(ids);
-  torch::Tensor x = torch::cat({features, t_emb, g_emb, a_tau.reshape({n, -1})}, 1);
-  return head_->forward(x).reshape({n, config_.chunk_len, config_.action_dim});
+  std::vector<torch::Tensor> parts{features, t_emb, g_emb, a_tau.reshape({n, -1})};
+  // On the fused path the head takes the parts as they are (nn/fused_mlp.h's column blocks):
+  // no cat, and no input gradient for emb(tau) and a^tau, which need none.
+  torch::Tensor v = config_.fused_kernels ? nn::fused_mlp(parts, head_->weights(), head_->biases())
+                                          : head_->forward(torch::cat(parts, 1));
+  return v.reshape({n, config_.chunk_len, config_.action_dim});
 }
 
 namespace {

@@ -104,6 +104,66 @@ TEST(FusedMlp, OutputsAndGradientsMatchLibTorchAutograd) {
   }
 }
 
+// The input as column blocks (the policy's head: [f(o); emb(tau); emb(g); a]) against
+// LibTorch's cat and autograd: the output, the weights' gradients, and a gradient for exactly
+// the blocks that require one, each equal to its columns of the reference's input gradient.
+TEST(FusedMlp, ColumnBlocksGetTheGradientsOfTheirColumns) {
+  torch::set_num_threads(1);
+  struct BlockCase {
+    int64_t rows;
+    std::vector<int64_t> widths;
+    std::vector<bool> grad;
+    std::vector<int64_t> hidden;
+  };
+  const std::vector<BlockCase> cases = {
+      {376, {64, 32, 16, 70}, {true, false, true, false}, {256, 256}},  // the policy's velocity MLP
+      {5, {3, 1, 4}, {false, true, false}, {7}},
+      {9, {6, 5}, {true, true}, {}},  // no hidden layer
+      {4, {2, 3}, {false, false}, {8, 3}},  // no input gradient at all: only the weights'
+  };
+  for (const BlockCase& c : cases) {
+    torch::manual_seed(11);
+    int64_t in = 0;
+    for (int64_t w : c.widths) in += w;
+    Mlp mlp(in, c.hidden, 6);
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& p : mlp->parameters()) p.normal_(0.0, 0.3);
+    }
+    std::vector<torch::Tensor> ref_blocks, fused_blocks;
+    for (size_t i = 0; i < c.widths.size(); ++i) {
+      torch::Tensor b = torch::randn({c.rows, c.widths[i]});
+      ref_blocks.push_back(b.clone().requires_grad_(c.grad[i]));
+      fused_blocks.push_back(b.clone().requires_grad_(c.grad[i]));
+    }
+    const std::string what = "rows " + std::to_string(c.rows) + ", " + std::to_string(c.widths.size()) + " blocks";
+    torch::Tensor upstream = torch::randn({c.rows, 6});
+    torch::Tensor y_ref = mlp->forward(torch::cat(ref_blocks, 1));
+    (y_ref * upstream).sum().backward();
+    std::vector<torch::Tensor> ref_grads;
+    for (auto& p : mlp->parameters()) {
+      ref_grads.push_back(p.grad().clone());
+      p.mutable_grad() = torch::Tensor();
+    }
+    torch::Tensor y_fused = fused_mlp(fused_blocks, mlp->weights(), mlp->biases());
+    EXPECT_LT(scaled_error(y_fused, y_ref), kMlpTolerance) << what << ": output";
+    (y_fused * upstream).sum().backward();
+    const auto params = mlp->parameters();
+    for (size_t i = 0; i < params.size(); ++i)
+      EXPECT_LT(scaled_error(params[i].grad(), ref_grads[i]), kMlpTolerance) << what << ": parameter " << i;
+    for (size_t i = 0; i < c.widths.size(); ++i) {
+      EXPECT_EQ(fused_blocks[i].grad().defined(), c.grad[i]) << what << ": block " << i;
+      if (c.grad[i]) {
+        EXPECT_LT(scaled_error(fused_blocks[i].grad(), ref_blocks[i].grad()), kMlpTolerance) << what << ": block " << i;
+      }
+    }
+  }
+  // Blocks whose rows or widths do not make the first layer's input are refused.
+  Mlp mlp(5, std::vector<int64_t>{4}, 2);
+  EXPECT_THROW(fused_mlp({torch::randn({3, 2}), torch::randn({3, 2})}, mlp->weights(), mlp->biases()), Error);
+  EXPECT_THROW(fused_mlp({torch::randn({3, 2}), torch::randn({4, 3})}, mlp->weights(), mlp->biases()), Error);
+}
+
 TEST(FusedMlp, SameInputsGiveTheSameBitsAndInferenceBuildsNoGraph) {
   torch::manual_seed(2);
   Mlp mlp(11, std::vector<int64_t>{32, 32}, 6);
