@@ -12,6 +12,7 @@ target_sources(pace_learning PRIVATE
   data_parallel_shards.cpp
   fused_adamw.cpp
   fused_mlp.cpp
+  gather_rows.cpp
   mlp.cpp
   observation_encoder.cpp
   torch_runtime.cpp

@@ -1,6 +1,7 @@
 #include "nn/observation_encoder.h"
 
 #include "core/error.h"
+#include "nn/gather_rows.h"
 
 namespace pace::nn {
 
@@ -123,10 +124,9 @@ torch::Tensor ObservationEncoderImpl::forward(const ObsBatch& batch) {
     torch::Tensor ids = batch.instruction_words;
     if (!ids.defined()) throw Error("batch lacks the instruction words the layout reads", {"", "", "instruction"});
     torch::Tensor present = (ids > 0).to(torch::kFloat32).unsqueeze(2);  // [N, L, 1]
-    // The same rows either way; index_select's backward is one index_add into the table,
-    // Embedding's (embedding_dense_backward) a few passes more. The padding row's gradient is 0
-    // in both: every padding word is multiplied by present = 0.
-    torch::Tensor words = fused_ ? instruction_->weight.index_select(0, ids.reshape({-1})).reshape({ids.size(0), ids.size(1), -1})
+    // The same rows either way (nn/gather_rows.h: a one-pass native backward). The padding
+    // row's gradient is 0 in both: every padding word is multiplied by present = 0.
+    torch::Tensor words = fused_ ? gather_rows(instruction_->weight, ids.reshape({-1})).reshape({ids.size(0), ids.size(1), -1})
                                  : instruction_->forward(ids);
     torch::Tensor summed = (words * present).sum(1);
     parts.push_back(summed / present.sum(1).clamp_min(1.0));  // mean over the words present

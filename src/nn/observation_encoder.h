@@ -51,8 +51,8 @@ class ObservationEncoderImpl : public torch::nn::Module {
   void fit_normalization(const std::map<std::string, torch::Tensor>& frames);
   const ObservationEncoderOptions& options() const { return options_; }
   // Runs the MLPs over state-like keys as nn::fused_mlp (MlpImpl::set_fused) and looks the
-  // instruction's words up with index_select instead of Embedding's operator (the same values;
-  // the gradient summed in another order); the rest of the encoder stays LibTorch's.
+  // instruction's words up with nn::gather_rows instead of Embedding's operator (the same
+  // values; the gradient summed in another order); the rest of the encoder stays LibTorch's.
   void set_fused_mlps(bool fused);
 
  private:

@@ -2,6 +2,7 @@
 
 #include "core/error.h"
 #include "nn/fused_mlp.h"
+#include "nn/gather_rows.h"
 #include "nn/mlp_kernel.h"
 #include "nn/packed_gemm.h"
 
@@ -51,10 +52,9 @@ torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torc
   const int64_t n = a_tau.size(0);
   torch::Tensor t_emb =
       nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
-  // On the fused path the lookup is an index_select, whose backward is one index_add (the
-  // same rows; Embedding's backward, embedding_dense_backward, was ~1% of a training step).
+  // On the fused path the lookup is nn::gather_rows (the same rows, a one-pass native backward).
   torch::Tensor ids = condition.reshape({-1}).to(torch::kInt64);
-  torch::Tensor g_emb = config_.fused_kernels ? condition_embedding_->weight.index_select(0, ids)
+  torch::Tensor g_emb = config_.fused_kernels ? nn::gather_rows(condition_embedding_->weight, ids)
                                               : condition_embedding_->forward(ids);
   std::vector<torch::Tensor> parts{features, t_emb, g_emb, a_tau.reshape({n, -1})};
   // On the fused path the head takes the parts as they are (nn/fused_mlp.h's column blocks):

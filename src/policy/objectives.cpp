@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "core/error.h"
+#include "nn/gather_rows.h"
 
 namespace pace {
 
@@ -130,6 +131,12 @@ torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tenso
 }
 
 namespace {
+// The terms' rows of the encoder's features: nn::gather_rows on the fused path (its backward
+// one native pass, index_select's an add operator per row in this LibTorch), else index_select.
+torch::Tensor feature_rows(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& rows) {
+  return policy->config().fused_kernels ? nn::gather_rows(features, rows) : features.index_select(0, rows);
+}
+
 double mean_or_nan(const torch::Tensor& values) {
   if (values.numel() == 0) return std::numeric_limits<double>::quiet_NaN();
   return values.mean().item<double>();
@@ -222,7 +229,7 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
   torch::Tensor terms;
   if (!shard) {
     torch::Tensor features = policy->encode(batch_rows.obs);
-    WeightedTerms w = weighted_flow_matching(policy, features.index_select(0, rows),
+    WeightedTerms w = weighted_flow_matching(policy, feature_rows(policy, features, rows),
                                              batch_rows.actions.index_select(0, rows),
                                              batch_rows.mask.index_select(0, rows), cond, weight, generator);
     out.loss = w.loss;
@@ -243,7 +250,7 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
       torch::Tensor local = rows.index_select(0, mine) - shard->row_begin;
       torch::Tensor features = policy->encode(batch_rows.obs);
       WeightedTerms w = weighted_flow_matching(
-          policy, features.index_select(0, local), batch_rows.actions.index_select(0, local),
+          policy, feature_rows(policy, features, local), batch_rows.actions.index_select(0, local),
           batch_rows.mask.index_select(0, local), cond, eps.index_select(0, mine), tau.index_select(0, mine),
           weight.index_select(0, mine));
       out.loss = w.loss;
