@@ -7,7 +7,8 @@
 // Why: through LibTorch's autograd the same MLP is ~20 operators and graph nodes per step
 // (addmm, transposes, gelu, gelu_backward, the bias sums, AccumulateGrad), each a dispatch,
 // and GELU's backward computes erf again. No LibTorch here: nn/fused_mlp.h wraps
-// these loops as one autograd function, and the policy's sampler runs its Euler steps on them.
+// these loops as one autograd function, and the policy's sampler runs its Euler steps on their
+// passes (its products over nn/packed_gemm.h's packed weights).
 //
 // Arrays are row-major float. Results agree with LibTorch's autograd within float tolerance
 // (summation order inside the GEMMs, the bias added after the product rather than into it,

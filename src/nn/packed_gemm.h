@@ -9,7 +9,7 @@
 // packed panels, each output summed over k in order with fused multiply-adds; otherwise it is
 // nn::sgemm on the unpacked weight. Either way the same function as nn::sgemm within float
 // tolerance (summation order), not bit for bit; the same bits every time on one machine.
-// Tested against nn::sgemm in tests/nn/test_fused_mlp.cpp. Torch-free.
+// Tested against nn::sgemm and a double sum in tests/nn/test_packed_gemm.cpp. Torch-free.
 #include <cstdint>
 #include <vector>
 
