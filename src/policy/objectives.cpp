@@ -101,12 +101,19 @@ WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& fe
     torch::Tensor terms = flow_matching_terms(policy, features, actions, mask, condition, eps, tau);
     return {(terms * weight).sum(), terms.detach()};
   }
-  const int64_t m = actions.size(0);
-  torch::Tensor a_tau;
+  // eq (11)'s interpolation of data and noise (no gradient flows into it) as one loop: the
+  // reference's four float operations per element, (1 - t) eps + t a, in its order (this file
+  // is built without FMA contraction), so the same bits.
+  const torch::Tensor a = actions.contiguous(), e = eps.contiguous(), t_all = tau.to(torch::kFloat32).contiguous();
+  torch::Tensor a_tau = torch::empty_like(a);
   {
-    torch::NoGradGuard no_grad;  // data and noise: no gradient flows into eq (11)'s interpolation
-    torch::Tensor t = tau.reshape({m, 1, 1});
-    a_tau = (1.0 - t) * eps + t * actions;  // eq (11)
+    const int64_t m = a.size(0), per_term = a.numel() / std::max<int64_t>(m, 1);
+    const float *pa = a.data_ptr<float>(), *pe = e.data_ptr<float>(), *pt = t_all.data_ptr<float>();
+    float* out = a_tau.data_ptr<float>();
+    for (int64_t i = 0; i < m; ++i) {
+      const float t = pt[i], one_minus_t = 1.0f - t;
+      for (int64_t j = i * per_term; j < (i + 1) * per_term; ++j) out[j] = one_minus_t * pe[j] + t * pa[j];
+    }
   }
   torch::Tensor v = policy->velocity(features, a_tau, tau, condition);
   torch::autograd::variable_list out = FlowMatchingLossFunction::apply(v, actions, eps, mask, weight);
@@ -149,25 +156,11 @@ torch::Tensor drop_conditions(const torch::Tensor& condition, double p, at::Gene
 }
 }  // namespace
 
-ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch_rows,
-                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
-  // The weights and draws below read only the labels of the global batch.
-  struct {
-    torch::Tensor condition, task, demo, success;
-  } batch{shard ? shard->condition : batch_rows.condition, shard ? shard->task : batch_rows.task,
-          shard ? shard->demo : batch_rows.demo, shard ? shard->success : batch_rows.success};
-  const int64_t n = batch.condition.size(0);
-  if (n == 0) throw Error("empty policy batch");
-  // Rows [0, n_main) are the batch every term reads; rows [n_main, n), if any, the
-  // unconditional term's own (PolicyConfig::unconditional_batch).
-  const int64_t own = shard ? shard->unconditional_only : batch_rows.unconditional_only;
-  const bool has_unconditional_term = objective == PolicyObjective::kPrcfg || objective == PolicyObjective::kFacd;
-  if (own < 0 || own >= n || (own > 0 && !has_unconditional_term)) {
-    throw Error("a batch of " + std::to_string(n) + " rows cannot give " + std::to_string(own) +
-                    " to the unconditional term of " + objective_name(objective),
-                {"", "", "unconditional_batch"});
-  }
-  const int64_t n_main = n - own;
+namespace {
+// The terms through LibTorch's operators (the autograd path, the reference).
+ObjectiveTerms reference_terms(PolicyObjective objective, const BatchLabels& batch, int64_t n_main, int64_t n,
+                               const PolicyConfig& config, at::Generator& generator) {
+  const int64_t own = n - n_main;
   torch::Tensor all = torch::arange(n_main, torch::kInt64);
   torch::Tensor none = torch::zeros({n_main}, torch::kInt64);
   torch::Tensor main_condition = batch.condition.slice(0, 0, n_main);
@@ -178,18 +171,15 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
   torch::Tensor unc_rows = own > 0 ? torch::arange(n_main, n, torch::kInt64) : all;
   double unc_weight = 1.0 / static_cast<double>(unc_rows.numel());
   if (config.unconditional_set == UnconditionalSet::kSuccesses) {
-    if (!batch.success.defined()) throw Error("the batch has no episode outcomes", {"", "", "unconditional_set"});
     unc_rows = unc_rows.masked_select(batch.success.index_select(0, unc_rows));
     unc_weight = unc_rows.numel() > 0 ? 1.0 / static_cast<double>(unc_rows.numel()) : 0.0;
   }
-
-  // Each term is (row of the batch, condition fed to v_theta, weight in the loss).
-  torch::Tensor rows, cond, weight;
+  ObjectiveTerms t;
   switch (objective) {
     case PolicyObjective::kSft: {  // eq (12), g = none
-      rows = all;
-      cond = none;
-      weight = torch::full({n_main}, inv_n);
+      t.rows = all;
+      t.cond = none;
+      t.weight = torch::full({n_main}, inv_n);
       break;
     }
     case PolicyObjective::kPrcfg: {  // eq (14)
@@ -203,27 +193,183 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
         pos_weight = config.beta_pos / (tasks_present * counts.index_select(0, pos_task));
       }
       const int64_t u = unc_rows.numel();
-      rows = torch::cat({unc_rows, pos_rows});
-      cond = torch::cat({torch::zeros({u}, torch::kInt64), torch::full({pos_rows.numel()}, kBranchPositive, torch::kInt64)});
-      weight = torch::cat({torch::full({u}, unc_weight), pos_weight});
+      t.rows = torch::cat({unc_rows, pos_rows});
+      t.cond = torch::cat({torch::zeros({u}, torch::kInt64), torch::full({pos_rows.numel()}, kBranchPositive, torch::kInt64)});
+      t.weight = torch::cat({torch::full({u}, unc_weight), pos_weight});
       break;
     }
     case PolicyObjective::kFacd: {  // eq (16), w = facd_w
       torch::Tensor dropped = drop_conditions(main_condition, config.drop_prob, generator);
       torch::Tensor cond_rows = (dropped != kBranchNone).nonzero().reshape({-1});
       const int64_t u = unc_rows.numel();
-      rows = torch::cat({unc_rows, cond_rows});
-      cond = torch::cat({torch::zeros({u}, torch::kInt64), dropped.index_select(0, cond_rows)});
-      weight = torch::cat({torch::full({u}, unc_weight), torch::full({cond_rows.numel()}, config.facd_w * inv_n)});
+      t.rows = torch::cat({unc_rows, cond_rows});
+      t.cond = torch::cat({torch::zeros({u}, torch::kInt64), dropped.index_select(0, cond_rows)});
+      t.weight = torch::cat({torch::full({u}, unc_weight), torch::full({cond_rows.numel()}, config.facd_w * inv_n)});
       break;
     }
     case PolicyObjective::kRecap: {  // one term per sample with the dropped indicator
-      rows = all;
-      cond = drop_conditions(recap_indicator(main_condition, batch.demo), config.drop_prob, generator);
-      weight = torch::full({n_main}, inv_n);
+      t.rows = all;
+      t.cond = drop_conditions(recap_indicator(main_condition, batch.demo), config.drop_prob, generator);
+      t.weight = torch::full({n_main}, inv_n);
       break;
     }
   }
+  return t;
+}
+
+torch::Tensor int64_tensor(const std::vector<int64_t>& values) {
+  return torch::from_blob(const_cast<int64_t*>(values.data()), {static_cast<int64_t>(values.size())}, torch::kInt64)
+      .clone();
+}
+
+torch::Tensor float_tensor(const std::vector<float>& values) {
+  return torch::from_blob(const_cast<float*>(values.data()), {static_cast<int64_t>(values.size())}, torch::kFloat32)
+      .clone();
+}
+
+// The same terms as plain loops over the labels (the fused path): the same rows, conditions
+// and float weights bit for bit, from the same draws of `generator` in the same order (each
+// weight is the one float operation LibTorch does: a double constant rounded to float, or
+// PR-CFG's float(beta_pos) / (float(K) count), as `double / Tensor` fills and divides), without
+// the ~30 small operators reference_terms runs per step.
+ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch, int64_t n_main, int64_t n,
+                            const PolicyConfig& config, at::Generator& generator) {
+  const torch::Tensor condition = batch.condition.to(torch::kInt64).contiguous();
+  const int64_t* c = condition.data_ptr<int64_t>();
+  const double inv_n = 1.0 / static_cast<double>(n_main);
+  std::vector<int64_t> rows, cond;
+  std::vector<float> weight;
+  // The unconditional term's rows (see reference_terms).
+  const int64_t unc_begin = n > n_main ? n_main : 0, unc_end = n > n_main ? n : n_main;
+  const bool successes_only = config.unconditional_set == UnconditionalSet::kSuccesses;
+  torch::Tensor success;
+  if (successes_only) success = batch.success.to(torch::kBool).contiguous();
+  for (int64_t r = unc_begin; r < unc_end; ++r) {
+    if (!successes_only || success.data_ptr<bool>()[r]) rows.push_back(r);
+  }
+  const auto u = static_cast<int64_t>(rows.size());
+  const double unc_weight = u > 0 ? 1.0 / static_cast<double>(u) : 0.0;
+  const auto keep_draws = [&] {  // drop_conditions' uniform draws, one per row of the shared batch
+    return torch::rand({n_main}, generator, torch::TensorOptions().dtype(torch::kFloat32)).contiguous();
+  };
+  const auto p_drop = static_cast<float>(config.drop_prob);  // `Tensor >= double` compares in float
+  switch (objective) {
+    case PolicyObjective::kSft:
+    case PolicyObjective::kRecap: {
+      rows.clear();
+      for (int64_t r = 0; r < n_main; ++r) rows.push_back(r);
+      cond.assign(static_cast<size_t>(n_main), kBranchNone);
+      if (objective == PolicyObjective::kRecap) {
+        const torch::Tensor demo = batch.demo.to(torch::kBool).contiguous();
+        const torch::Tensor draws = keep_draws();
+        const float* keep = draws.data_ptr<float>();
+        for (int64_t r = 0; r < n_main; ++r) {
+          const int64_t indicator =
+              c[r] == kBranchPositive || demo.data_ptr<bool>()[r] ? kBranchPositive : kBranchNegative;
+          cond[static_cast<size_t>(r)] = keep[r] >= p_drop ? indicator : kBranchNone;
+        }
+      }
+      weight.assign(static_cast<size_t>(n_main), static_cast<float>(inv_n));
+      break;
+    }
+    case PolicyObjective::kPrcfg: {
+      const torch::Tensor task_t = batch.task.to(torch::kInt64).contiguous();
+      const int64_t* task = task_t.data_ptr<int64_t>();
+      std::vector<int64_t> counts;
+      for (int64_t r = 0; r < n_main; ++r) {
+        if (c[r] != kBranchPositive) continue;
+        if (task[r] < 0) throw Error("a negative task index in the policy batch");
+        if (static_cast<size_t>(task[r]) >= counts.size()) counts.resize(static_cast<size_t>(task[r]) + 1, 0);
+        ++counts[static_cast<size_t>(task[r])];
+      }
+      const auto tasks_present = static_cast<float>(std::count_if(counts.begin(), counts.end(), [](int64_t k) { return k > 0; }));
+      cond.assign(static_cast<size_t>(u), kBranchNone);
+      weight.assign(static_cast<size_t>(u), static_cast<float>(unc_weight));
+      const auto beta_pos = static_cast<float>(config.beta_pos);
+      for (int64_t r = 0; r < n_main; ++r) {
+        if (c[r] != kBranchPositive) continue;
+        rows.push_back(r);
+        cond.push_back(kBranchPositive);
+        weight.push_back(beta_pos / (tasks_present * static_cast<float>(counts[static_cast<size_t>(task[r])])));
+      }
+      break;
+    }
+    case PolicyObjective::kFacd: {
+      const torch::Tensor draws = keep_draws();
+      const float* keep = draws.data_ptr<float>();
+      cond.assign(static_cast<size_t>(u), kBranchNone);
+      weight.assign(static_cast<size_t>(u), static_cast<float>(unc_weight));
+      const auto w = static_cast<float>(config.facd_w * inv_n);
+      for (int64_t r = 0; r < n_main; ++r) {
+        if (keep[r] < p_drop || c[r] == kBranchNone) continue;  // dropped to none, or none already
+        rows.push_back(r);
+        cond.push_back(c[r]);
+        weight.push_back(w);
+      }
+      break;
+    }
+  }
+  return {int64_tensor(rows), int64_tensor(cond), float_tensor(weight)};
+}
+
+}  // namespace
+
+ObjectiveTerms objective_terms(PolicyObjective objective, const BatchLabels& labels, int64_t n_main,
+                               const PolicyConfig& config, at::Generator& generator, bool native) {
+  const int64_t n = labels.condition.size(0);
+  return native ? native_terms(objective, labels, n_main, n, config, generator)
+                : reference_terms(objective, labels, n_main, n, config, generator);
+}
+
+namespace {
+// The mean of each kind of term, for the log: sums in double over the terms of this process.
+void add_term_statistics(const torch::Tensor& terms, const torch::Tensor& cond, ObjectiveLoss& out) {
+  if (terms.numel() == 0) {
+    out.unconditional = out.conditional = std::numeric_limits<double>::quiet_NaN();
+    return;
+  }
+  const torch::Tensor t = terms.to(torch::kFloat32).contiguous(), g = cond.to(torch::kInt64).contiguous();
+  const float* pt = t.data_ptr<float>();
+  const int64_t* pg = g.data_ptr<int64_t>();
+  for (int64_t i = 0; i < t.numel(); ++i) {
+    if (pg[i] == kBranchNone) {
+      out.unconditional_sum += pt[i];
+      ++out.unconditional_terms;
+    } else {
+      out.conditional_sum += pt[i];
+      ++out.conditional_terms;
+    }
+  }
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  out.unconditional = out.unconditional_terms > 0 ? out.unconditional_sum / static_cast<double>(out.unconditional_terms) : nan;
+  out.conditional = out.conditional_terms > 0 ? out.conditional_sum / static_cast<double>(out.conditional_terms) : nan;
+}
+}  // namespace
+
+ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch_rows,
+                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
+  // The weights and draws below read only the labels of the global batch.
+  const BatchLabels batch{shard ? shard->condition : batch_rows.condition, shard ? shard->task : batch_rows.task,
+                          shard ? shard->demo : batch_rows.demo, shard ? shard->success : batch_rows.success};
+  const int64_t n = batch.condition.size(0);
+  if (n == 0) throw Error("empty policy batch");
+  // Rows [0, n_main) are the batch every term reads; rows [n_main, n), if any, the
+  // unconditional term's own (PolicyConfig::unconditional_batch).
+  const int64_t own = shard ? shard->unconditional_only : batch_rows.unconditional_only;
+  const bool has_unconditional_term = objective == PolicyObjective::kPrcfg || objective == PolicyObjective::kFacd;
+  if (own < 0 || own >= n || (own > 0 && !has_unconditional_term)) {
+    throw Error("a batch of " + std::to_string(n) + " rows cannot give " + std::to_string(own) +
+                    " to the unconditional term of " + objective_name(objective),
+                {"", "", "unconditional_batch"});
+  }
+  if (config.unconditional_set == UnconditionalSet::kSuccesses && !batch.success.defined())
+    throw Error("the batch has no episode outcomes", {"", "", "unconditional_set"});
+  const int64_t n_main = n - own;
+  const bool fused = policy->config().fused_kernels;
+  const ObjectiveTerms terms_of_batch = objective_terms(objective, batch, n_main, config, generator, fused);
+  const torch::Tensor& rows = terms_of_batch.rows;
+  torch::Tensor cond = terms_of_batch.cond;
+  const torch::Tensor& weight = terms_of_batch.weight;
 
   ObjectiveLoss out;
   torch::Tensor terms;
@@ -256,6 +402,10 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
       out.loss = w.loss;
       terms = w.terms;
     }
+  }
+  if (fused) {
+    add_term_statistics(terms, cond, out);
+    return out;
   }
   const torch::Tensor& detached = terms;
   torch::Tensor is_unc = cond == kBranchNone;

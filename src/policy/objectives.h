@@ -59,6 +59,22 @@ torch::Tensor flow_matching_terms(FlowPolicy& policy, const torch::Tensor& featu
 // does every demonstration frame; anything else (none or negative) is negative.
 torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo);
 
+// The labels every term's weight and draw reads, of the global batch: [N] each, as in PolicyBatch.
+struct BatchLabels {
+  torch::Tensor condition, task, demo, success;
+};
+
+// The terms of one batch under an objective: the batch row each reads, the condition fed to
+// v_theta and its weight in the loss ([M] int64, int64, float), with the condition dropout's
+// draws from `generator`. Rows [0, n_main) are the shared batch, the rest the unconditional
+// term's own. native: plain loops (the fused path); else LibTorch's operators (the
+// reference); the two give the same tensors bit for bit from the same draws.
+struct ObjectiveTerms {
+  torch::Tensor rows, cond, weight;
+};
+ObjectiveTerms objective_terms(PolicyObjective objective, const BatchLabels& labels, int64_t n_main,
+                               const PolicyConfig& config, at::Generator& generator, bool native);
+
 // With `shard`, `batch` holds only the shard's rows: every rank draws the terms, weights and
 // noise of the whole global batch from the same generator (so the draws do not depend on the
 // number of ranks) and evaluates the terms of its rows; the returned loss is its share, and

@@ -96,6 +96,45 @@ std::vector<torch::Tensor> gradients(FlowPolicy& policy) {
   return out;
 }
 
+// The fused path's terms (plain loops) against LibTorch's operators: the same rows, conditions
+// and weights bit for bit, and the generator left in the same state, for every objective, both
+// unconditional sets, with and without the unconditional term's own rows, over batches where
+// some tasks have no positives and draws at the dropout's edge.
+TEST(FusedPolicy, NativeTermsEqualTheReferenceBitForBit) {
+  for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses}) {
+    for (PolicyObjective objective :
+         {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+      const bool own_rows_allowed = objective == PolicyObjective::kPrcfg || objective == PolicyObjective::kFacd;
+      for (const int64_t own : {int64_t{0}, int64_t{7}}) {
+        if (own > 0 && !own_rows_allowed) continue;
+        for (uint64_t seed = 1; seed <= 20; ++seed) {
+          const std::string what = objective_name(objective) + ", " + unconditional_set_name(set) + ", own " +
+                                   std::to_string(own) + ", seed " + std::to_string(seed);
+          PolicyConfig config = config_for(objective, true);
+          config.unconditional_set = set;
+          config.beta_pos = 0.7 + 0.1 * static_cast<double>(seed);
+          config.drop_prob = seed % 5 == 0 ? 0.0 : 0.3;
+          const int64_t n = 5 + static_cast<int64_t>(seed) * 3;
+          const PolicyBatch batch = random_batch(n, config, seed);
+          const BatchLabels labels{batch.condition, (batch.task * static_cast<int64_t>(seed % 3 + 1)) % 4, batch.demo,
+                                   batch.success};
+          at::Generator ref_gen = at::detail::createCPUGenerator(seed), native_gen = at::detail::createCPUGenerator(seed);
+          const ObjectiveTerms ref = objective_terms(objective, labels, n - own, config, ref_gen, false);
+          const ObjectiveTerms native = objective_terms(objective, labels, n - own, config, native_gen, true);
+          ASSERT_EQ(native.rows.scalar_type(), torch::kInt64) << what;
+          ASSERT_EQ(native.cond.scalar_type(), torch::kInt64) << what;
+          ASSERT_EQ(native.weight.scalar_type(), torch::kFloat32) << what;
+          EXPECT_TRUE(torch::equal(native.rows, ref.rows)) << what;
+          EXPECT_TRUE(torch::equal(native.cond, ref.cond.to(torch::kInt64))) << what;
+          EXPECT_TRUE(torch::equal(native.weight, ref.weight.to(torch::kFloat32))) << what;
+          // The next draw is the same: both consumed the same numbers.
+          EXPECT_TRUE(torch::equal(torch::rand({4}, ref_gen), torch::rand({4}, native_gen))) << what;
+        }
+      }
+    }
+  }
+}
+
 TEST(FusedPolicy, EveryObjectiveGivesTheReferenceLossGradientsAndStep) {
   torch::set_num_threads(1);
   const int64_t n = 37;
