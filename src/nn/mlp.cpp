@@ -1,6 +1,8 @@
 #include "nn/mlp.h"
 
 #include <cmath>
+#include <map>
+#include <utility>
 
 #include "core/error.h"
 #include "nn/fused_mlp.h"
@@ -78,9 +80,16 @@ void MlpImpl::zero_init_output() {
 torch::Tensor sinusoidal_embedding(const torch::Tensor& positions, int64_t dim, double max_period) {
   if (dim <= 0 || dim % 2 != 0) throw Error("sinusoidal embedding dimension must be even, got " + std::to_string(dim));
   const int64_t half = dim / 2;
-  auto options = torch::TensorOptions().dtype(torch::kFloat32).device(positions.device());
-  // freq_i = max_period^(-i/half), i = 0..half-1 (Vaswani et al. 2017).
-  torch::Tensor freqs = torch::exp(-std::log(max_period) * torch::arange(half, options) / static_cast<double>(half));
+  // freq_i = max_period^(-i/half), i = 0..half-1 (Vaswani et al. 2017): the same operators
+  // every call, so their result is kept per thread and size (the policy's training step calls
+  // this every step).
+  thread_local std::map<std::pair<int64_t, double>, torch::Tensor> cached;
+  torch::Tensor& freqs = cached[{dim, max_period}];
+  if (!freqs.defined()) {
+    torch::NoGradGuard no_grad;
+    freqs = torch::exp(-std::log(max_period) * torch::arange(half, torch::TensorOptions().dtype(torch::kFloat32)) /
+                       static_cast<double>(half));
+  }
   torch::Tensor angles = positions.to(torch::kFloat32).reshape({-1, 1}) * freqs.reshape({1, -1});
   return torch::cat({torch::sin(angles), torch::cos(angles)}, 1);
 }

@@ -386,14 +386,25 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
     auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
     torch::Tensor eps = torch::randn({m, config.chunk_len, config.action_dim}, generator, f32);
     torch::Tensor tau = torch::rand({m}, generator, f32);
-    torch::Tensor mine = ((rows >= shard->row_begin).logical_and(rows < shard->row_end)).nonzero().reshape({-1});
+    // The terms whose rows this shard holds, and those rows in its own numbering.
+    std::vector<int64_t> mine_index, local_rows;
+    {
+      const torch::Tensor r = rows.contiguous();
+      const int64_t* pr = r.data_ptr<int64_t>();
+      for (int64_t i = 0; i < m; ++i) {
+        if (pr[i] < shard->row_begin || pr[i] >= shard->row_end) continue;
+        mine_index.push_back(i);
+        local_rows.push_back(pr[i] - shard->row_begin);
+      }
+    }
+    const torch::Tensor mine = int64_tensor(mine_index);
     cond = cond.index_select(0, mine);
     if (mine.numel() == 0) {
       // Nothing of the batch here: a loss without parameters, so the step adds no gradient.
       out.loss = torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
       terms = torch::zeros({0});
     } else {
-      torch::Tensor local = rows.index_select(0, mine) - shard->row_begin;
+      const torch::Tensor local = int64_tensor(local_rows);
       torch::Tensor features = policy->encode(batch_rows.obs);
       WeightedTerms w = weighted_flow_matching(
           policy, feature_rows(policy, features, local), batch_rows.actions.index_select(0, local),

@@ -125,28 +125,66 @@ nn::ObsBatch PolicyChunks::observations(const torch::Tensor& frames) const {
   return obs;
 }
 
+namespace {
+// The frames of a batch as indices into the tables, each checked against the table's size.
+std::vector<int64_t> frame_indices(const torch::Tensor& frames, int64_t total) {
+  const torch::Tensor f = frames.to(torch::kInt64).contiguous();
+  std::vector<int64_t> out(f.data_ptr<int64_t>(), f.data_ptr<int64_t>() + f.numel());
+  for (int64_t g : out) {
+    if (g < 0 || g >= total) throw Error("frame " + std::to_string(g) + " is outside the " + std::to_string(total) + " chunks");
+  }
+  return out;
+}
+
+// The rows `index` of a [N_total] table, as index_select gives them (one loop: these run once
+// per shard and step, where a LibTorch operator's fixed cost is most of the work).
+template <class T>
+torch::Tensor gather(const torch::Tensor& table, const std::vector<int64_t>& index) {
+  torch::Tensor out = torch::empty({static_cast<int64_t>(index.size())}, table.options());
+  const T* src = table.data_ptr<T>();
+  T* dst = out.data_ptr<T>();
+  for (size_t i = 0; i < index.size(); ++i) dst[i] = src[index[i]];
+  return out;
+}
+
+void gather_labels(const torch::Tensor& condition, const torch::Tensor& task, const torch::Tensor& demo,
+                   const torch::Tensor& success, const std::vector<int64_t>& index, torch::Tensor& condition_out,
+                   torch::Tensor& task_out, torch::Tensor& demo_out, torch::Tensor& success_out) {
+  condition_out = gather<int64_t>(condition, index);
+  task_out = gather<int64_t>(task, index);
+  demo_out = gather<bool>(demo, index);
+  success_out = gather<bool>(success, index);
+}
+}  // namespace
+
 PolicyBatch PolicyChunks::batch(const torch::Tensor& frames) const {
   PolicyBatch b;
   b.obs = observations(frames);
-  // Step k of the chunk at frame g is frame min(g + k, last): the last action repeats.
-  torch::Tensor steps = frames.unsqueeze(1) + torch::arange(chunk_len_, torch::kInt64).unsqueeze(0);  // [N, H]
-  torch::Tensor last = last_frame_.index_select(0, frames).unsqueeze(1);
-  b.mask = (steps <= last).to(torch::kFloat32);
-  torch::Tensor index = torch::minimum(steps, last).reshape({-1});
-  b.actions = actions_.index_select(0, index).reshape({frames.size(0), chunk_len_, kActionDim});
-  b.condition = condition_.index_select(0, frames);
-  b.task = task_.index_select(0, frames);
-  b.demo = demo_.index_select(0, frames);
-  b.success = success_.index_select(0, frames);
+  const std::vector<int64_t> index = frame_indices(frames, total_);
+  const auto n = static_cast<int64_t>(index.size());
+  // Step k of the chunk at frame g is frame min(g + k, last): the last action repeats; the
+  // mask is 1 for the steps up to the episode's last frame.
+  b.mask = torch::empty({n, chunk_len_}, torch::kFloat32);
+  b.actions = torch::empty({n, chunk_len_, kActionDim}, torch::kFloat32);
+  const int64_t* last = last_frame_.data_ptr<int64_t>();
+  const float* actions = actions_.data_ptr<float>();
+  float *mask = b.mask.data_ptr<float>(), *out = b.actions.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    const int64_t g = index[static_cast<size_t>(i)], end = last[g];
+    for (int64_t k = 0; k < chunk_len_; ++k) {
+      mask[i * chunk_len_ + k] = g + k <= end ? 1.0f : 0.0f;
+      std::memcpy(out + (i * chunk_len_ + k) * kActionDim, actions + std::min(g + k, end) * kActionDim,
+                  sizeof(float) * kActionDim);
+    }
+  }
+  gather_labels(condition_, task_, demo_, success_, index, b.condition, b.task, b.demo, b.success);
   return b;
 }
 
 BatchShard PolicyChunks::shard(const torch::Tensor& frames, int64_t begin, int64_t end) const {
   BatchShard s;
-  s.condition = condition_.index_select(0, frames);
-  s.task = task_.index_select(0, frames);
-  s.demo = demo_.index_select(0, frames);
-  s.success = success_.index_select(0, frames);
+  gather_labels(condition_, task_, demo_, success_, frame_indices(frames, total_), s.condition, s.task, s.demo,
+                s.success);
   s.row_begin = begin;
   s.row_end = end;
   return s;
