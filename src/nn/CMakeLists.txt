@@ -13,6 +13,7 @@ target_sources(pace_learning PRIVATE
   fused_adamw.cpp
   fused_mlp.cpp
   gather_rows.cpp
+  mean_word_embedding.cpp
   mlp.cpp
   observation_encoder.cpp
   torch_runtime.cpp

@@ -1,7 +1,7 @@
 #include "nn/observation_encoder.h"
 
 #include "core/error.h"
-#include "nn/gather_rows.h"
+#include "nn/mean_word_embedding.h"
 
 namespace pace::nn {
 
@@ -123,13 +123,16 @@ torch::Tensor ObservationEncoderImpl::forward(const ObsBatch& batch) {
   if (options_.layout.instruction) {
     torch::Tensor ids = batch.instruction_words;
     if (!ids.defined()) throw Error("batch lacks the instruction words the layout reads", {"", "", "instruction"});
-    torch::Tensor present = (ids > 0).to(torch::kFloat32).unsqueeze(2);  // [N, L, 1]
-    // The same rows either way (nn/gather_rows.h: a one-pass native backward). The padding
-    // row's gradient is 0 in both: every padding word is multiplied by present = 0.
-    torch::Tensor words = fused_ ? gather_rows(instruction_->weight, ids.reshape({-1})).reshape({ids.size(0), ids.size(1), -1})
-                                 : instruction_->forward(ids);
-    torch::Tensor summed = (words * present).sum(1);
-    parts.push_back(summed / present.sum(1).clamp_min(1.0));  // mean over the words present
+    if (fused_) {
+      // The same mean as one operator over the present words (nn/mean_word_embedding.h).
+      parts.push_back(mean_word_embedding(instruction_->weight, ids));
+    } else {
+      torch::Tensor present = (ids > 0).to(torch::kFloat32).unsqueeze(2);  // [N, L, 1]
+      // The padding row's gradient is 0: every padding word is multiplied by present = 0.
+      torch::Tensor words = instruction_->forward(ids);
+      torch::Tensor summed = (words * present).sum(1);
+      parts.push_back(summed / present.sum(1).clamp_min(1.0));  // mean over the words present
+    }
   }
   return norm_->forward(project_->forward(torch::cat(parts, 1)));
 }
