@@ -156,10 +156,19 @@ void add_replica_gradients(const std::vector<torch::Tensor>& master,
     torch::Tensor& g = r.mutable_grad();
     if (!g.defined()) continue;
     torch::Tensor& target = m.mutable_grad();
-    if (target.defined())
-      target.add_(g);
-    else
+    if (!target.defined()) {
       target = g.detach().clone();
+    } else if (target.scalar_type() == torch::kFloat32 && g.scalar_type() == torch::kFloat32 &&
+               target.is_contiguous() && g.is_contiguous() && target.sizes() == g.sizes()) {
+      // add_'s float additions as a plain loop: a reduction runs once per parameter and
+      // step, where the operator's fixed cost is most of a small tensor's time.
+      float* t = target.data_ptr<float>();
+      const float* r_grad = g.data_ptr<float>();
+      const int64_t n = target.numel();
+      for (int64_t k = 0; k < n; ++k) t[k] += r_grad[k];
+    } else {
+      target.add_(g);
+    }
     g.reset();
   }
 }
