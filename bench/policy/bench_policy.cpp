@@ -14,9 +14,11 @@
 //   the unguided figure there is the arithmetic's, which the sampler's ratio approaches as its
 //   per-operator costs shrink;
 //   the GEMMs of one FACD training step alone (`BM_StepGemms`, 1 and 2 threads): every
-//   Linear's forward product, input gradient and weight gradient at the step's shapes (the
-//   head at 256 + 256 x (1 - p_drop) x 2/3 rows, the encoder at 256), through the same BLAS,
-//   with nothing else. Its chunks/s is a bound on BM_TrainStep's at this model size: a step
+//   Linear's forward product and weight gradient at the step's shapes (the head at
+//   256 + 256 x (1 - p_drop) x 2/3 rows, the encoder at 256), and its input gradient for the
+//   input columns that lead to trained parameters (none for the encoder's first Linear of
+//   each key, whose input is data; f(o) and emb(g) of the head's first: LinearWeight::grad_in),
+//   through LibTorch's mm (OpenBLAS), with nothing else. Its chunks/s is a bound on BM_TrainStep's at this model size: a step
 //   cannot run faster than its GEMMs do. At 2 threads each shard thread runs its half;
 //   the floor of a step (`BM_StepFloor`, 1 and 2 threads): the same GEMMs, plus LibTorch's GELU
 //   forward and backward after every hidden Linear (oneDNN's kernels in this LibTorch build)
@@ -67,6 +69,11 @@ struct LinearWeight {
   bool head;
   int64_t in, out;
   bool gelu_after;  // a hidden Linear of an MLP (nn/mlp.h: Linear -> GELU -> ... -> Linear)
+  // The input columns a training step needs a gradient for: all of them, except where the
+  // input is data (the encoder's first Linear of each key: standardised observations) or
+  // partly data (the head's first Linear: of [f(o); emb(tau); emb(g); a^tau] only f(o) and
+  // emb(g) lead to trained parameters).
+  int64_t grad_in;
 };
 
 std::vector<LinearWeight> linear_weights(const pace::PolicyConfig& config, const pace::Policy& policy) {
@@ -78,15 +85,20 @@ std::vector<LinearWeight> linear_weights(const pace::PolicyConfig& config, const
     const bool lookup =
         p.key().find("embedding") != std::string::npos || p.key().find("instruction") != std::string::npos;
     if (p.value().dim() != 2 || lookup) continue;
-    out.push_back({p.key().rfind("head.", 0) == 0, p.value().size(1), p.value().size(0), false});
+    const bool head = p.key().rfind("head.", 0) == 0;
+    const int64_t in = p.value().size(1);
+    out.push_back({head, in, p.value().size(0), false, in});
     // "<mlp>.layers.<i>.weight": nn::Mlp's Sequential.
     const auto at = p.key().find("layers.");
+    const bool projection = p.key().find("project") != std::string::npos;
     if (at == std::string::npos) {
       mlp_layer.emplace_back("", -1);
+      if (!head && !projection) out.back().grad_in = 0;  // a key's single Linear, on data
       continue;
     }
     const std::string mlp = p.key().substr(0, at);
     const int index = std::stoi(p.key().substr(at + 7));
+    if (index == 0) out.back().grad_in = head ? config.obs_dim + config.condition_embed_dim : 0;
     mlp_layer.emplace_back(mlp, index);
     last_layer[mlp] = std::max(last_layer.count(mlp) ? last_layer[mlp] : 0, index);
   }
@@ -157,6 +169,7 @@ void BM_TrainStep(benchmark::State& state) {
 struct StepGemm {
   int64_t rows, in, out;
   bool gelu_after;
+  int64_t grad_in;  // input columns with a gradient (LinearWeight::grad_in)
 };
 
 std::vector<StepGemm> step_gemms(const pace::PolicyConfig& config, const pace::Policy& policy) {
@@ -164,13 +177,13 @@ std::vector<StepGemm> step_gemms(const pace::PolicyConfig& config, const pace::P
   const auto head_rows = static_cast<int64_t>(std::lround(static_cast<double>(batch) * facd_terms_per_chunk(config)));
   std::vector<StepGemm> out;
   for (const auto& w : linear_weights(config, policy))
-    out.push_back({w.head ? head_rows : batch, w.in, w.out, w.gelu_after});
+    out.push_back({w.head ? head_rows : batch, w.in, w.out, w.gelu_after, w.grad_in});
   return out;
 }
 
 // Operands of one thread's share (rows / shards) of every GEMM.
 struct GemmOperands {
-  std::vector<torch::Tensor> x, w, dy, y, dx, dw;
+  std::vector<torch::Tensor> x, w, w_grad_in, dy, y, dx, dw;
   GemmOperands(const std::vector<StepGemm>& gemms, int shards) {
     for (const auto& g : gemms) {
       const int64_t m = (g.rows + shards - 1) / shards;
@@ -178,14 +191,15 @@ struct GemmOperands {
       w.push_back(torch::randn({g.out, g.in}));
       dy.push_back(torch::randn({m, g.out}));
       y.push_back(torch::empty({m, g.out}));
-      dx.push_back(torch::empty({m, g.in}));
+      w_grad_in.push_back(w.back().narrow(1, 0, g.grad_in));  // the weight's columns of those inputs
+      dx.push_back(torch::empty({m, g.grad_in}));
       dw.push_back(torch::empty({g.out, g.in}));
     }
   }
   void run() {
     for (size_t i = 0; i < x.size(); ++i) {
       torch::mm_out(y[i], x[i], w[i].t());    // forward
-      torch::mm_out(dx[i], dy[i], w[i]);      // input gradient
+      if (dx[i].size(1) > 0) torch::mm_out(dx[i], dy[i], w_grad_in[i]);  // input gradient, where one is needed
       torch::mm_out(dw[i], dy[i].t(), x[i]);  // weight gradient
     }
   }
