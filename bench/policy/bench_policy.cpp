@@ -18,8 +18,9 @@
 //   256 + 256 x (1 - p_drop) x 2/3 rows, the encoder at 256), and its input gradient for the
 //   input columns that lead to trained parameters (none for the encoder's first Linear of
 //   each key, whose input is data; f(o) and emb(g) of the head's first: LinearWeight::grad_in),
-//   through LibTorch's mm (OpenBLAS), with nothing else. Its chunks/s is a bound on BM_TrainStep's at this model size: a step
-//   cannot run faster than its GEMMs do. At 2 threads each shard thread runs its half;
+//   through LibTorch's mm (OpenBLAS), with nothing else. Its chunks/s is a bound on
+//   BM_TrainStep's at this model size: a step cannot run faster than its GEMMs do. At 2 threads
+//   each shard thread runs its half;
 //   the floor of a step (`BM_StepFloor`, 1 and 2 threads): the same GEMMs, plus LibTorch's GELU
 //   forward and backward after every hidden Linear (oneDNN's kernels in this LibTorch build)
 //   and the optimiser's update and gradient clipping over the model's parameters

@@ -40,7 +40,8 @@ class MeanWordEmbeddingFunction : public torch::autograd::Function<MeanWordEmbed
     // The sum in LibTorch 1.13's order for a reduction over the middle dimension of one vector's
     // lanes: word l into accumulator l % 4, the four added left to right ((a0 + a1) + a2) + a3
     // (measured equal bit for bit 8 and 16 wide up to 16 words, the shipped sizes; at other
-    // sizes it groups lanes and rows otherwise, and this is within a float sum's rounding of it). A padding word adds 0 there, nothing here: the same sum.
+    // sizes it groups lanes and rows otherwise, and this is within a float sum's rounding of it). A padding word adds 0
+    // there, nothing here: the same sum.
     std::vector<float> acc(static_cast<size_t>(4 * D));
     for (int64_t n = 0; n < N; ++n) {
       std::fill(acc.begin(), acc.end(), 0.0f);
@@ -93,7 +94,8 @@ class MeanWordEmbeddingFunction : public torch::autograd::Function<MeanWordEmbed
 torch::Tensor mean_word_embedding(const torch::Tensor& table, const torch::Tensor& ids) {
   if (table.dim() != 2 || table.scalar_type() != torch::kFloat32 || !table.device().is_cpu())
     throw Error("mean_word_embedding: the table must be a [V, D] float CPU tensor");
-  if (ids.dim() != 2 || ids.scalar_type() != torch::kInt64) throw Error("mean_word_embedding: the ids must be [N, L] int64");
+  if (ids.dim() != 2 || ids.scalar_type() != torch::kInt64)
+    throw Error("mean_word_embedding: the ids must be [N, L] int64");
   if (!(torch::GradMode::is_enabled() && table.requires_grad())) {
     torch::NoGradGuard no_grad;
     return MeanWordEmbeddingFunction::forward(nullptr, table, ids);

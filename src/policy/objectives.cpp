@@ -102,8 +102,9 @@ WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& fe
     return {(terms * weight).sum(), terms.detach()};
   }
   // eq (11)'s interpolation of data and noise (no gradient flows into it) as one loop: the
-  // reference's four float operations per element, (1 - t) eps + t a, in its order (this file
-  // is built without FMA contraction), so the same bits.
+  // reference's float operations per element, (1 - t) eps + t a, in its order, so the same
+  // bits in this project's build for baseline x86-64 (a build for a CPU with FMA may contract
+  // the product and the sum and differ in the last bit).
   const torch::Tensor a = actions.contiguous(), e = eps.contiguous(), t_all = tau.to(torch::kFloat32).contiguous();
   torch::Tensor a_tau = torch::empty_like(a);
   {
@@ -282,7 +283,8 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
         if (static_cast<size_t>(task[r]) >= counts.size()) counts.resize(static_cast<size_t>(task[r]) + 1, 0);
         ++counts[static_cast<size_t>(task[r])];
       }
-      const auto tasks_present = static_cast<float>(std::count_if(counts.begin(), counts.end(), [](int64_t k) { return k > 0; }));
+      const auto tasks_present =
+          static_cast<float>(std::count_if(counts.begin(), counts.end(), [](int64_t k) { return k > 0; }));
       cond.assign(static_cast<size_t>(u), kBranchNone);
       weight.assign(static_cast<size_t>(u), static_cast<float>(unc_weight));
       const auto beta_pos = static_cast<float>(config.beta_pos);
@@ -341,8 +343,9 @@ void add_term_statistics(const torch::Tensor& terms, const torch::Tensor& cond, 
     }
   }
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  out.unconditional = out.unconditional_terms > 0 ? out.unconditional_sum / static_cast<double>(out.unconditional_terms) : nan;
-  out.conditional = out.conditional_terms > 0 ? out.conditional_sum / static_cast<double>(out.conditional_terms) : nan;
+  const auto mean = [nan](double sum, int64_t terms) { return terms > 0 ? sum / static_cast<double>(terms) : nan; };
+  out.unconditional = mean(out.unconditional_sum, out.unconditional_terms);
+  out.conditional = mean(out.conditional_sum, out.conditional_terms);
 }
 }  // namespace
 

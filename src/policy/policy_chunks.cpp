@@ -131,7 +131,8 @@ std::vector<int64_t> frame_indices(const torch::Tensor& frames, int64_t total) {
   const torch::Tensor f = frames.to(torch::kInt64).contiguous();
   std::vector<int64_t> out(f.data_ptr<int64_t>(), f.data_ptr<int64_t>() + f.numel());
   for (int64_t g : out) {
-    if (g < 0 || g >= total) throw Error("frame " + std::to_string(g) + " is outside the " + std::to_string(total) + " chunks");
+    if (g < 0 || g >= total)
+      throw Error("frame " + std::to_string(g) + " is outside the " + std::to_string(total) + " chunks");
   }
   return out;
 }

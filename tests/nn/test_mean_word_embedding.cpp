@@ -48,7 +48,8 @@ TEST(MeanWordEmbedding, ValuesEqualTheReferenceBitForBit) {
 // Other widths and longer instructions (LibTorch groups lanes and rows by the sizes): within a
 // float sum's rounding.
 TEST(MeanWordEmbedding, ValuesCloseToTheReferenceAtOtherSizes) {
-  for (const auto& [N, L, V, D] : std::vector<std::array<int64_t, 4>>{{50, 5, 40, 33}, {20, 64, 70, 7}, {9, 3, 5, 1}, {6, 100, 30, 16}, {20, 64, 70, 32}, {20, 12, 70, 32}}) {
+  for (const auto& [N, L, V, D] : std::vector<std::array<int64_t, 4>>{
+           {50, 5, 40, 33}, {20, 64, 70, 7}, {9, 3, 5, 1}, {6, 100, 30, 16}, {20, 64, 70, 32}, {20, 12, 70, 32}}) {
     const torch::Tensor table = torch::randn({V, D}), ids = instruction_ids(N, L, V, static_cast<uint64_t>(N + L));
     const torch::Tensor got = mean_word_embedding(table, ids), want = reference_mean(table, ids);
     EXPECT_TRUE(torch::allclose(got, want, 1e-6, 1e-6)) << N << "x" << L << "x" << D;
@@ -63,7 +64,8 @@ TEST(MeanWordEmbedding, PaddingAloneHasMeanZero) {
 }
 
 TEST(MeanWordEmbedding, TableGradientMatchesAutograd) {
-  for (const auto& [N, L, V, D] : std::vector<std::array<int64_t, 4>>{{37, 16, 9, 16}, {256, 16, 1025, 16}, {50, 5, 40, 33}}) {
+  for (const auto& [N, L, V, D] :
+       std::vector<std::array<int64_t, 4>>{{37, 16, 9, 16}, {256, 16, 1025, 16}, {50, 5, 40, 33}}) {
     const torch::Tensor ids = instruction_ids(N, L, V, 3);
     const torch::Tensor start = torch::randn({V, D}), weight = torch::randn({N, D});
     torch::Tensor a = start.clone().requires_grad_(true), b = start.clone().requires_grad_(true);

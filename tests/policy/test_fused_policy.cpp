@@ -118,7 +118,8 @@ TEST(FusedPolicy, NativeTermsEqualTheReferenceBitForBit) {
           const PolicyBatch batch = random_batch(n, config, seed);
           const BatchLabels labels{batch.condition, (batch.task * static_cast<int64_t>(seed % 3 + 1)) % 4, batch.demo,
                                    batch.success};
-          at::Generator ref_gen = at::detail::createCPUGenerator(seed), native_gen = at::detail::createCPUGenerator(seed);
+          at::Generator ref_gen = at::detail::createCPUGenerator(seed),
+                        native_gen = at::detail::createCPUGenerator(seed);
           const ObjectiveTerms ref = objective_terms(objective, labels, n - own, config, ref_gen, false);
           const ObjectiveTerms native = objective_terms(objective, labels, n - own, config, native_gen, true);
           ASSERT_EQ(native.rows.scalar_type(), torch::kInt64) << what;
