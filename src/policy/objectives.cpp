@@ -240,16 +240,20 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
   const double inv_n = 1.0 / static_cast<double>(n_main);
   std::vector<int64_t> rows, cond;
   std::vector<float> weight;
-  // The unconditional term's rows (see reference_terms).
-  const int64_t unc_begin = n > n_main ? n_main : 0, unc_end = n > n_main ? n : n_main;
-  const bool successes_only = config.unconditional_set == UnconditionalSet::kSuccesses;
-  torch::Tensor success;
-  if (successes_only) success = batch.success.to(torch::kBool).contiguous();
-  for (int64_t r = unc_begin; r < unc_end; ++r) {
-    if (!successes_only || success.data_ptr<bool>()[r]) rows.push_back(r);
-  }
-  const auto u = static_cast<int64_t>(rows.size());
-  const double unc_weight = u > 0 ? 1.0 / static_cast<double>(u) : 0.0;
+  // PR-CFG's and FACD's terms start with the unconditional term's rows (see reference_terms),
+  // each weighing 1 / their number.
+  const auto add_unconditional_terms = [&] {
+    const int64_t unc_begin = n > n_main ? n_main : 0, unc_end = n > n_main ? n : n_main;
+    const bool successes_only = config.unconditional_set == UnconditionalSet::kSuccesses;
+    torch::Tensor success;
+    if (successes_only) success = batch.success.to(torch::kBool).contiguous();
+    for (int64_t r = unc_begin; r < unc_end; ++r) {
+      if (!successes_only || success.data_ptr<bool>()[r]) rows.push_back(r);
+    }
+    const auto u = rows.size();
+    cond.assign(u, kBranchNone);
+    weight.assign(u, u > 0 ? static_cast<float>(1.0 / static_cast<double>(u)) : 0.0f);
+  };
   const auto keep_draws = [&] {  // drop_conditions' uniform draws, one per row of the shared batch
     return torch::rand({n_main}, generator, torch::TensorOptions().dtype(torch::kFloat32)).contiguous();
   };
@@ -257,7 +261,6 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
   switch (objective) {
     case PolicyObjective::kSft:
     case PolicyObjective::kRecap: {
-      rows.clear();
       for (int64_t r = 0; r < n_main; ++r) rows.push_back(r);
       cond.assign(static_cast<size_t>(n_main), kBranchNone);
       if (objective == PolicyObjective::kRecap) {
@@ -285,8 +288,7 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
       }
       const auto tasks_present =
           static_cast<float>(std::count_if(counts.begin(), counts.end(), [](int64_t k) { return k > 0; }));
-      cond.assign(static_cast<size_t>(u), kBranchNone);
-      weight.assign(static_cast<size_t>(u), static_cast<float>(unc_weight));
+      add_unconditional_terms();
       const auto beta_pos = static_cast<float>(config.beta_pos);
       for (int64_t r = 0; r < n_main; ++r) {
         if (c[r] != kBranchPositive) continue;
@@ -299,8 +301,7 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
     case PolicyObjective::kFacd: {
       const torch::Tensor draws = keep_draws();
       const float* keep = draws.data_ptr<float>();
-      cond.assign(static_cast<size_t>(u), kBranchNone);
-      weight.assign(static_cast<size_t>(u), static_cast<float>(unc_weight));
+      add_unconditional_terms();
       const auto w = static_cast<float>(config.facd_w * inv_n);
       for (int64_t r = 0; r < n_main; ++r) {
         if (keep[r] < p_drop || c[r] == kBranchNone) continue;  // dropped to none, or none already

@@ -159,9 +159,9 @@ void gather_labels(const torch::Tensor& condition, const torch::Tensor& task, co
 }  // namespace
 
 PolicyBatch PolicyChunks::batch(const torch::Tensor& frames) const {
+  const std::vector<int64_t> index = frame_indices(frames, total_);  // checked before any table is read
   PolicyBatch b;
   b.obs = observations(frames);
-  const std::vector<int64_t> index = frame_indices(frames, total_);
   const auto n = static_cast<int64_t>(index.size());
   // Step k of the chunk at frame g is frame min(g + k, last): the last action repeats; the
   // mask is 1 for the steps up to the episode's last frame.

@@ -605,6 +605,9 @@ TEST(PolicyChunks, PadsWithTheLastActionAndMasksThePadding) {
   PolicyChunks with_success({&won, &d}, constant_layout(), 3, 1024, 16, cond);
   EXPECT_TRUE(torch::equal(with_success.batch(torch::tensor(std::vector<int64_t>{2, 3, 4})).success.to(torch::kInt64),
                            torch::tensor(std::vector<int64_t>{1, 1, 1})));
+  // A frame outside the chunks is an error, not a read past the tables.
+  EXPECT_THROW(chunks.batch(torch::tensor(std::vector<int64_t>{2, 8})), Error);
+  EXPECT_THROW(chunks.shard(torch::tensor(std::vector<int64_t>{-1}), 0, 1), Error);
   std::map<std::string, std::vector<int16_t>> bad = {{"demo_0", {0, 1, 7, 1}}, {"demo_1", {0, 0, 0, 0}}};
   EXPECT_THROW(PolicyChunks({&e, &d}, constant_layout(), 3, 1024, 16, bad), Error);
 }
