@@ -218,16 +218,6 @@ ObjectiveTerms reference_terms(PolicyObjective objective, const BatchLabels& bat
   return t;
 }
 
-torch::Tensor int64_tensor(const std::vector<int64_t>& values) {
-  return torch::from_blob(const_cast<int64_t*>(values.data()), {static_cast<int64_t>(values.size())}, torch::kInt64)
-      .clone();
-}
-
-torch::Tensor float_tensor(const std::vector<float>& values) {
-  return torch::from_blob(const_cast<float*>(values.data()), {static_cast<int64_t>(values.size())}, torch::kFloat32)
-      .clone();
-}
-
 // The same terms as plain loops over the labels (the fused path): the same rows, conditions
 // and float weights bit for bit, from the same draws of `generator` in the same order (each
 // weight is the one float operation LibTorch does: a double constant rounded to float, or
@@ -312,7 +302,8 @@ ObjectiveTerms native_terms(PolicyObjective objective, const BatchLabels& batch,
       break;
     }
   }
-  return {int64_tensor(rows), int64_tensor(cond), float_tensor(weight)};
+  return {torch::tensor(rows, torch::kInt64), torch::tensor(cond, torch::kInt64),
+          torch::tensor(weight, torch::kFloat32)};
 }
 
 }  // namespace
@@ -401,14 +392,14 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
         local_rows.push_back(pr[i] - shard->row_begin);
       }
     }
-    const torch::Tensor mine = int64_tensor(mine_index);
+    const torch::Tensor mine = torch::tensor(mine_index, torch::kInt64);
     cond = cond.index_select(0, mine);
     if (mine.numel() == 0) {
       // Nothing of the batch here: a loss without parameters, so the step adds no gradient.
       out.loss = torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
       terms = torch::zeros({0});
     } else {
-      const torch::Tensor local = int64_tensor(local_rows);
+      const torch::Tensor local = torch::tensor(local_rows, torch::kInt64);
       torch::Tensor features = policy->encode(batch_rows.obs);
       WeightedTerms w = weighted_flow_matching(
           policy, feature_rows(policy, features, local), batch_rows.actions.index_select(0, local),
