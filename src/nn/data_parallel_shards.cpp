@@ -1,5 +1,7 @@
 #include "nn/data_parallel_shards.h"
 
+#include <algorithm>
+
 #ifdef _OPENMP
 #include <omp.h>
 #endif
@@ -147,30 +149,54 @@ void link_replica(torch::nn::Module& master, torch::nn::Module& replica) {
   replica.train(master.is_training());
 }
 
-void add_replica_gradients(const std::vector<torch::Tensor>& master,
-                           const std::vector<std::vector<torch::Tensor>>& replicas, size_t i) {
+void link_replica(const ModuleTensors& master, const ModuleTensors& replica, torch::nn::Module& replica_module,
+                  bool training) {
+  link_tensors(master.parameters, replica.parameters, "parameters");
+  link_tensors(master.buffers, replica.buffers, "buffers");
+  if (replica_module.is_training() != training) replica_module.train(training);
+}
+
+void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
+                                const std::vector<std::vector<torch::Tensor>>& replicas, size_t i) {
   torch::NoGradGuard no_grad;
   torch::Tensor m = master.at(i);
+  torch::Tensor& target = m.mutable_grad();
+  std::vector<torch::Tensor> grads;  // the replicas' gradients, in shard order
   for (const auto& replica : replicas) {
     torch::Tensor r = replica.at(i);
-    torch::Tensor& g = r.mutable_grad();
-    if (!g.defined()) continue;
-    torch::Tensor& target = m.mutable_grad();
-    if (!target.defined()) {
-      target = g.detach().clone();
-    } else if (target.scalar_type() == torch::kFloat32 && g.scalar_type() == torch::kFloat32 &&
-               target.is_contiguous() && g.is_contiguous() && target.sizes() == g.sizes()) {
-      // add_'s float additions as a plain loop: a reduction runs once per parameter and
-      // step, where the operator's fixed cost is most of a small tensor's time.
-      float* t = target.data_ptr<float>();
-      const float* r_grad = g.data_ptr<float>();
-      const int64_t n = target.numel();
-      for (int64_t k = 0; k < n; ++k) t[k] += r_grad[k];
-    } else {
-      target.add_(g);
-    }
-    g.reset();
+    const torch::Tensor& g = r.grad();
+    if (g.defined()) grads.push_back(g);
   }
+  if (grads.empty()) {
+    if (target.defined()) target.zero_();
+    return;
+  }
+  const auto plain = [&](const torch::Tensor& t) {
+    return t.scalar_type() == torch::kFloat32 && t.is_contiguous() && t.sizes() == m.sizes();
+  };
+  if (!target.defined() || !plain(target)) target = torch::empty_like(m, torch::MemoryFormat::Contiguous);
+  if (!plain(target) || !std::all_of(grads.begin(), grads.end(), plain)) {
+    target.copy_(grads[0]);
+    for (size_t s = 1; s < grads.size(); ++s) target.add_(grads[s]);
+    for (auto& g : grads) g.zero_();
+    return;
+  }
+  // The sums as plain loops, the first two shards' in one pass: a reduction runs once per
+  // parameter and step, where an operator's fixed cost is most of a small tensor's time.
+  float* t = target.data_ptr<float>();
+  const int64_t n = target.numel();
+  const float* g0 = grads[0].data_ptr<float>();
+  if (grads.size() == 1) {
+    std::copy(g0, g0 + n, t);
+  } else {
+    const float* g1 = grads[1].data_ptr<float>();
+    for (int64_t k = 0; k < n; ++k) t[k] = g0[k] + g1[k];
+  }
+  for (size_t s = 2; s < grads.size(); ++s) {
+    const float* g = grads[s].data_ptr<float>();
+    for (int64_t k = 0; k < n; ++k) t[k] += g[k];
+  }
+  for (auto& g : grads) std::fill(g.data_ptr<float>(), g.data_ptr<float>() + n, 0.0f);
 }
 
 std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts) {

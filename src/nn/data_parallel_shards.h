@@ -76,61 +76,76 @@ std::pair<int64_t, int64_t> shard_bounds(int64_t n, int shard, int shards);
 // `master` (same architecture), copying requires_grad and training mode. Cheap when already
 // linked: a storage pointer comparison per tensor.
 void link_replica(torch::nn::Module& master, torch::nn::Module& replica);
-// Adds each replica's gradient of parameter i into the master's (replica order = shard order)
-// and clears the replicas', so that their next backward starts from nothing; `master` and
-// every `replicas[r]` are the parameter lists of modules of one architecture.
-void add_replica_gradients(const std::vector<torch::Tensor>& master,
-                           const std::vector<std::vector<torch::Tensor>>& replicas, size_t i);
+// The parameters and buffers of a module, listed once (Module::parameters() walks the module
+// tree and builds a named dictionary at each call: tens of microseconds a step).
+struct ModuleTensors {
+  std::vector<torch::Tensor> parameters, buffers;
+  explicit ModuleTensors(const torch::nn::Module& module) : parameters(module.parameters()), buffers(module.buffers()) {}
+};
+// link_replica over tensors listed before (ModuleTensors of the two modules).
+void link_replica(const ModuleTensors& master, const ModuleTensors& replica, torch::nn::Module& replica_module,
+                  bool training);
+// Writes the sum of the replicas' gradients of parameter i into the master's, in replica
+// (= shard) order, and clears the replicas', so that their next backward starts from nothing.
+// A parameter no replica has a gradient for keeps none, or a zero one if it had one (what
+// Optimizer::zero_grad would have left). `master` and every `replicas[r]` are the parameter
+// lists of modules of one architecture.
+void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
+                                const std::vector<std::vector<torch::Tensor>>& replicas, size_t i);
 // The parameters [begin, end) of `sizes` (element counts) that part `part` of `parts` reduces:
 // contiguous runs of near-equal total size, so that the parts' passes take similar time.
 std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts);
 
-// A master module and N - 1 replicas of it (shard 0 is the master itself). `make` builds a
-// module of the master's architecture; the default CPU generator's state is restored after
-// each call, so building replicas draws nothing from the caller's random stream.
+// A master module and N replicas of it, one per shard (with N = 1 the shard's module is the
+// master itself). `make` builds a module of the master's architecture; the default CPU
+// generator's state is restored after each call, so building replicas draws nothing from the
+// caller's random stream. The master runs no forward or backward of its own: its gradient is
+// written by reduce_gradients, the sum of the shards' (no zero fill before, no add into it).
 template <class Holder>
 class ShardReplicas {
  public:
-  ShardReplicas(Holder master, int shards, const std::function<Holder()>& make) : modules_{std::move(master)} {
+  ShardReplicas(Holder master, int shards, const std::function<Holder()>& make) : master_(std::move(master)) {
     auto generator = at::detail::getDefaultCPUGenerator();
-    for (int s = 1; s < shards; ++s) {
+    for (int s = 0; s < shards && shards > 1; ++s) {
       at::Tensor state;
       {
         std::lock_guard<std::mutex> lock(generator.mutex());
         state = generator.get_state();
       }
-      modules_.push_back(make());
+      replicas_.push_back(make());
       {
         std::lock_guard<std::mutex> lock(generator.mutex());
         generator.set_state(state);
       }
     }
+    master_tensors_ = std::make_unique<ModuleTensors>(*master_);
+    for (const auto& r : replicas_) {
+      replica_tensors_.emplace_back(*r);
+      if (replica_tensors_.back().parameters.size() != master_tensors_->parameters.size())
+        throw Error("a shard replica's parameters do not match the master's");
+      replica_parameters_.push_back(replica_tensors_.back().parameters);
+    }
   }
-  int shards() const { return static_cast<int>(modules_.size()); }
-  Holder& module(int shard) { return modules_.at(static_cast<size_t>(shard)); }
+  int shards() const { return replicas_.empty() ? 1 : static_cast<int>(replicas_.size()); }
+  Holder& module(int shard) { return replicas_.empty() ? master_ : replicas_.at(static_cast<size_t>(shard)); }
   // Before a step: every replica reads the master's current weights.
   void link() {
-    for (size_t s = 1; s < modules_.size(); ++s) link_replica(*modules_[0], *modules_[s]);
+    for (size_t s = 0; s < replicas_.size(); ++s)
+      link_replica(*master_tensors_, replica_tensors_[s], *replicas_[s], master_->is_training());
   }
   // After every shard's backward: the replicas' gradients summed into the master's. Given the
   // shard threads, each thread sums a part of the parameters (the same additions, in the same
   // order, for every element: the same bits as on one thread).
   void reduce_gradients(ShardThreads* threads = nullptr) {
-    if (modules_.size() < 2) return;
+    if (replicas_.empty()) return;
     torch::NoGradGuard no_grad;
-    const std::vector<torch::Tensor> master = modules_[0]->parameters();
-    std::vector<std::vector<torch::Tensor>> replicas;
-    for (size_t s = 1; s < modules_.size(); ++s) {
-      replicas.push_back(modules_[s]->parameters());
-      if (replicas.back().size() != master.size())
-        throw Error("a shard replica's parameters do not match the master's");
-    }
+    const std::vector<torch::Tensor>& master = master_tensors_->parameters;
     std::vector<int64_t> sizes;
     for (const auto& p : master) sizes.push_back(p.numel());
     const int parts = threads ? threads->shards() : 1;
     const auto reduce_part = [&](int part) {
       const auto [begin, end] = reduction_part(sizes, part, parts);
-      for (size_t i = begin; i < end; ++i) add_replica_gradients(master, replicas, i);
+      for (size_t i = begin; i < end; ++i) write_replica_gradient_sum(master, replica_parameters_, i);
     };
     if (parts > 1) {
       threads->run(reduce_part);
@@ -140,7 +155,11 @@ class ShardReplicas {
   }
 
  private:
-  std::vector<Holder> modules_;
+  Holder master_;
+  std::vector<Holder> replicas_;
+  std::unique_ptr<ModuleTensors> master_tensors_;
+  std::vector<ModuleTensors> replica_tensors_;
+  std::vector<std::vector<torch::Tensor>> replica_parameters_;
 };
 
 }  // namespace pace::nn

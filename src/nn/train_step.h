@@ -26,17 +26,19 @@ struct TrainStep {
 
   // One update; returns the loss's value (the caller decides what a non-finite one means).
   double operator()(const std::function<torch::Tensor()>& compute_loss) const {
-    return with_gradient([&] {
-      torch::Tensor loss = compute_loss();
-      loss.backward();
-      return loss.item<double>();
-    });
-  }
-  // The same update where `compute_gradient` fills the parameters' gradients itself (in-process
-  // shards, nn/data_parallel_shards.h) and returns the loss's value.
-  double with_gradient(const std::function<double()>& compute_gradient) const {
     optimizer->zero_grad();
-    const double loss = compute_gradient();
+    torch::Tensor loss = compute_loss();
+    loss.backward();
+    return update(loss.item<double>());
+  }
+  // The same update where `compute_gradient` writes every parameter's gradient itself, not
+  // adding to what was there (in-process shards: ShardReplicas::reduce_gradients), and returns
+  // the loss's value: no zero fill before it.
+  double with_gradient(const std::function<double()>& compute_gradient) const { return update(compute_gradient()); }
+
+ private:
+  // After the gradient: the hook, the clipping and the optimiser's step.
+  double update(double loss) const {
     if (after_backward) after_backward(parameters);
     if (grad_clip > 0.0) clip_grad_norm(parameters, grad_clip, optimizer->threads());
     optimizer->step();

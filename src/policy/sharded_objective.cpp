@@ -26,6 +26,7 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
     part = objective_loss(model, objective, batch, config, g, &shard);
     part.loss.backward();
     values[static_cast<size_t>(s)] = part.loss.item<double>();
+    part.loss = torch::Tensor();  // the shard's graph freed on its own thread, beside the others
   });
   replicas.reduce_gradients(&threads);
   ObjectiveLoss out;

@@ -145,7 +145,8 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
     master->a->weight.add_(0.5);
     master->scale.fill_(2.0);
   }
-  for (int s = 1; s < 3; ++s) {
+  for (int s = 0; s < 3; ++s) {
+    EXPECT_NE(replicas.module(s).get(), master.get());  // every shard runs on a replica
     EXPECT_TRUE(torch::equal(replicas.module(s)->a->weight, master->a->weight));
     EXPECT_TRUE(torch::equal(replicas.module(s)->scale, master->scale));
   }
@@ -167,8 +168,12 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
   replicas.reduce_gradients();
   std::vector<torch::Tensor> serial;
   for (auto& p : master->parameters()) serial.push_back(p.grad().clone());
-  // The reduction shared out over the shard threads adds the same terms in the same order.
-  master->zero_grad();
+  // The reduction shared out over the shard threads adds the same terms in the same order, and
+  // writes the master's gradient: what it held before does not enter (no zero fill needed).
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& p : master->parameters()) p.mutable_grad().fill_(7.0);
+  }
   shard_backward();
   replicas.reduce_gradients(&threads);
   for (size_t k = 0; k < serial.size(); ++k) EXPECT_TRUE(torch::equal(master->parameters()[k].grad(), serial[k]));
@@ -178,9 +183,21 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
     EXPECT_GT(whole[i].abs().max().item<double>(), 1e-4);  // not vacuous
     ++i;
   }
-  // The replicas' own gradients are cleared for the next step.
-  for (int s = 1; s < 3; ++s)
-    for (auto& p : replicas.module(s)->parameters()) EXPECT_FALSE(p.grad().defined());
+  // The replicas' own gradients are zero for the next step's backward to add into.
+  for (int s = 0; s < 3; ++s)
+    for (auto& p : replicas.module(s)->parameters()) EXPECT_EQ(p.grad().abs().max().item<double>(), 0.0);
+  // A parameter no shard gave a gradient keeps a zero one, as zero_grad would have left it.
+  {
+    torch::NoGradGuard no_grad;
+    master->b->bias.mutable_grad().fill_(3.0);
+  }
+  threads.run([&](int s) {
+    const auto [begin, end] = shard_bounds(10, s, 3);
+    replicas.module(s)->a->forward(x.slice(0, begin, end)).sum().backward();  // b untouched
+  });
+  replicas.reduce_gradients(&threads);
+  EXPECT_EQ(master->b->bias.grad().abs().max().item<double>(), 0.0);
+  EXPECT_GT(master->a->bias.grad().abs().max().item<double>(), 0.0);
   // requires_grad follows the master (a frozen part stays frozen in every shard).
   master->a->weight.set_requires_grad(false);
   replicas.link();
