@@ -131,13 +131,12 @@ CriticTrainer::CriticTrainer(GlcCritic model, const CriticFrames& frames, std::v
 }
 
 double CriticTrainer::sharded_gradient(int stage, const CriticBatch& batch) {
-  replicas_->link();
   const int shards = shard_threads_->shards();
   // Each shard's loss is its share of the whole batch's means, so the shares' gradients sum
   // to the batch's gradient.
   const GlobalFrameCounts global = local_frame_counts(batch);
   std::vector<double> losses(static_cast<size_t>(shards), 0.0);
-  shard_threads_->run([&](int s) {
+  replicas_->run_shards(*shard_threads_, [&](int s) {
     const auto [begin, end] = nn::shard_bounds(batch.input.chunks, s, shards);
     if (begin == end) return;
     const CriticBatch part = slice_chunks(batch, begin, end);
@@ -148,7 +147,6 @@ double CriticTrainer::sharded_gradient(int stage, const CriticBatch& batch) {
     loss.backward();
     losses[static_cast<size_t>(s)] = loss.item<double>();
   });
-  replicas_->reduce_gradients(shard_threads_.get());
   double total = 0.0;
   for (double l : losses) total += l;
   return total;

@@ -178,7 +178,6 @@ void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
   if (!plain(target) || !std::all_of(grads.begin(), grads.end(), plain)) {
     target.copy_(grads[0]);
     for (size_t s = 1; s < grads.size(); ++s) target.add_(grads[s]);
-    for (auto& g : grads) g.zero_();
     return;
   }
   // The sums as plain loops, the first two shards' in one pass: a reduction runs once per
@@ -196,7 +195,19 @@ void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
     const float* g = grads[s].data_ptr<float>();
     for (int64_t k = 0; k < n; ++k) t[k] += g[k];
   }
-  for (auto& g : grads) std::fill(g.data_ptr<float>(), g.data_ptr<float>() + n, 0.0f);
+}
+
+void zero_gradients(const std::vector<torch::Tensor>& parameters) {
+  torch::NoGradGuard no_grad;
+  for (const auto& p : parameters) {
+    const torch::Tensor& g = p.grad();
+    if (!g.defined()) continue;
+    if (g.scalar_type() == torch::kFloat32 && g.is_contiguous()) {
+      std::fill(g.data_ptr<float>(), g.data_ptr<float>() + g.numel(), 0.0f);
+    } else {
+      p.grad().zero_();
+    }
+  }
 }
 
 std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts) {

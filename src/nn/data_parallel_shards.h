@@ -82,11 +82,14 @@ struct ModuleTensors {
   std::vector<torch::Tensor> parameters, buffers;
   explicit ModuleTensors(const torch::nn::Module& module) : parameters(module.parameters()), buffers(module.buffers()) {}
 };
+// Fills every defined gradient of `parameters` with zeros (float ones in a plain pass).
+void zero_gradients(const std::vector<torch::Tensor>& parameters);
 // link_replica over tensors listed before (ModuleTensors of the two modules).
 void link_replica(const ModuleTensors& master, const ModuleTensors& replica, torch::nn::Module& replica_module,
                   bool training);
 // Writes the sum of the replicas' gradients of parameter i into the master's, in replica
-// (= shard) order, and clears the replicas', so that their next backward starts from nothing.
+// (= shard) order (the replicas' stay as they are: ShardReplicas::run_shards zeroes each before
+// its shard's next backward).
 // A parameter no replica has a gradient for keeps none, or a zero one if it had one (what
 // Optimizer::zero_grad would have left). `master` and every `replicas[r]` are the parameter
 // lists of modules of one architecture.
@@ -132,6 +135,17 @@ class ShardReplicas {
   void link() {
     for (size_t s = 0; s < replicas_.size(); ++s)
       link_replica(*master_tensors_, replica_tensors_[s], *replicas_[s], master_->is_training());
+  }
+  // One step's gradient over the shards: link(), then body(s) for every shard on `threads`
+  // (shard s's replica's gradients zeroed first, on its own thread, for its backward to add
+  // into), then reduce_gradients over the same threads. With one shard, body(0) on the master.
+  void run_shards(ShardThreads& threads, const std::function<void(int shard)>& body) {
+    link();
+    threads.run([&](int s) {
+      if (!replicas_.empty()) zero_gradients(replica_parameters_[static_cast<size_t>(s)]);
+      body(s);
+    });
+    reduce_gradients(&threads);
   }
   // After every shard's backward: the replicas' gradients summed into the master's. Given the
   // shard threads, each thread sums a part of the parameters (the same additions, in the same

@@ -178,11 +178,10 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
       loss.backward();
       value = loss.item<double>();
     } else {
-      replicas->link();
       const int shards = shard_threads->shards();
       const double pixels = static_cast<double>(x.numel());  // each shard: its share of the batch mean
       std::vector<double> parts(static_cast<size_t>(shards), 0.0);
-      shard_threads->run([&](int s) {
+      replicas->run_shards(*shard_threads, [&](int s) {
         const auto [begin, end] = shard_bounds(x.size(0), s, shards);
         if (begin == end) return;
         const torch::Tensor xs = x.slice(0, begin, end);
@@ -191,7 +190,6 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
         loss.backward();
         parts[static_cast<size_t>(s)] = loss.item<double>();
       });
-      replicas->reduce_gradients(shard_threads.get());
       for (double p : parts) value += p;
     }
     optimizer.step();

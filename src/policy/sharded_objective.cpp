@@ -8,13 +8,12 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
                                          const PolicyChunks& chunks, const torch::Tensor& frames,
                                          int64_t unconditional_only, PolicyObjective objective, const PolicyConfig& config,
                                          at::Generator& generator) {
-  replicas.link();
   const int shards = threads.shards();
   std::vector<at::Generator> copies;
   for (int s = 1; s < shards; ++s) copies.push_back(generator.clone());
   std::vector<ObjectiveLoss> parts(static_cast<size_t>(shards));
   std::vector<double> values(static_cast<size_t>(shards), 0.0);
-  threads.run([&](int s) {
+  replicas.run_shards(threads, [&](int s) {
     const auto [begin, end] = nn::shard_bounds(frames.size(0), s, shards);
     BatchShard shard = chunks.shard(frames, begin, end);
     shard.unconditional_only = unconditional_only;
@@ -28,7 +27,6 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
     values[static_cast<size_t>(s)] = part.loss.item<double>();
     part.loss = torch::Tensor();  // the shard's graph freed on its own thread, beside the others
   });
-  replicas.reduce_gradients(&threads);
   ObjectiveLoss out;
   double total = 0.0;
   for (int s = 0; s < shards; ++s) {

@@ -156,46 +156,55 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
   for (auto& p : master->parameters()) whole.push_back(p.grad().clone());
   master->zero_grad();
   ShardThreads threads(3);
+  // Each shard's share of the batch mean: its squared errors over the whole batch's size.
+  const auto shard_loss = [&](int s) {
+    const auto [begin, end] = shard_bounds(10, s, 3);
+    auto& net = replicas.module(s);
+    ((net->forward(x.slice(0, begin, end)) - y.slice(0, begin, end)).pow(2).sum() / 10.0).backward();
+  };
   const auto shard_backward = [&] {
     threads.run([&](int s) {
-      const auto [begin, end] = shard_bounds(10, s, 3);
-      auto& net = replicas.module(s);
-      // Each shard's share of the batch mean: its squared errors over the whole batch's size.
-      ((net->forward(x.slice(0, begin, end)) - y.slice(0, begin, end)).pow(2).sum() / 10.0).backward();
+      zero_gradients(replicas.module(s)->parameters());
+      shard_loss(s);
     });
   };
   shard_backward();
   replicas.reduce_gradients();
   std::vector<torch::Tensor> serial;
   for (auto& p : master->parameters()) serial.push_back(p.grad().clone());
+  const auto master_gradient_is = [&](const std::vector<torch::Tensor>& want, const char* what) {
+    for (size_t k = 0; k < want.size(); ++k)
+      EXPECT_TRUE(torch::equal(master->parameters()[k].grad(), want[k])) << what << ", tensor " << k;
+  };
   // The reduction shared out over the shard threads adds the same terms in the same order, and
   // writes the master's gradient: what it held before does not enter (no zero fill needed).
-  {
+  const auto spoil_master_gradient = [&] {
     torch::NoGradGuard no_grad;
     for (auto& p : master->parameters()) p.mutable_grad().fill_(7.0);
-  }
+  };
+  spoil_master_gradient();
   shard_backward();
   replicas.reduce_gradients(&threads);
-  for (size_t k = 0; k < serial.size(); ++k) EXPECT_TRUE(torch::equal(master->parameters()[k].grad(), serial[k]));
+  master_gradient_is(serial, "reduced on the shard threads");
+  // run_shards: link, zero each replica's gradient, the shards' backward, the reduction; step
+  // after step the same gradient (nothing carried over from the last step).
+  for (int step = 0; step < 2; ++step) {
+    spoil_master_gradient();
+    replicas.run_shards(threads, shard_loss);
+    master_gradient_is(serial, "run_shards");
+  }
   size_t i = 0;
   for (auto& p : master->parameters()) {
     EXPECT_LT((p.grad() - whole[i]).abs().max().item<double>(), 1e-6);
     EXPECT_GT(whole[i].abs().max().item<double>(), 1e-4);  // not vacuous
     ++i;
   }
-  // The replicas' own gradients are zero for the next step's backward to add into.
-  for (int s = 0; s < 3; ++s)
-    for (auto& p : replicas.module(s)->parameters()) EXPECT_EQ(p.grad().abs().max().item<double>(), 0.0);
-  // A parameter no shard gave a gradient keeps a zero one, as zero_grad would have left it.
-  {
-    torch::NoGradGuard no_grad;
-    master->b->bias.mutable_grad().fill_(3.0);
-  }
-  threads.run([&](int s) {
+  // A parameter no shard gave a gradient this step gets a zero one, as zero_grad would have
+  // left it.
+  replicas.run_shards(threads, [&](int s) {
     const auto [begin, end] = shard_bounds(10, s, 3);
     replicas.module(s)->a->forward(x.slice(0, begin, end)).sum().backward();  // b untouched
   });
-  replicas.reduce_gradients(&threads);
   EXPECT_EQ(master->b->bias.grad().abs().max().item<double>(), 0.0);
   EXPECT_GT(master->a->bias.grad().abs().max().item<double>(), 0.0);
   // requires_grad follows the master (a frozen part stays frozen in every shard).
