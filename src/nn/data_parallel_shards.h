@@ -1,8 +1,8 @@
 #pragma once
 // In-process data parallelism for training steps (issue 14): with `threads = N > 1` a training
 // batch is split into N contiguous shards; each shard's forward and backward runs on its own
-// thread, on its own replica of the model, and the replicas' gradients are added into the
-// master's in shard order before one optimiser step.
+// thread, on its own replica of the model, and the replicas' gradients are summed in shard
+// order into the master's before one optimiser step.
 //
 // Why not LibTorch's intra-op threads: they synchronise at every operator, and the critic's
 // and policy's operators are small (tens of microseconds), so on 2 cores two threads were
@@ -80,7 +80,8 @@ void link_replica(torch::nn::Module& master, torch::nn::Module& replica);
 // tree and builds a named dictionary at each call: tens of microseconds a step).
 struct ModuleTensors {
   std::vector<torch::Tensor> parameters, buffers;
-  explicit ModuleTensors(const torch::nn::Module& module) : parameters(module.parameters()), buffers(module.buffers()) {}
+  explicit ModuleTensors(const torch::nn::Module& module)
+      : parameters(module.parameters()), buffers(module.buffers()) {}
 };
 // Fills every defined gradient of `parameters` with zeros (float ones in a plain pass).
 void zero_gradients(const std::vector<torch::Tensor>& parameters);
