@@ -143,12 +143,6 @@ void link_tensors(const std::vector<torch::Tensor>& master, const std::vector<to
 }
 }  // namespace
 
-void link_replica(torch::nn::Module& master, torch::nn::Module& replica) {
-  link_tensors(master.parameters(), replica.parameters(), "parameters");
-  link_tensors(master.buffers(), replica.buffers(), "buffers");
-  replica.train(master.is_training());
-}
-
 void link_replica(const ModuleTensors& master, const ModuleTensors& replica, torch::nn::Module& replica_module,
                   bool training) {
   link_tensors(master.parameters, replica.parameters, "parameters");

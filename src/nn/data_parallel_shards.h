@@ -72,10 +72,6 @@ class ShardThreads {
 // first n % shards parts one longer), so that shard order is item order.
 std::pair<int64_t, int64_t> shard_bounds(int64_t n, int shard, int shards);
 
-// Points every parameter and buffer of `replica` at the storage of the same-named tensor of
-// `master` (same architecture), copying requires_grad and training mode. Cheap when already
-// linked: a storage pointer comparison per tensor.
-void link_replica(torch::nn::Module& master, torch::nn::Module& replica);
 // The parameters and buffers of a module, listed once (Module::parameters() walks the module
 // tree and builds a named dictionary at each call: tens of microseconds a step).
 struct ModuleTensors {
@@ -85,7 +81,10 @@ struct ModuleTensors {
 };
 // Fills every defined gradient of `parameters` with zeros (float ones in a plain pass).
 void zero_gradients(const std::vector<torch::Tensor>& parameters);
-// link_replica over tensors listed before (ModuleTensors of the two modules).
+// Points every parameter and buffer of a replica at the storage of the same tensor of the
+// master (same architecture; the tensors as ModuleTensors listed them), copying requires_grad,
+// and sets the replica's training mode to `training`. Cheap when already linked: a storage
+// pointer comparison per tensor.
 void link_replica(const ModuleTensors& master, const ModuleTensors& replica, torch::nn::Module& replica_module,
                   bool training);
 // Writes the sum of the replicas' gradients of parameter i into the master's, in replica
@@ -110,7 +109,7 @@ class ShardReplicas {
  public:
   ShardReplicas(Holder master, int shards, const std::function<Holder()>& make) : master_(std::move(master)) {
     auto generator = at::detail::getDefaultCPUGenerator();
-    for (int s = 0; s < shards && shards > 1; ++s) {
+    for (int s = 0; shards > 1 && s < shards; ++s) {
       at::Tensor state;
       {
         std::lock_guard<std::mutex> lock(generator.mutex());
@@ -141,9 +140,12 @@ class ShardReplicas {
   // (shard s's replica's gradients zeroed first, on its own thread, for its backward to add
   // into), then reduce_gradients over the same threads. With one shard, body(0) on the master.
   void run_shards(ShardThreads& threads, const std::function<void(int shard)>& body) {
+    if (threads.shards() != shards())
+      throw Error("the shard threads (" + std::to_string(threads.shards()) + ") do not match the replicas (" +
+                  std::to_string(shards()) + ")");
     link();
     threads.run([&](int s) {
-      if (!replicas_.empty()) zero_gradients(replica_parameters_[static_cast<size_t>(s)]);
+      zero_gradients(replicas_.empty() ? master_tensors_->parameters : replica_parameters_[static_cast<size_t>(s)]);
       body(s);
     });
     reduce_gradients(&threads);

@@ -171,9 +171,9 @@ VisualFeatureEncoder VisualFeatureEncoder::train(const std::vector<std::string>&
   for (int step = 0; step < config.steps; ++step) {
     for (auto& i : index) i = rng.integer(0, n - 1);
     torch::Tensor x = AutoencoderImpl::to_float(train.index_select(0, torch::tensor(index, torch::kInt64)));
-    optimizer.zero_grad();
     double value = 0.0;
     if (!replicas) {
+      optimizer.zero_grad();
       torch::Tensor loss = torch::mse_loss(impl->model->decode(impl->model->encode(x)), x);
       loss.backward();
       value = loss.item<double>();

@@ -199,6 +199,9 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
     EXPECT_GT(whole[i].abs().max().item<double>(), 1e-4);  // not vacuous
     ++i;
   }
+  // Threads for another number of shards are refused before anything runs.
+  ShardThreads two(2);
+  EXPECT_THROW(replicas.run_shards(two, shard_loss), Error);
   // A parameter no shard gave a gradient this step gets a zero one, as zero_grad would have
   // left it.
   replicas.run_shards(threads, [&](int s) {
