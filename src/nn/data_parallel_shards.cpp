@@ -150,14 +150,13 @@ void link_replica(const ModuleTensors& master, const ModuleTensors& replica, tor
   if (replica_module.is_training() != training) replica_module.train(training);
 }
 
-void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
-                                const std::vector<std::vector<torch::Tensor>>& replicas, size_t i) {
+void write_replica_gradient_sum(const ModuleTensors& master, const std::vector<ModuleTensors>& replicas, size_t i) {
   torch::NoGradGuard no_grad;
-  torch::Tensor m = master.at(i);
+  torch::Tensor m = master.parameters.at(i);
   torch::Tensor& target = m.mutable_grad();
   std::vector<torch::Tensor> grads;  // the replicas' gradients, in shard order
   for (const auto& replica : replicas) {
-    torch::Tensor r = replica.at(i);
+    const torch::Tensor& r = replica.parameters.at(i);
     const torch::Tensor& g = r.grad();
     if (g.defined()) grads.push_back(g);
   }
@@ -169,6 +168,7 @@ void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
     return t.scalar_type() == torch::kFloat32 && t.is_contiguous() && t.sizes() == m.sizes();
   };
   if (!target.defined() || !plain(target)) target = torch::empty_like(m, torch::MemoryFormat::Contiguous);
+  // A parameter that is not float (its gradient neither) takes LibTorch's operators.
   if (!plain(target) || !std::all_of(grads.begin(), grads.end(), plain)) {
     target.copy_(grads[0]);
     for (size_t s = 1; s < grads.size(); ++s) target.add_(grads[s]);

@@ -89,12 +89,10 @@ void link_replica(const ModuleTensors& master, const ModuleTensors& replica, tor
                   bool training);
 // Writes the sum of the replicas' gradients of parameter i into the master's, in replica
 // (= shard) order (the replicas' stay as they are: ShardReplicas::run_shards zeroes each before
-// its shard's next backward).
-// A parameter no replica has a gradient for keeps none, or a zero one if it had one (what
-// Optimizer::zero_grad would have left). `master` and every `replicas[r]` are the parameter
-// lists of modules of one architecture.
-void write_replica_gradient_sum(const std::vector<torch::Tensor>& master,
-                                const std::vector<std::vector<torch::Tensor>>& replicas, size_t i);
+// its shard's next backward). A parameter no replica has a gradient for keeps none, or a zero
+// one if it had one (what Optimizer::zero_grad would have left). `master` and every replica are
+// the tensors of modules of one architecture.
+void write_replica_gradient_sum(const ModuleTensors& master, const std::vector<ModuleTensors>& replicas, size_t i);
 // The parameters [begin, end) of `sizes` (element counts) that part `part` of `parts` reduces:
 // contiguous runs of near-equal total size, so that the parts' passes take similar time.
 std::pair<size_t, size_t> reduction_part(const std::vector<int64_t>& sizes, int part, int parts);
@@ -126,8 +124,8 @@ class ShardReplicas {
       replica_tensors_.emplace_back(*r);
       if (replica_tensors_.back().parameters.size() != master_tensors_->parameters.size())
         throw Error("a shard replica's parameters do not match the master's");
-      replica_parameters_.push_back(replica_tensors_.back().parameters);
     }
+    for (const auto& p : master_tensors_->parameters) parameter_sizes_.push_back(p.numel());
   }
   int shards() const { return replicas_.empty() ? 1 : static_cast<int>(replicas_.size()); }
   Holder& module(int shard) { return replicas_.empty() ? master_ : replicas_.at(static_cast<size_t>(shard)); }
@@ -145,7 +143,7 @@ class ShardReplicas {
                   std::to_string(shards()) + ")");
     link();
     threads.run([&](int s) {
-      zero_gradients(replicas_.empty() ? master_tensors_->parameters : replica_parameters_[static_cast<size_t>(s)]);
+      zero_gradients((replicas_.empty() ? *master_tensors_ : replica_tensors_[static_cast<size_t>(s)]).parameters);
       body(s);
     });
     reduce_gradients(&threads);
@@ -156,13 +154,10 @@ class ShardReplicas {
   void reduce_gradients(ShardThreads* threads = nullptr) {
     if (replicas_.empty()) return;
     torch::NoGradGuard no_grad;
-    const std::vector<torch::Tensor>& master = master_tensors_->parameters;
-    std::vector<int64_t> sizes;
-    for (const auto& p : master) sizes.push_back(p.numel());
     const int parts = threads ? threads->shards() : 1;
     const auto reduce_part = [&](int part) {
-      const auto [begin, end] = reduction_part(sizes, part, parts);
-      for (size_t i = begin; i < end; ++i) write_replica_gradient_sum(master, replica_parameters_, i);
+      const auto [begin, end] = reduction_part(parameter_sizes_, part, parts);
+      for (size_t i = begin; i < end; ++i) write_replica_gradient_sum(*master_tensors_, replica_tensors_, i);
     };
     if (parts > 1) {
       threads->run(reduce_part);
@@ -176,7 +171,7 @@ class ShardReplicas {
   std::vector<Holder> replicas_;
   std::unique_ptr<ModuleTensors> master_tensors_;
   std::vector<ModuleTensors> replica_tensors_;
-  std::vector<std::vector<torch::Tensor>> replica_parameters_;
+  std::vector<int64_t> parameter_sizes_;  // the master's parameters' element counts
 };
 
 }  // namespace pace::nn

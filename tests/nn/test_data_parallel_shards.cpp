@@ -216,5 +216,26 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
   EXPECT_FALSE(replicas.module(2)->a->weight.requires_grad());
 }
 
+TEST(ShardReplicas, OneShardRunsOnTheMasterAndStartsEachStepFromZero) {
+  torch::manual_seed(4);
+  auto master = std::make_shared<Net>();
+  const torch::Tensor x = torch::randn({6, 4}), y = torch::randn({6, 1});
+  ShardReplicas<std::shared_ptr<Net>> replicas(master, 1, [] { return std::make_shared<Net>(); });
+  EXPECT_EQ(replicas.shards(), 1);
+  EXPECT_EQ(replicas.module(0).get(), master.get());
+  ShardThreads threads(1);
+  const auto loss = [&](int) { torch::nn::functional::mse_loss(master->forward(x), y).backward(); };
+  replicas.run_shards(threads, loss);
+  std::vector<torch::Tensor> first;
+  for (auto& p : master->parameters()) first.push_back(p.grad().clone());
+  replicas.run_shards(threads, loss);  // the same gradient, not twice it
+  size_t i = 0;
+  for (auto& p : master->parameters()) {
+    EXPECT_TRUE(torch::equal(p.grad(), first[i]));
+    EXPECT_GT(first[i].abs().max().item<double>(), 1e-4);
+    ++i;
+  }
+}
+
 }  // namespace
 }  // namespace pace::nn
