@@ -29,8 +29,6 @@ namespace pace::eval {
 
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
 // sum_{i<k} gamma^i: the survival cost of k steps (c = 1 per step, eq (2)).
 double survival_cost(int64_t k, double gamma) {
   double sum = 0.0, g = 1.0;

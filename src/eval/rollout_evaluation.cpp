@@ -21,8 +21,6 @@ namespace pace::eval {
 
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
 double number_or_nan(const nlohmann::json& j, const char* key) {
   const auto& v = j.at(key);
   return v.is_null() ? kNaN : v.get<double>();

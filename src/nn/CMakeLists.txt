@@ -1,5 +1,6 @@
 target_sources(pace_base PRIVATE
   adamw_kernel.cpp
+  layer_norm_kernel.cpp
   lr_schedule.cpp
   mlp_kernel.cpp
   observation_layout.cpp

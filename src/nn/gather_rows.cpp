@@ -39,19 +39,20 @@ class GatherRowsFunction : public torch::autograd::Function<GatherRowsFunction> 
     const torch::Tensor grad = grad_outputs[0].contiguous();
     const int64_t N = index.size(0), C = grad.size(1);
     torch::Tensor grad_table = torch::zeros({R, C}, grad.options());
-    const int64_t* idx = index.data_ptr<int64_t>();
-    const float* g = grad.data_ptr<float>();
-    float* gt = grad_table.data_ptr<float>();
-    for (int64_t i = 0; i < N; ++i) {
-      float* row = gt + idx[i] * C;
-      const float* gi = g + i * C;
-      for (int64_t c = 0; c < C; ++c) row[c] += gi[c];
-    }
+    add_rows_at(grad.data_ptr<float>(), index.data_ptr<int64_t>(), N, C, grad_table.data_ptr<float>());
     return {grad_table, torch::Tensor()};
   }
 };
 
 }  // namespace
+
+void add_rows_at(const float* grad, const int64_t* index, int64_t n, int64_t cols, float* table) {
+  for (int64_t i = 0; i < n; ++i) {
+    float* row = table + index[i] * cols;
+    const float* gi = grad + i * cols;
+    for (int64_t c = 0; c < cols; ++c) row[c] += gi[c];
+  }
+}
 
 torch::Tensor gather_rows(const torch::Tensor& table, const torch::Tensor& index) {
   if (table.dim() != 2 || table.scalar_type() != torch::kFloat32 || !table.device().is_cpu())

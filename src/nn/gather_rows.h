@@ -18,4 +18,8 @@ namespace pace::nn {
 // pace::Error).
 torch::Tensor gather_rows(const torch::Tensor& table, const torch::Tensor& index);
 
+// The backward's pass, also the policy's graph-free step's (policy/graph_free_objective.h):
+// table row index[i] += grad row i, for i in order; grad [n, cols], table [R, cols] contiguous.
+void add_rows_at(const float* grad, const int64_t* index, int64_t n, int64_t cols, float* table);
+
 }  // namespace pace::nn

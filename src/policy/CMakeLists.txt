@@ -1,6 +1,7 @@
 # Torch-free parts (configuration, router) build with the fast library; the flow policy,
 # objectives, chunks and the checkpointed Policy with LibTorch.
 target_sources(pace_base PRIVATE
+  flow_matching_kernel.cpp
   policy_config.cpp
   router.cpp)
 target_sources(pace_learning PRIVATE

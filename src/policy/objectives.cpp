@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "nn/gather_rows.h"
+#include "policy/flow_matching_kernel.h"
 
 namespace pace {
 
@@ -39,28 +40,10 @@ class FlowMatchingLossFunction : public torch::autograd::Function<FlowMatchingLo
     torch::Tensor diff = torch::empty_like(v);    // v - (a - eps), kept for the backward
     torch::Tensor scale = torch::empty({M}, v.options());  // weight_m / max(sum_h mask, 1)
     torch::Tensor terms = torch::empty({M}, v.options());
-    const float *pv = v.data_ptr<float>(), *pa = actions.data_ptr<float>(), *pe = eps.data_ptr<float>();
-    const float *pm = mask.data_ptr<float>(), *pw = weight.data_ptr<float>();
-    float *pd = diff.data_ptr<float>(), *ps = scale.data_ptr<float>(), *pt = terms.data_ptr<float>();
-    double loss = 0.0;
-    for (int64_t m = 0; m < M; ++m) {
-      float masked = 0.0f, real_steps = 0.0f;
-      for (int64_t h = 0; h < H; ++h) {
-        const int64_t row = (m * H + h) * A;
-        float sq = 0.0f;
-        for (int64_t a = 0; a < A; ++a) {
-          const float d = pv[row + a] - (pa[row + a] - pe[row + a]);  // v - (a - eps), eq (12)
-          pd[row + a] = d;
-          sq += d * d;
-        }
-        masked += pm[m * H + h] * (sq / static_cast<float>(A));  // mean over A, then the mask
-        real_steps += pm[m * H + h];
-      }
-      const float denom = std::max(real_steps, 1.0f);
-      pt[m] = masked / denom;
-      ps[m] = pw[m] / denom;
-      loss += static_cast<double>(pw[m]) * pt[m];
-    }
+    const double loss = flow_matching_loss_forward(v.data_ptr<float>(), actions.data_ptr<float>(), eps.data_ptr<float>(),
+                                                   mask.data_ptr<float>(), weight.data_ptr<float>(), M, H, A,
+                                                   diff.data_ptr<float>(), scale.data_ptr<float>(),
+                                                   terms.data_ptr<float>());
     ctx->save_for_backward({diff, scale, mask});
     ctx->mark_non_differentiable({terms});
     return {torch::tensor(static_cast<float>(loss)), terms};
@@ -74,17 +57,8 @@ class FlowMatchingLossFunction : public torch::autograd::Function<FlowMatchingLo
     const int64_t M = diff.size(0), H = diff.size(1), A = diff.size(2);
     const float g = grad_outputs[0].item<float>();
     torch::Tensor grad_v = torch::empty_like(diff);
-    const float *pd = diff.data_ptr<float>(), *ps = scale.data_ptr<float>(), *pm = mask.data_ptr<float>();
-    float* pg = grad_v.data_ptr<float>();
-    const float two_over_a = 2.0f / static_cast<float>(A);
-    for (int64_t m = 0; m < M; ++m) {
-      for (int64_t h = 0; h < H; ++h) {
-        // d loss / d v = g weight_m mask_mh / max(sum mask, 1) (2 / A) (v - (a - eps)).
-        const float f = g * ps[m] * pm[m * H + h] * two_over_a;
-        const int64_t row = (m * H + h) * A;
-        for (int64_t a = 0; a < A; ++a) pg[row + a] = f * pd[row + a];
-      }
-    }
+    flow_matching_loss_backward(g, diff.data_ptr<float>(), scale.data_ptr<float>(), mask.data_ptr<float>(), M, H, A,
+                                grad_v.data_ptr<float>());
     return {grad_v, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
   }
 };
@@ -107,15 +81,9 @@ WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& fe
   // the product and the sum and differ in the last bit).
   const torch::Tensor a = actions.contiguous(), e = eps.contiguous(), t_all = tau.to(torch::kFloat32).contiguous();
   torch::Tensor a_tau = torch::empty_like(a);
-  {
-    const int64_t m = a.size(0), per_term = a.numel() / std::max<int64_t>(m, 1);
-    const float *pa = a.data_ptr<float>(), *pe = e.data_ptr<float>(), *pt = t_all.data_ptr<float>();
-    float* out = a_tau.data_ptr<float>();
-    for (int64_t i = 0; i < m; ++i) {
-      const float t = pt[i], one_minus_t = 1.0f - t;
-      for (int64_t j = i * per_term; j < (i + 1) * per_term; ++j) out[j] = one_minus_t * pe[j] + t * pa[j];
-    }
-  }
+  const int64_t m = a.size(0), per_term = a.numel() / std::max<int64_t>(m, 1);
+  interpolate_noise_and_data(a.data_ptr<float>(), e.data_ptr<float>(), t_all.data_ptr<float>(), m, per_term,
+                             a_tau.data_ptr<float>(), per_term);
   torch::Tensor v = policy->velocity(features, a_tau, tau, condition);
   torch::autograd::variable_list out = FlowMatchingLossFunction::apply(v, actions, eps, mask, weight);
   return {out[0], out[1]};
