@@ -43,8 +43,8 @@ class MeanWordEmbeddingFunction : public torch::autograd::Function<MeanWordEmbed
     const int64_t V = ctx->saved_data["rows"].toInt();
     const torch::Tensor grad = grad_outputs[0].contiguous();
     torch::Tensor grad_table = torch::zeros({V, grad.size(1)}, grad.options());
-    mean_word_embedding_add_gradient(grad.data_ptr<float>(), ids.data_ptr<int64_t>(), ids.size(0), ids.size(1),
-                                     grad.size(1), grad_table.data_ptr<float>());
+    mean_word_embedding_add_gradient(grad.data_ptr<float>(), grad.size(1), ids.data_ptr<int64_t>(), ids.size(0),
+                                     ids.size(1), grad.size(1), grad_table.data_ptr<float>());
     return {grad_table, torch::Tensor()};
   }
 };
@@ -79,14 +79,14 @@ void mean_word_embedding_forward(const float* table, int64_t V, int64_t D, const
   }
 }
 
-void mean_word_embedding_add_gradient(const float* g, const int64_t* id, int64_t N, int64_t L, int64_t D,
-                                      float* grad_table) {
+void mean_word_embedding_add_gradient(const float* g, int64_t ld_grad, const int64_t* id, int64_t N, int64_t L,
+                                      int64_t D, float* grad_table) {
   const std::vector<float> counts = word_counts(id, N, L);
   std::vector<float> scaled(static_cast<size_t>(D));
   for (int64_t n = 0; n < N; ++n) {
     // d out_n / d table[id] = 1 / count for each present word.
     const float count = counts[static_cast<size_t>(n)];
-    for (int64_t d = 0; d < D; ++d) scaled[static_cast<size_t>(d)] = g[n * D + d] / count;
+    for (int64_t d = 0; d < D; ++d) scaled[static_cast<size_t>(d)] = g[n * ld_grad + d] / count;
     for (int64_t l = 0; l < L; ++l) {
       if (id[n * L + l] <= 0) continue;
       float* row = grad_table + id[n * L + l] * D;

@@ -27,10 +27,10 @@ torch::Tensor mean_word_embedding(const torch::Tensor& table, const torch::Tenso
 // The operator's two passes on raw arrays, also the policy's graph-free step's
 // (policy/graph_free_objective.h). Forward: table [V, D], ids [N, L] -> out [N, D] (row stride
 // ld_out), a pace::Error for an id outside [0, V). Backward: each present word's
-// grad [N, D] / count added into grad_table's rows (not zeroed here).
+// grad [N, D] (row stride ld_grad) / count added into grad_table's rows (not zeroed here).
 void mean_word_embedding_forward(const float* table, int64_t V, int64_t D, const int64_t* ids, int64_t N, int64_t L,
                                  float* out, int64_t ld_out);
-void mean_word_embedding_add_gradient(const float* grad, const int64_t* ids, int64_t N, int64_t L, int64_t D,
-                                      float* grad_table);
+void mean_word_embedding_add_gradient(const float* grad, int64_t ld_grad, const int64_t* ids, int64_t N, int64_t L,
+                                      int64_t D, float* grad_table);
 
 }  // namespace pace::nn

@@ -1,7 +1,10 @@
 #include "nn/observation_encoder.h"
 
 #include "core/error.h"
+#include "nn/layer_norm_kernel.h"
 #include "nn/mean_word_embedding.h"
+#include "nn/mlp_kernel.h"
+#include "nn/train_step.h"
 
 namespace pace::nn {
 
@@ -135,6 +138,151 @@ torch::Tensor ObservationEncoderImpl::forward(const ObsBatch& batch) {
     }
   }
   return norm_->forward(project_->forward(torch::cat(parts, 1)));
+}
+
+bool ObservationEncoderImpl::supports_graph_free() const {
+  for (const auto& k : options_.layout.keys)
+    if (k.is_image) return false;
+  for (const auto& mlp : mlps_)
+    if (!mlp->plain()) return false;
+  return true;
+}
+
+void ObservationEncoderImpl::key_layers(const std::string& key, std::vector<torch::Tensor>& weights,
+                                        std::vector<torch::Tensor>& biases) {
+  if (key == "features") {
+    const auto& linear = branches_.at(key).get<torch::nn::Linear>();
+    weights = {linear->weight};
+    biases = {linear->bias};
+  } else {
+    const auto& mlp = branches_.at(key).get<Mlp>();
+    weights = mlp->weights();
+    biases = mlp->biases();
+  }
+}
+
+namespace {
+std::vector<DenseLayer> dense_layers_of(const std::vector<torch::Tensor>& weights,
+                                        const std::vector<torch::Tensor>& biases) {
+  std::vector<DenseLayer> layers;
+  for (size_t l = 0; l < weights.size(); ++l)
+    layers.push_back({weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
+  return layers;
+}
+}  // namespace
+
+void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_backward, EncoderTape& tape) {
+  if (!supports_graph_free()) throw Error("the graph-free encoder pass needs a layout without images and plain MLPs");
+  const int64_t N = batch.size(), E = options_.key_embed, F = options_.out_dim;
+  const int64_t J = project_->weight.size(1);
+  tape.rows = N;
+  tape.joint.resize(static_cast<size_t>(N * J));
+  const size_t keys = options_.layout.keys.size();
+  tape.inputs.resize(keys);
+  tape.hidden.resize(keys);
+  tape.derivative.resize(keys);
+  std::vector<float> out(static_cast<size_t>(N * E));
+  std::vector<torch::Tensor> weights, biases;
+  int64_t column = 0;
+  for (size_t i = 0; i < keys; ++i) {
+    const auto& k = options_.layout.keys[i];
+    auto it = batch.obs.find(k.key);
+    if (it == batch.obs.end()) throw Error("batch lacks an observation key of the layout", {"", "", "obs/" + k.key});
+    const torch::Tensor x = it->second.to(torch::kFloat32).contiguous();
+    const int64_t D = x.size(1);
+    // (x - mean) * inv_std, forward()'s two float operations per element.
+    std::vector<float>& xs = tape.inputs[i];
+    xs.resize(static_cast<size_t>(N * D));
+    const float *px = x.data_ptr<float>(), *mean = mean_.at(k.key).data_ptr<float>(),
+                *inv = inv_std_.at(k.key).data_ptr<float>();
+    for (int64_t n = 0; n < N; ++n)
+      for (int64_t d = 0; d < D; ++d) xs[static_cast<size_t>(n * D + d)] = (px[n * D + d] - mean[d]) * inv[d];
+    key_layers(k.key, weights, biases);
+    const std::vector<DenseLayer> layers = dense_layers_of(weights, biases);
+    const size_t hidden_layers = layers.size() - 1;
+    tape.hidden[i].resize(hidden_layers);
+    tape.derivative[i].resize(for_backward ? hidden_layers : 0);
+    std::vector<float*> hidden_ptr, derivative_ptr;
+    for (size_t l = 0; l < hidden_layers; ++l) {
+      tape.hidden[i][l].resize(static_cast<size_t>(N * layers[l].out));
+      hidden_ptr.push_back(tape.hidden[i][l].data());
+      if (for_backward) {
+        tape.derivative[i][l].resize(static_cast<size_t>(N * layers[l].out));
+        derivative_ptr.push_back(tape.derivative[i][l].data());
+      }
+    }
+    mlp_forward(xs.data(), N, layers, hidden_ptr, derivative_ptr, out.data());
+    for (int64_t n = 0; n < N; ++n)
+      std::copy(out.data() + n * E, out.data() + (n + 1) * E, tape.joint.data() + n * J + column);
+    column += E;
+  }
+  if (options_.layout.instruction) {
+    if (!batch.instruction_words.defined())
+      throw Error("batch lacks the instruction words the layout reads", {"", "", "instruction"});
+    tape.ids = batch.instruction_words.to(torch::kInt64).contiguous();
+    const torch::Tensor& table = instruction_->weight;
+    mean_word_embedding_forward(table.data_ptr<float>(), table.size(0), table.size(1), tape.ids.data_ptr<int64_t>(), N,
+                                tape.ids.size(1), tape.joint.data() + column, J);
+  }
+  // The projection, then LayerNorm (into f(o)).
+  std::vector<float> pre(static_cast<size_t>(N * F));
+  sgemm(false, true, N, F, J, 1.0f, tape.joint.data(), J, project_->weight.data_ptr<float>(), J, 0.0f, pre.data(), F);
+  add_bias(pre.data(), N, F, F, project_->bias.data_ptr<float>());
+  tape.features.resize(static_cast<size_t>(N * F));
+  tape.x_hat.resize(static_cast<size_t>(N * F));
+  tape.rstd.resize(static_cast<size_t>(N));
+  layer_norm_forward(pre.data(), N, F, norm_->weight.data_ptr<float>(), norm_->bias.data_ptr<float>(),
+                     static_cast<float>(norm_->options.eps()), tape.features.data(), tape.x_hat.data(),
+                     tape.rstd.data());
+}
+
+void ObservationEncoderImpl::backward_graph_free(EncoderTape& tape, const float* grad_features) {
+  const int64_t N = tape.rows, E = options_.key_embed, F = options_.out_dim;
+  const int64_t J = project_->weight.size(1);
+  // LayerNorm, then the projection: d joint = d pre W.
+  std::vector<float> grad_pre(static_cast<size_t>(N * F));
+  layer_norm_backward(grad_features, tape.x_hat.data(), tape.rstd.data(), norm_->weight.data_ptr<float>(), N, F,
+                      grad_pre.data(), gradient_to_write(norm_->weight), gradient_to_write(norm_->bias));
+  sgemm(true, false, F, J, N, 1.0f, grad_pre.data(), F, tape.joint.data(), J, 0.0f,
+        gradient_to_write(project_->weight), J);
+  column_sums(grad_pre.data(), N, F, gradient_to_write(project_->bias));
+  tape.grad_joint.resize(static_cast<size_t>(N * J));
+  sgemm(false, false, N, J, F, 1.0f, grad_pre.data(), F, project_->weight.data_ptr<float>(), J, 0.0f,
+        tape.grad_joint.data(), J);
+  // Each key's branch from its columns of d joint; no gradient for its input (data).
+  std::vector<torch::Tensor> weights, biases;
+  tape.grad_block.resize(static_cast<size_t>(N * E));
+  int64_t column = 0;
+  for (size_t i = 0; i < options_.layout.keys.size(); ++i) {
+    key_layers(options_.layout.keys[i].key, weights, biases);
+    const std::vector<DenseLayer> layers = dense_layers_of(weights, biases);
+    for (int64_t n = 0; n < N; ++n)
+      std::copy(tape.grad_joint.data() + n * J + column, tape.grad_joint.data() + n * J + column + E,
+                tape.grad_block.data() + n * E);
+    std::vector<const float*> hidden, derivative;
+    int64_t widest = 0;
+    for (size_t l = 0; l + 1 < layers.size(); ++l) {
+      hidden.push_back(tape.hidden[i][l].data());
+      derivative.push_back(tape.derivative[i][l].data());
+      widest = std::max(widest, layers[l].out);
+    }
+    tape.scratch.resize(static_cast<size_t>(std::max<int64_t>(2 * N * widest, 1)));
+    std::vector<float*> grad_w, grad_b;
+    for (size_t l = 0; l < layers.size(); ++l) {
+      grad_w.push_back(gradient_to_write(weights[l]));
+      grad_b.push_back(gradient_to_write(biases[l]));
+    }
+    mlp_backward(tape.inputs[i].data(), N, layers, hidden, derivative, tape.grad_block.data(), {}, grad_w, grad_b,
+                 tape.scratch.data());
+    column += E;
+  }
+  if (options_.layout.instruction) {
+    const torch::Tensor& table = instruction_->weight;
+    float* grad_table = gradient_to_write(table);
+    std::fill(grad_table, grad_table + table.numel(), 0.0f);
+    mean_word_embedding_add_gradient(tape.grad_joint.data() + column, J, tape.ids.data_ptr<int64_t>(), N,
+                                     tape.ids.size(1), table.size(1), grad_table);
+  }
 }
 
 }  // namespace pace::nn

@@ -41,6 +41,20 @@ struct ObsBatch {
   int64_t size() const;
 };
 
+// What the graph-free training pass keeps for its backward (ObservationEncoderImpl::
+// forward_graph_free), one per thread and reused step after step: row-major float buffers.
+struct EncoderTape {
+  int64_t rows = 0;
+  std::vector<float> features;                          // f(o) [rows, out_dim], the pass's output
+  std::vector<std::vector<float>> inputs;               // per vector key, its standardised input
+  std::vector<std::vector<std::vector<float>>> hidden;  // per vector key, per hidden layer: activation
+  std::vector<std::vector<std::vector<float>>> derivative;  // and the GELU's derivative
+  std::vector<float> joint;                             // the projection's input [rows, joint]
+  std::vector<float> x_hat, rstd;                       // LayerNorm's normalised input and 1 / std
+  torch::Tensor ids;                                    // the instruction's words [rows, L]
+  std::vector<float> grad_joint, grad_block, scratch;   // the backward's
+};
+
 class ObservationEncoderImpl : public torch::nn::Module {
  public:
   explicit ObservationEncoderImpl(ObservationEncoderOptions options);
@@ -55,7 +69,21 @@ class ObservationEncoderImpl : public torch::nn::Module {
   // values; the gradient summed in another order); the rest of the encoder stays LibTorch's.
   void set_fused_mlps(bool fused);
 
+  // The training pass without an autograd graph (the policy's graph-free step,
+  // policy/graph_free_objective.h): forward() on the fused path within float tolerance (the
+  // projection's bias added after its product, LayerNorm's statistics in double), on
+  // nn/mlp_kernel.h's passes, a BLAS GEMM for the projection and nn/layer_norm_kernel.h.
+  // Writes tape.features; for_backward keeps the GELUs' derivatives for backward_graph_free.
+  // Only where supports_graph_free(): no image key, every MLP plain.
+  bool supports_graph_free() const;
+  void forward_graph_free(const ObsBatch& batch, bool for_backward, EncoderTape& tape);
+  // From d loss / d f(o), grad_features [rows, out_dim]: writes the gradient of every parameter
+  // of the encoder (not added to what was there).
+  void backward_graph_free(EncoderTape& tape, const float* grad_features);
+
  private:
+  // The Linear layers of a vector key's branch (an MLP's, or the `features` projection).
+  void key_layers(const std::string& key, std::vector<torch::Tensor>& weights, std::vector<torch::Tensor>& biases);
   static std::string module_name(const std::string& key);
   ObservationEncoderOptions options_;
   std::map<std::string, torch::nn::AnyModule> branches_;  // by obs key

@@ -14,6 +14,16 @@
 
 namespace pace::nn {
 
+// The gradient buffer of `parameter` for a pass that writes the gradient itself, not adding to it
+// (a step through TrainStep::with_gradient): the one it has if contiguous, else a new one of its
+// shape. The contents are whatever was there: the caller writes every element.
+inline float* gradient_to_write(const torch::Tensor& parameter) {
+  torch::Tensor& grad = parameter.mutable_grad();
+  if (!grad.defined() || !grad.is_contiguous() || grad.sizes() != parameter.sizes())
+    grad = torch::empty_like(parameter, torch::MemoryFormat::Contiguous);
+  return grad.data_ptr<float>();
+}
+
 // Sees the trained parameters between backward and the step; empty: one process.
 using GradientHook = std::function<void(const std::vector<torch::Tensor>& parameters)>;
 
@@ -32,8 +42,8 @@ struct TrainStep {
     return update(loss.item<double>());
   }
   // The same update where `compute_gradient` writes every parameter's gradient itself, not
-  // adding to what was there (in-process shards: ShardReplicas::reduce_gradients), and returns
-  // the loss's value: no zero fill before it.
+  // adding to what was there (in-process shards: ShardReplicas::reduce_gradients; the policy's
+  // objective_gradient), and returns the loss's value: no zero fill before it.
   double with_gradient(const std::function<double()>& compute_gradient) const { return update(compute_gradient()); }
 
  private:

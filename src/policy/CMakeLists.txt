@@ -6,6 +6,7 @@ target_sources(pace_base PRIVATE
   router.cpp)
 target_sources(pace_learning PRIVATE
   flow_policy.cpp
+  graph_free_objective.cpp
   objectives.cpp
   policy.cpp
   policy_chunks.cpp

@@ -47,11 +47,14 @@ torch::Tensor FlowPolicyImpl::encode(const nn::ObsBatch& obs) {
   return encoder_->forward(obs);
 }
 
+torch::Tensor FlowPolicyImpl::time_embedding(const torch::Tensor& tau) const {
+  return nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
+}
+
 torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& features, const torch::Tensor& a_tau,
                                        const torch::Tensor& tau, const torch::Tensor& condition) {
   const int64_t n = a_tau.size(0);
-  torch::Tensor t_emb =
-      nn::sinusoidal_embedding(tau.reshape({-1}) * kTimeScale, config_.time_embed_dim, kTimeMaxPeriod);
+  torch::Tensor t_emb = time_embedding(tau);
   // On the fused path the lookup is nn::gather_rows (the same rows, a one-pass native backward).
   torch::Tensor ids = condition.reshape({-1}).to(torch::kInt64);
   torch::Tensor g_emb = config_.fused_kernels ? nn::gather_rows(condition_embedding_->weight, ids)
@@ -124,11 +127,12 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   // Each step's tau as velocity() gets it: k * dt in double, stored as float.
   std::vector<float> tau_values(static_cast<size_t>(steps));
   for (int k = 0; k < steps; ++k) tau_values[static_cast<size_t>(k)] = static_cast<float>(k * dt);
-  torch::Tensor time_embedding = nn::sinusoidal_embedding(torch::tensor(tau_values) * kTimeScale, T, kTimeMaxPeriod);
+  torch::Tensor step_embedding = time_embedding(torch::tensor(tau_values));
   // eq (11) puts noise at tau = 0 and data at tau = 1: integrate forward with Euler steps.
   torch::Tensor a = noise.reshape({n, -1}).to(torch::kFloat32).contiguous().clone();  // [n, H*A], standardised
   if (config_.fused_kernels) {
-    euler_steps_fused(features.to(torch::kFloat32).contiguous(), time_embedding.contiguous(), g.branches, g.weights, dt, a);
+    euler_steps_fused(features.to(torch::kFloat32).contiguous(), step_embedding.contiguous(), g.branches, g.weights, dt,
+                      a);
     return a.reshape(noise.sizes());
   }
   torch::nn::Linear first = head_->first_linear();
@@ -138,7 +142,7 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   const int64_t b = static_cast<int64_t>(g.branches.size());
   torch::Tensor cond_term = torch::matmul(condition_embedding_->forward(torch::tensor(g.branches, torch::kInt64)),
                                           w.narrow(1, F + T, G).t());  // [b, width]
-  torch::Tensor time_term = torch::matmul(time_embedding, w.narrow(1, F, T).t());  // [K, width]
+  torch::Tensor time_term = torch::matmul(step_embedding, w.narrow(1, F, T).t());  // [K, width]
   if (b == 1) time_term = time_term + cond_term[0];                 // one branch: emb(g)'s term is fixed too
   torch::Tensor obs_term = torch::addmm(first->bias, features, w.narrow(1, 0, F).t());  // [n, width]
   torch::Tensor obs_time = obs_term.unsqueeze(0) + time_term.unsqueeze(1);             // [K, n, width]
@@ -163,7 +167,7 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& features, c
   return a.reshape(noise.sizes());
 }
 
-void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torch::Tensor& time_embedding,
+void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torch::Tensor& step_embedding,
                                        const std::vector<int64_t>& branches, const std::vector<double>& branch_weights,
                                        double dt, torch::Tensor& a) {
   // The fused path (PolicyConfig::fused_kernels): sample_from_noise's steps (a) and (b) with
@@ -173,10 +177,10 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torc
   // erf of nn/vector_math.h (tested against it).
   const std::vector<torch::Tensor> weights = head_->weights(), biases = head_->biases();
   const size_t L = weights.size();
-  const int64_t steps = time_embedding.size(0), n = a.size(0), chunk = a.size(1);
+  const int64_t steps = step_embedding.size(0), n = a.size(0), chunk = a.size(1);
   const int64_t b = static_cast<int64_t>(branches.size());
   const int64_t in = weights[0].size(1), width = weights[0].size(0);
-  const int64_t F = features.size(1), T = time_embedding.size(1), G = config_.condition_embed_dim;
+  const int64_t F = features.size(1), T = step_embedding.size(1), G = config_.condition_embed_dim;
   const int64_t action_offset = in - chunk;  // the action's columns of the first Linear, last in velocity()'s input
   int64_t widest = width;
   for (size_t l = 0; l + 1 < L; ++l) widest = std::max(widest, weights[l].size(0));
@@ -189,7 +193,7 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torc
   const float* bias0 = biases[0].data_ptr<float>();
   for (int64_t r = 0; r < n; ++r) std::copy(bias0, bias0 + width, obs_term.data() + r * width);
   nn::sgemm(false, true, n, width, F, 1.0f, features.data_ptr<float>(), F, w0, in, 1.0f, obs_term.data(), width);
-  nn::sgemm(false, true, steps, width, T, 1.0f, time_embedding.data_ptr<float>(), T, w0 + F, in, 0.0f,
+  nn::sgemm(false, true, steps, width, T, 1.0f, step_embedding.data_ptr<float>(), T, w0 + F, in, 0.0f,
             time_term.data(), width);
   const torch::Tensor table = condition_embedding_->weight.contiguous();  // [3, G]
   for (int64_t j = 0; j < b; ++j)

@@ -61,15 +61,19 @@ class FlowPolicyImpl : public torch::nn::Module {
   std::vector<torch::Tensor> trainable_parameters();
 
   nn::ObservationEncoder encoder() { return encoder_; }
+  nn::Mlp head() { return head_; }
+  torch::Tensor condition_table() { return condition_embedding_->weight; }  // [3, condition_embed_dim]
+  // emb(tau): tau [N] -> [N, time_embed_dim], the sinusoidal embedding velocity() feeds the head.
+  torch::Tensor time_embedding(const torch::Tensor& tau) const;
   const PolicyConfig& config() const { return config_; }
   int64_t chunk_len() const { return config_.chunk_len; }
   int64_t action_dim() const { return config_.action_dim; }
 
  private:
   // sample_from_noise's Euler steps on the fused kernels: features [n, F] and the steps' time
-  // embeddings [K, T] contiguous, the guidance rule's branches (condition ids) and their weights
-  // in eq (15) / (17), a [n, H*A] contiguous, integrated in place.
-  void euler_steps_fused(const torch::Tensor& features, const torch::Tensor& time_embedding,
+  // embeddings step_embedding [K, T] contiguous, the guidance rule's branches (condition ids)
+  // and their weights in eq (15) / (17), a [n, H*A] contiguous, integrated in place.
+  void euler_steps_fused(const torch::Tensor& features, const torch::Tensor& step_embedding,
                          const std::vector<int64_t>& branches, const std::vector<double>& branch_weights, double dt,
                          torch::Tensor& a);
 

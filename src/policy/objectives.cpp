@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "nn/gather_rows.h"
 #include "policy/flow_matching_kernel.h"
+#include "policy/graph_free_objective.h"
 
 namespace pace {
 
@@ -89,16 +90,6 @@ WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& fe
   return {out[0], out[1]};
 }
 
-WeightedTerms weighted_flow_matching(FlowPolicy& policy, const torch::Tensor& features, const torch::Tensor& actions,
-                                     const torch::Tensor& mask, const torch::Tensor& condition,
-                                     const torch::Tensor& weight, at::Generator& generator) {
-  const int64_t m = actions.size(0);
-  auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
-  // Each term's noise and time, drawn in this order (the one place the unsharded batch draws them).
-  torch::Tensor eps = torch::randn(actions.sizes(), generator, f32);
-  torch::Tensor tau = torch::rand({m}, generator, f32);
-  return weighted_flow_matching(policy, features, actions, mask, condition, eps, tau, weight);
-}
 }  // namespace
 
 torch::Tensor recap_indicator(const torch::Tensor& condition, const torch::Tensor& demo) {
@@ -309,8 +300,8 @@ void add_term_statistics(const torch::Tensor& terms, const torch::Tensor& cond, 
 }
 }  // namespace
 
-ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch_rows,
-                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
+DrawnTerms draw_terms(PolicyObjective objective, const PolicyBatch& batch_rows, const PolicyConfig& config,
+                      at::Generator& generator, const BatchShard* shard, bool native) {
   // The weights and draws below read only the labels of the global batch.
   const BatchLabels batch{shard ? shard->condition : batch_rows.condition, shard ? shard->task : batch_rows.task,
                           shard ? shard->demo : batch_rows.demo, shard ? shard->success : batch_rows.success};
@@ -327,62 +318,53 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
   }
   if (config.unconditional_set == UnconditionalSet::kSuccesses && !batch.success.defined())
     throw Error("the batch has no episode outcomes", {"", "", "unconditional_set"});
-  const int64_t n_main = n - own;
-  const bool fused = policy->config().fused_kernels;
-  const ObjectiveTerms terms_of_batch = objective_terms(objective, batch, n_main, config, generator, fused);
-  const torch::Tensor& rows = terms_of_batch.rows;
-  torch::Tensor cond = terms_of_batch.cond;
-  const torch::Tensor& weight = terms_of_batch.weight;
-
-  ObjectiveLoss out;
-  torch::Tensor terms;
-  if (!shard) {
-    torch::Tensor features = policy->encode(batch_rows.obs);
-    WeightedTerms w = weighted_flow_matching(policy, feature_rows(policy, features, rows),
-                                             batch_rows.actions.index_select(0, rows),
-                                             batch_rows.mask.index_select(0, rows), cond, weight, generator);
-    out.loss = w.loss;
-    terms = w.terms;
-  } else {
-    // The noise of every term of the global batch, in the order one process draws it.
-    const int64_t m = rows.size(0);
-    auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
-    torch::Tensor eps = torch::randn({m, config.chunk_len, config.action_dim}, generator, f32);
-    torch::Tensor tau = torch::rand({m}, generator, f32);
-    // The terms whose rows this shard holds, and those rows in its own numbering.
-    std::vector<int64_t> mine_index, local_rows;
-    {
-      const torch::Tensor r = rows.contiguous();
-      const int64_t* pr = r.data_ptr<int64_t>();
-      for (int64_t i = 0; i < m; ++i) {
-        if (pr[i] < shard->row_begin || pr[i] >= shard->row_end) continue;
-        mine_index.push_back(i);
-        local_rows.push_back(pr[i] - shard->row_begin);
-      }
-    }
-    const torch::Tensor mine = torch::tensor(mine_index, torch::kInt64);
-    cond = cond.index_select(0, mine);
-    if (mine.numel() == 0) {
-      // Nothing of the batch here: a loss without parameters, so the step adds no gradient.
-      out.loss = torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
-      terms = torch::zeros({0});
-    } else {
-      const torch::Tensor local = torch::tensor(local_rows, torch::kInt64);
-      torch::Tensor features = policy->encode(batch_rows.obs);
-      WeightedTerms w = weighted_flow_matching(
-          policy, feature_rows(policy, features, local), batch_rows.actions.index_select(0, local),
-          batch_rows.mask.index_select(0, local), cond, eps.index_select(0, mine), tau.index_select(0, mine),
-          weight.index_select(0, mine));
-      out.loss = w.loss;
-      terms = w.terms;
+  const ObjectiveTerms terms = objective_terms(objective, batch, n - own, config, generator, native);
+  // The noise of every term of the global batch, in the order one process draws it.
+  const int64_t m = terms.rows.size(0);
+  auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
+  DrawnTerms d{terms.rows, terms.cond, torch::randn({m, config.chunk_len, config.action_dim}, generator, f32),
+               torch::rand({m}, generator, f32), terms.weight};
+  if (!shard) return d;
+  // The terms whose rows this shard holds, and those rows in its own numbering.
+  std::vector<int64_t> mine_index, local_rows;
+  {
+    const torch::Tensor r = d.rows.contiguous();
+    const int64_t* pr = r.data_ptr<int64_t>();
+    for (int64_t i = 0; i < m; ++i) {
+      if (pr[i] < shard->row_begin || pr[i] >= shard->row_end) continue;
+      mine_index.push_back(i);
+      local_rows.push_back(pr[i] - shard->row_begin);
     }
   }
+  const torch::Tensor mine = torch::tensor(mine_index, torch::kInt64);
+  return {torch::tensor(local_rows, torch::kInt64), d.cond.index_select(0, mine), d.eps.index_select(0, mine),
+          d.tau.index_select(0, mine), d.weight.index_select(0, mine)};
+}
+
+ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch_rows,
+                             const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
+  const bool fused = policy->config().fused_kernels;
+  const DrawnTerms d = draw_terms(objective, batch_rows, config, generator, shard, fused);
+  ObjectiveLoss out;
+  torch::Tensor terms;
+  if (d.rows.numel() == 0) {
+    // No term here: a loss without parameters, so the step adds no gradient.
+    out.loss = torch::zeros({}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
+    terms = torch::zeros({0});
+  } else {
+    torch::Tensor features = policy->encode(batch_rows.obs);
+    WeightedTerms w = weighted_flow_matching(policy, feature_rows(policy, features, d.rows),
+                                             batch_rows.actions.index_select(0, d.rows),
+                                             batch_rows.mask.index_select(0, d.rows), d.cond, d.eps, d.tau, d.weight);
+    out.loss = w.loss;
+    terms = w.terms;
+  }
   if (fused) {
-    add_term_statistics(terms, cond, out);
+    add_term_statistics(terms, d.cond, out);
     return out;
   }
   const torch::Tensor& detached = terms;
-  torch::Tensor is_unc = cond == kBranchNone;
+  torch::Tensor is_unc = d.cond == kBranchNone;
   torch::Tensor unc = detached.masked_select(is_unc), con = detached.masked_select(is_unc.logical_not());
   out.unconditional = mean_or_nan(unc);
   out.conditional = mean_or_nan(con);
@@ -390,6 +372,24 @@ ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, cons
   out.unconditional_terms = unc.numel();
   out.unconditional_sum = unc.sum().item<double>();
   out.conditional_sum = con.sum().item<double>();
+  return out;
+}
+
+ObjectiveLoss objective_gradient(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
+                                 const PolicyConfig& config, at::Generator& generator, const BatchShard* shard) {
+  if (graph_free_supported(policy)) {
+    const DrawnTerms d = draw_terms(objective, batch, config, generator, shard, true);
+    const GraphFreeLoss g = graph_free_objective_gradient(policy, batch, d);
+    ObjectiveLoss out;
+    out.loss = torch::tensor(g.loss);
+    add_term_statistics(g.terms, d.cond, out);
+    return out;
+  }
+  for (auto& p : policy->trainable_parameters())
+    if (p.grad().defined()) p.mutable_grad().zero_();
+  ObjectiveLoss out = objective_loss(policy, objective, batch, config, generator, shard);
+  out.loss.backward();
+  out.loss = out.loss.detach();
   return out;
 }
 

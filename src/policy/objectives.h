@@ -82,4 +82,22 @@ ObjectiveTerms objective_terms(PolicyObjective objective, const BatchLabels& lab
 ObjectiveLoss objective_loss(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
                              const PolicyConfig& config, at::Generator& generator, const BatchShard* shard = nullptr);
 
+// The terms this process evaluates, with their draws: objective_terms over the global batch's
+// labels, then each term's noise eps [m, H, A] and time tau [m] (in that order from
+// `generator`), and, with `shard`, the terms whose rows the shard holds, `rows` in its own
+// numbering. objective_loss's first half; native as in objective_terms.
+struct DrawnTerms {
+  torch::Tensor rows, cond, eps, tau, weight;  // [m] int64, [m] int64, [m, H, A], [m], [m] float
+};
+DrawnTerms draw_terms(PolicyObjective objective, const PolicyBatch& batch, const PolicyConfig& config,
+                      at::Generator& generator, const BatchShard* shard, bool native);
+
+// objective_loss's gradient, written into every trainable parameter's gradient (not added to
+// it: the step goes through nn::TrainStep::with_gradient), and the loss (`loss` detached) with
+// its term statistics. On the fused path with a layout it supports, without an autograd graph
+// (policy/graph_free_objective.h); else objective_loss and its backward after a zero fill.
+ObjectiveLoss objective_gradient(FlowPolicy& policy, PolicyObjective objective, const PolicyBatch& batch,
+                                 const PolicyConfig& config, at::Generator& generator,
+                                 const BatchShard* shard = nullptr);
+
 }  // namespace pace

@@ -304,9 +304,9 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
       PolicyBatch batch = chunks.batch(frames);
       batch.actions = impl->model->normalize_actions(batch.actions);
       batch.unconditional_only = unconditional_only;
-      value = train_step([&] {
-        loss = objective_loss(impl->model, config.objective, batch, step_config, generator);
-        return loss.loss;
+      value = train_step.with_gradient([&] {
+        loss = objective_gradient(impl->model, config.objective, batch, step_config, generator);
+        return loss.loss.item<double>();
       });
     } else {
       const auto [begin, end] = dist::shard_range(frames.size(0), group->rank(), group->world_size());
@@ -314,9 +314,9 @@ Policy Policy::train(const Dataset& data, const PolicyTrainRequest& request, con
       shard.unconditional_only = unconditional_only;
       PolicyBatch batch = chunks.batch(frames.slice(0, begin, end));
       batch.actions = impl->model->normalize_actions(batch.actions);
-      train_step([&] {
-        loss = objective_loss(impl->model, config.objective, batch, step_config, generator, &shard);
-        return loss.loss;
+      train_step.with_gradient([&] {
+        loss = objective_gradient(impl->model, config.objective, batch, step_config, generator, &shard);
+        return loss.loss.item<double>();
       });
       // The shares sum to the global batch's loss; every rank sees the same value (so a
       // non-finite one stops all of them at the same step).

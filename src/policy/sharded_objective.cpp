@@ -22,10 +22,9 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
     batch.actions = model->normalize_actions(batch.actions);
     at::Generator& g = s == 0 ? generator : copies[static_cast<size_t>(s - 1)];
     ObjectiveLoss& part = parts[static_cast<size_t>(s)];
-    part = objective_loss(model, objective, batch, config, g, &shard);
-    part.loss.backward();
+    part = objective_gradient(model, objective, batch, config, g, &shard);
     values[static_cast<size_t>(s)] = part.loss.item<double>();
-    part.loss = torch::Tensor();  // the shard's graph freed on its own thread, beside the others
+    part.loss = torch::Tensor();  // on the autograd path the shard's graph is freed on its own thread
   });
   ObjectiveLoss out;
   double total = 0.0;

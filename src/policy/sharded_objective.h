@@ -2,7 +2,7 @@
 // objective_loss's gradient over one global batch, computed in in-process shards (issue 14,
 // nn/data_parallel_shards.h): shard s evaluates rows shard_bounds(B, s, N) of the batch on
 // replica s and its own thread, and the replicas' gradients are added into the master's in
-// shard order. Every shard draws the conditions and noise of the whole batch (objective_loss
+// shard order. Every shard draws the conditions and noise of the whole batch (draw_terms
 // with a BatchShard), shard 0 from `generator` and the others from copies of its state, so the
 // draws, and `generator`'s state afterwards, are those of one unsharded step, and the master's
 // gradient is the one-thread gradient up to float summation order.

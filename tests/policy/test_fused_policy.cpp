@@ -1,9 +1,10 @@
 // The fused path (PolicyConfig::fused_kernels: nn::fused_mlp for the velocity MLP and the
-// encoder's state MLPs, the fused flow-matching loss, the fused Euler sampler) against
-// LibTorch's autograd path, the reference, on the same weights, batches and draws: every
-// objective's loss, term statistics, gradients and the weights after one AdamW step with
-// condition dropout, on one process and as data-parallel shares; and the sampler for every
-// guidance rule and depth.
+// encoder's state MLPs, the fused flow-matching loss, the fused Euler sampler, and the
+// graph-free training gradient of policy/graph_free_objective.h) against LibTorch's autograd
+// path, the reference, on the same weights, batches and draws: every objective's loss, term
+// statistics, gradients and the weights after one AdamW step with condition dropout, on one
+// process and as data-parallel shares, through the fused operators' graph and without a graph;
+// and the sampler for every guidance rule and depth.
 //
 // Tolerances (stated once, used below). Loss and term means: relative 1e-5. Gradients:
 // |fused - reference| <= 1e-5 + 1e-3 |reference| element-wise, and the whole gradient's
@@ -18,6 +19,7 @@
 
 #include "nn/fused_adamw.h"
 #include "policy/flow_policy.h"
+#include "policy/graph_free_objective.h"
 #include "policy/objectives.h"
 
 namespace pace {
@@ -25,7 +27,8 @@ namespace {
 
 nn::ObservationLayout two_key_layout() {
   nn::ObservationLayout layout;
-  layout.keys = {{"proprio", {4}, false}, {"state", {9}, false}};
+  // Two MLP branches and the `features` key's Linear projection, and the instruction.
+  layout.keys = {{"features", {6}, false}, {"proprio", {4}, false}, {"state", {9}, false}};
   layout.instruction = true;
   return layout;
 }
@@ -59,6 +62,7 @@ FlowPolicy policy_of(const PolicyConfig& config, uint64_t seed) {
 PolicyBatch random_batch(int64_t n, const PolicyConfig& config, uint64_t seed) {
   torch::manual_seed(seed);
   PolicyBatch b;
+  b.obs.obs["features"] = torch::randn({n, 6});
   b.obs.obs["proprio"] = torch::randn({n, 4});
   b.obs.obs["state"] = torch::randn({n, 9});
   b.obs.instruction_words =
@@ -136,46 +140,94 @@ TEST(FusedPolicy, NativeTermsEqualTheReferenceBitForBit) {
   }
 }
 
+// The fused path's two ways to the gradient: its operators' autograd graph (objective_loss and
+// backward) and the graph-free step (objective_gradient), both against the reference.
 TEST(FusedPolicy, EveryObjectiveGivesTheReferenceLossGradientsAndStep) {
   torch::set_num_threads(1);
   const int64_t n = 37;
-  for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses}) {
-    for (PolicyObjective objective :
-         {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
-      const std::string what = objective_name(objective) + ", unconditional set " + unconditional_set_name(set);
-      PolicyConfig ref_config = config_for(objective, false), fused_config = config_for(objective, true);
-      ref_config.unconditional_set = fused_config.unconditional_set = set;
-      FlowPolicy reference = policy_of(ref_config, 5), fused = policy_of(fused_config, 5);
-      const PolicyBatch batch = random_batch(n, ref_config, 9);
-      at::Generator ref_gen = at::detail::createCPUGenerator(13), fused_gen = at::detail::createCPUGenerator(13);
-      nn::FusedAdamW ref_opt(reference->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
-      nn::FusedAdamW fused_opt(fused->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
-      ref_opt.zero_grad();
-      fused_opt.zero_grad();
-      const ObjectiveLoss ref_loss = objective_loss(reference, objective, batch, ref_config, ref_gen);
-      const ObjectiveLoss fused_loss = objective_loss(fused, objective, batch, fused_config, fused_gen);
-      ref_loss.loss.backward();
-      fused_loss.loss.backward();
-      EXPECT_NEAR(fused_loss.loss.item<double>(), ref_loss.loss.item<double>(), 1e-5 * ref_loss.loss.item<double>())
-          << what;
-      EXPECT_EQ(fused_loss.unconditional_terms, ref_loss.unconditional_terms) << what;
-      EXPECT_EQ(fused_loss.conditional_terms, ref_loss.conditional_terms) << what;
-      EXPECT_NEAR(fused_loss.unconditional_sum, ref_loss.unconditional_sum, 1e-5 * ref_loss.unconditional_sum) << what;
-      EXPECT_NEAR(fused_loss.conditional_sum, ref_loss.conditional_sum, 1e-5 * std::abs(ref_loss.conditional_sum))
-          << what;
-      if (objective == PolicyObjective::kFacd || objective == PolicyObjective::kRecap) {
-        EXPECT_GT(ref_loss.conditional_terms, 0) << what;  // the dropout kept some conditions
-      }
-      expect_close_gradients(gradients(fused), gradients(reference), what);
-      ref_opt.step();
-      fused_opt.step();
-      const auto ref_params = reference->trainable_parameters(), fused_params = fused->trainable_parameters();
-      for (size_t i = 0; i < ref_params.size(); ++i) {
-        EXPECT_LE((fused_params[i] - ref_params[i]).abs().max().item<double>(), 1e-5)
-            << what << ": parameter " << i << " after one step";
+  for (const bool graph_free : {false, true}) {
+    for (const UnconditionalSet set : {UnconditionalSet::kAll, UnconditionalSet::kSuccesses}) {
+      for (PolicyObjective objective :
+           {PolicyObjective::kSft, PolicyObjective::kPrcfg, PolicyObjective::kFacd, PolicyObjective::kRecap}) {
+        const std::string what = objective_name(objective) + ", unconditional set " + unconditional_set_name(set) +
+                                 (graph_free ? ", graph-free" : ", fused operators");
+        PolicyConfig ref_config = config_for(objective, false), fused_config = config_for(objective, true);
+        ref_config.unconditional_set = fused_config.unconditional_set = set;
+        FlowPolicy reference = policy_of(ref_config, 5), fused = policy_of(fused_config, 5);
+        ASSERT_TRUE(graph_free_supported(fused));
+        ASSERT_FALSE(graph_free_supported(reference));
+        const PolicyBatch batch = random_batch(n, ref_config, 9);
+        at::Generator ref_gen = at::detail::createCPUGenerator(13), fused_gen = at::detail::createCPUGenerator(13);
+        nn::FusedAdamW ref_opt(reference->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
+        nn::FusedAdamW fused_opt(fused->trainable_parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
+        ref_opt.zero_grad();
+        fused_opt.zero_grad();
+        const ObjectiveLoss ref_loss = objective_loss(reference, objective, batch, ref_config, ref_gen);
+        ref_loss.loss.backward();
+        ObjectiveLoss fused_loss;
+        if (graph_free) {
+          fused_loss = objective_gradient(fused, objective, batch, fused_config, fused_gen);
+        } else {
+          fused_loss = objective_loss(fused, objective, batch, fused_config, fused_gen);
+          fused_loss.loss.backward();
+        }
+        EXPECT_NEAR(fused_loss.loss.item<double>(), ref_loss.loss.item<double>(), 1e-5 * ref_loss.loss.item<double>())
+            << what;
+        EXPECT_EQ(fused_loss.unconditional_terms, ref_loss.unconditional_terms) << what;
+        EXPECT_EQ(fused_loss.conditional_terms, ref_loss.conditional_terms) << what;
+        EXPECT_NEAR(fused_loss.unconditional_sum, ref_loss.unconditional_sum, 1e-5 * ref_loss.unconditional_sum)
+            << what;
+        EXPECT_NEAR(fused_loss.conditional_sum, ref_loss.conditional_sum, 1e-5 * std::abs(ref_loss.conditional_sum))
+            << what;
+        if (objective == PolicyObjective::kFacd || objective == PolicyObjective::kRecap) {
+          EXPECT_GT(ref_loss.conditional_terms, 0) << what;  // the dropout kept some conditions
+        }
+        // Both generators consumed the same draws.
+        EXPECT_TRUE(torch::equal(torch::rand({4}, ref_gen), torch::rand({4}, fused_gen))) << what;
+        expect_close_gradients(gradients(fused), gradients(reference), what);
+        ref_opt.step();
+        fused_opt.step();
+        const auto ref_params = reference->trainable_parameters(), fused_params = fused->trainable_parameters();
+        for (size_t i = 0; i < ref_params.size(); ++i) {
+          EXPECT_LE((fused_params[i] - ref_params[i]).abs().max().item<double>(), 1e-5)
+              << what << ": parameter " << i << " after one step";
+        }
       }
     }
   }
+}
+
+// objective_gradient writes every trainable parameter's gradient: the same call twice gives the
+// same gradient (not twice it), a spoiled gradient is overwritten, and the same inputs give the
+// same bits. With the encoder frozen, its parameters get none and the rest match the reference.
+TEST(FusedPolicy, GraphFreeGradientIsWrittenNotAddedAndKeepsAFrozenEncoderOut) {
+  torch::set_num_threads(1);
+  const int64_t n = 29;
+  const PolicyConfig config = config_for(PolicyObjective::kFacd, true);
+  FlowPolicy policy = policy_of(config, 7);
+  const PolicyBatch batch = random_batch(n, config, 4);
+  at::Generator first = at::detail::createCPUGenerator(3);
+  objective_gradient(policy, PolicyObjective::kFacd, batch, config, first);
+  const std::vector<torch::Tensor> once = gradients(policy);
+  for (auto& p : policy->trainable_parameters()) p.mutable_grad().fill_(1e3);
+  at::Generator second = at::detail::createCPUGenerator(3);
+  objective_gradient(policy, PolicyObjective::kFacd, batch, config, second);
+  const std::vector<torch::Tensor> twice = gradients(policy);
+  ASSERT_EQ(once.size(), twice.size());
+  for (size_t i = 0; i < once.size(); ++i) EXPECT_TRUE(torch::equal(once[i], twice[i])) << "parameter " << i;
+
+  PolicyConfig frozen_config = config;
+  frozen_config.freeze_encoder = true;
+  PolicyConfig frozen_reference_config = config_for(PolicyObjective::kFacd, false);
+  frozen_reference_config.freeze_encoder = true;
+  FlowPolicy frozen = policy_of(frozen_config, 7), reference = policy_of(frozen_reference_config, 7);
+  ASSERT_LT(frozen->trainable_parameters().size(), frozen->parameters().size());
+  at::Generator gen = at::detail::createCPUGenerator(3), ref_gen = at::detail::createCPUGenerator(3);
+  objective_gradient(frozen, PolicyObjective::kFacd, batch, frozen_config, gen);
+  reference->zero_grad();
+  objective_loss(reference, PolicyObjective::kFacd, batch, frozen_reference_config, ref_gen).loss.backward();
+  for (const auto& p : frozen->encoder()->parameters()) EXPECT_FALSE(p.grad().defined());
+  expect_close_gradients(gradients(frozen), gradients(reference), "frozen encoder");
 }
 
 TEST(FusedPolicy, DataParallelSharesGiveTheReferenceGradients) {
@@ -184,12 +236,15 @@ TEST(FusedPolicy, DataParallelSharesGiveTheReferenceGradients) {
   for (PolicyObjective objective : {PolicyObjective::kPrcfg, PolicyObjective::kFacd}) {
     const PolicyConfig ref_config = config_for(objective, false), fused_config = config_for(objective, true);
     const PolicyBatch batch = random_batch(n, ref_config, 3);
-    auto shares = [&](const PolicyConfig& config) {
+    // Each share's gradient through the graph, added up, or written by objective_gradient and
+    // added up here; shares of 0 .. n / 2 rows and n / 2 .. n, and one with no rows of the batch.
+    auto shares = [&](const PolicyConfig& config, bool graph_free) {
       FlowPolicy policy = policy_of(config, 8);
       policy->zero_grad();
+      std::vector<torch::Tensor> sum;
       double total = 0.0;
-      for (int rank = 0; rank < 2; ++rank) {
-        const int64_t begin = n * rank / 2, end = n * (rank + 1) / 2;
+      for (int rank = 0; rank < 3; ++rank) {
+        const int64_t begin = rank < 2 ? n * rank / 2 : n, end = rank < 2 ? n * (rank + 1) / 2 : n;
         BatchShard shard{batch.condition, batch.task, batch.demo, batch.success, begin, end};
         PolicyBatch part;
         for (const auto& [key, t] : batch.obs.obs) part.obs.obs[key] = t.slice(0, begin, end);
@@ -197,16 +252,29 @@ TEST(FusedPolicy, DataParallelSharesGiveTheReferenceGradients) {
         part.actions = batch.actions.slice(0, begin, end);
         part.mask = batch.mask.slice(0, begin, end);
         at::Generator gen = at::detail::createCPUGenerator(21);
-        ObjectiveLoss loss = objective_loss(policy, objective, part, config, gen, &shard);
-        loss.loss.backward();
-        total += loss.loss.item<double>();
+        if (graph_free) {
+          total += objective_gradient(policy, objective, part, config, gen, &shard).loss.item<double>();
+          const std::vector<torch::Tensor> g = gradients(policy);
+          if (sum.empty()) {
+            sum = g;
+          } else {
+            for (size_t i = 0; i < g.size(); ++i) sum[i] = sum[i] + g[i];
+          }
+        } else {
+          ObjectiveLoss loss = objective_loss(policy, objective, part, config, gen, &shard);
+          loss.loss.backward();
+          total += loss.loss.item<double>();
+        }
       }
-      return std::make_pair(total, gradients(policy));
+      return std::make_pair(total, graph_free ? sum : gradients(policy));
     };
-    const auto [ref_total, ref_grads] = shares(ref_config);
-    const auto [fused_total, fused_grads] = shares(fused_config);
-    EXPECT_NEAR(fused_total, ref_total, 1e-5 * ref_total) << objective_name(objective);
-    expect_close_gradients(fused_grads, ref_grads, objective_name(objective) + " in two shares");
+    const auto [ref_total, ref_grads] = shares(ref_config, false);
+    for (const bool graph_free : {false, true}) {
+      const std::string what = objective_name(objective) + " in two shares" + (graph_free ? ", graph-free" : "");
+      const auto [fused_total, fused_grads] = shares(fused_config, graph_free);
+      EXPECT_NEAR(fused_total, ref_total, 1e-5 * ref_total) << what;
+      expect_close_gradients(fused_grads, ref_grads, what);
+    }
   }
 }
 
