@@ -134,16 +134,22 @@ class ShardReplicas {
     for (size_t s = 0; s < replicas_.size(); ++s)
       link_replica(*master_tensors_, replica_tensors_[s], *replicas_[s], master_->is_training());
   }
+  // How a shard's body leaves its module's gradients: added into (a backward; run_shards zeroes
+  // them first), or written, every element (the policy's objective_gradient; no zero fill).
+  enum class BodyGradients { kAdded, kWritten };
   // One step's gradient over the shards: link(), then body(s) for every shard on `threads`
-  // (shard s's replica's gradients zeroed first, on its own thread, for its backward to add
-  // into), then reduce_gradients over the same threads. With one shard, body(0) on the master.
-  void run_shards(ShardThreads& threads, const std::function<void(int shard)>& body) {
+  // (for kAdded shard s's replica's gradients zeroed first, on its own thread, for its backward
+  // to add into), then reduce_gradients over the same threads. With one shard, body(0) on the
+  // master.
+  void run_shards(ShardThreads& threads, const std::function<void(int shard)>& body,
+                  BodyGradients body_gradients = BodyGradients::kAdded) {
     if (threads.shards() != shards())
       throw Error("the shard threads (" + std::to_string(threads.shards()) + ") do not match the replicas (" +
                   std::to_string(shards()) + ")");
     link();
     threads.run([&](int s) {
-      zero_gradients((replicas_.empty() ? *master_tensors_ : replica_tensors_[static_cast<size_t>(s)]).parameters);
+      if (body_gradients == BodyGradients::kAdded)
+        zero_gradients((replicas_.empty() ? *master_tensors_ : replica_tensors_[static_cast<size_t>(s)]).parameters);
       body(s);
     });
     reduce_gradients(&threads);

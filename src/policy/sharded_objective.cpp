@@ -25,7 +25,7 @@ ObjectiveLoss sharded_objective_gradient(nn::ShardThreads& threads, nn::ShardRep
     part = objective_gradient(model, objective, batch, config, g, &shard);
     values[static_cast<size_t>(s)] = part.loss.item<double>();
     part.loss = torch::Tensor();  // on the autograd path the shard's graph is freed on its own thread
-  });
+  }, nn::ShardReplicas<FlowPolicy>::BodyGradients::kWritten);
   ObjectiveLoss out;
   double total = 0.0;
   for (int s = 0; s < shards; ++s) {

@@ -199,6 +199,20 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
     EXPECT_GT(whole[i].abs().max().item<double>(), 1e-4);  // not vacuous
     ++i;
   }
+  // A body that writes its replica's gradient (kWritten) gets no zero fill: a replica's spoiled
+  // gradient, overwritten by the body, leaves the same sum.
+  for (int s = 0; s < 3; ++s) {
+    torch::NoGradGuard no_grad;
+    for (auto& p : replicas.module(s)->parameters()) p.mutable_grad().fill_(5.0);
+  }
+  using Body = ShardReplicas<std::shared_ptr<Net>>::BodyGradients;
+  replicas.run_shards(threads, [&](int s) {
+    for (auto& p : replicas.module(s)->parameters())
+      EXPECT_EQ(p.grad().min().item<double>(), 5.0) << "a written body's gradient is not zeroed";
+    zero_gradients(replicas.module(s)->parameters());
+    shard_loss(s);
+  }, Body::kWritten);
+  master_gradient_is(serial, "run_shards, a body that writes");
   // Threads for another number of shards are refused before anything runs.
   ShardThreads two(2);
   EXPECT_THROW(replicas.run_shards(two, shard_loss), Error);
