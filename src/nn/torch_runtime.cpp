@@ -98,7 +98,10 @@ int blas_threads() {
 void set_torch_threads(int num_threads) {
   if (num_threads <= 0) throw Error("threads must be positive, got " + std::to_string(num_threads));
   keep_tensor_memory();
-  at::set_num_threads(num_threads);
+  // Only a change: at::set_num_threads rebuilds LibTorch's pthreadpool at every call (even to
+  // the same count), and the new pool's worker spins for milliseconds on a core the caller
+  // needs (every training stage sets its threads as it starts).
+  if (at::get_num_threads() != num_threads) at::set_num_threads(num_threads);
   // Inter-op threads can be set once per process, before any parallel work.
   static std::once_flag interop_once;
   std::call_once(interop_once, [num_threads] { at::set_num_interop_threads(num_threads); });

@@ -16,7 +16,8 @@
 
 namespace pace {
 
-// Sets LibTorch's intra-op threads (and the BLAS's, which follow them).
+// Sets LibTorch's intra-op threads (and the BLAS's, which follow them); nothing when the count
+// is already `num_threads`.
 void set_torch_threads(int num_threads);
 int torch_threads();
 

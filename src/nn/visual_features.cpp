@@ -21,6 +21,12 @@ namespace {
 constexpr const char* kCheckpointKind = "pace_visual_features";
 constexpr int kCheckpointVersion = 1;
 
+}  // namespace
+
+// Outside the anonymous namespace: VisualFeatureEncoder::Impl (declared in the header) holds one,
+// and a unity batch, which includes this file, would warn about a member of internal linkage.
+namespace visual_features_detail {
+
 // Convolutional autoencoder over [N, 3, S, S] frames in [0,1]: three stride-2 convolutions to
 // an (S/8)^2 grid, a linear bottleneck of feature_dim (the stored features), and the mirror
 // image of transposed convolutions back to pixels. The bottleneck keeps the grid's layout
@@ -61,6 +67,13 @@ class AutoencoderImpl : public torch::nn::Module {
   torch::nn::Linear bottleneck_{nullptr}, expand_{nullptr};
 };
 TORCH_MODULE(Autoencoder);
+
+}  // namespace visual_features_detail
+
+using visual_features_detail::Autoencoder;
+using visual_features_detail::AutoencoderImpl;
+
+namespace {
 
 void check_image_size(int64_t size, const ErrorContext& where) {
   if (size < 8 || size > 128 || size % 8 != 0)
