@@ -55,8 +55,8 @@ void mean_word_embedding_forward(const float* table, int64_t V, int64_t D, const
                                  float* out, int64_t ld_out) {
   for (int64_t i = 0; i < N * L; ++i) {
     if (id[i] < 0 || id[i] >= V)
-      throw Error("mean_word_embedding: word id " + std::to_string(id[i]) + " outside a table of " +
-                  std::to_string(V) + " rows");
+      throw Error("mean_word_embedding: word id " + std::to_string(id[i]) + " outside a table of " + std::to_string(V) +
+                  " rows");
   }
   const std::vector<float> counts = word_counts(id, N, L);
   // The sum in LibTorch 1.13's order for a reduction over the middle dimension of one vector's

@@ -166,7 +166,8 @@ std::vector<DenseLayer> dense_layers_of(const std::vector<torch::Tensor>& weight
                                         const std::vector<torch::Tensor>& biases) {
   std::vector<DenseLayer> layers;
   for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back({weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
+    layers.push_back(
+        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
   return layers;
 }
 }  // namespace
@@ -189,7 +190,10 @@ void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_
     auto it = batch.obs.find(k.key);
     if (it == batch.obs.end()) throw Error("batch lacks an observation key of the layout", {"", "", "obs/" + k.key});
     const torch::Tensor x = it->second.to(torch::kFloat32).contiguous();
-    const int64_t D = x.size(1);
+    const int64_t D = mean_.at(k.key).numel();
+    if (x.dim() != 2 || x.size(0) != N || x.size(1) != D)
+      throw Error("batch's observation is not [" + std::to_string(N) + ", " + std::to_string(D) + "]",
+                  {"", "", "obs/" + k.key});
     // (x - mean) * inv_std, forward()'s two float operations per element.
     std::vector<float>& xs = tape.inputs[i];
     xs.resize(static_cast<size_t>(N * D));
@@ -220,6 +224,8 @@ void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_
     if (!batch.instruction_words.defined())
       throw Error("batch lacks the instruction words the layout reads", {"", "", "instruction"});
     tape.ids = batch.instruction_words.to(torch::kInt64).contiguous();
+    if (tape.ids.dim() != 2 || tape.ids.size(0) != N)
+      throw Error("batch's instruction words are not [" + std::to_string(N) + ", words]", {"", "", "instruction"});
     const torch::Tensor& table = instruction_->weight;
     mean_word_embedding_forward(table.data_ptr<float>(), table.size(0), table.size(1), tape.ids.data_ptr<int64_t>(), N,
                                 tape.ids.size(1), tape.joint.data() + column, J);
@@ -243,8 +249,8 @@ void ObservationEncoderImpl::backward_graph_free(EncoderTape& tape, const float*
   std::vector<float> grad_pre(static_cast<size_t>(N * F));
   layer_norm_backward(grad_features, tape.x_hat.data(), tape.rstd.data(), norm_->weight.data_ptr<float>(), N, F,
                       grad_pre.data(), gradient_to_write(norm_->weight), gradient_to_write(norm_->bias));
-  sgemm(true, false, F, J, N, 1.0f, grad_pre.data(), F, tape.joint.data(), J, 0.0f,
-        gradient_to_write(project_->weight), J);
+  sgemm(true, false, F, J, N, 1.0f, grad_pre.data(), F, tape.joint.data(), J, 0.0f, gradient_to_write(project_->weight),
+        J);
   column_sums(grad_pre.data(), N, F, gradient_to_write(project_->bias));
   tape.grad_joint.resize(static_cast<size_t>(N * J));
   sgemm(false, false, N, J, F, 1.0f, grad_pre.data(), F, project_->weight.data_ptr<float>(), J, 0.0f,

@@ -193,8 +193,8 @@ void FlowPolicyImpl::euler_steps_fused(const torch::Tensor& features, const torc
   const float* bias0 = biases[0].data_ptr<float>();
   for (int64_t r = 0; r < n; ++r) std::copy(bias0, bias0 + width, obs_term.data() + r * width);
   nn::sgemm(false, true, n, width, F, 1.0f, features.data_ptr<float>(), F, w0, in, 1.0f, obs_term.data(), width);
-  nn::sgemm(false, true, steps, width, T, 1.0f, step_embedding.data_ptr<float>(), T, w0 + F, in, 0.0f,
-            time_term.data(), width);
+  nn::sgemm(false, true, steps, width, T, 1.0f, step_embedding.data_ptr<float>(), T, w0 + F, in, 0.0f, time_term.data(),
+            width);
   const torch::Tensor table = condition_embedding_->weight.contiguous();  // [3, G]
   for (int64_t j = 0; j < b; ++j)
     nn::sgemm(false, true, 1, width, G, 1.0f, table.data_ptr<float>() + branches[static_cast<size_t>(j)] * G, G,

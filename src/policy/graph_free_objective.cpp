@@ -60,11 +60,17 @@ GraphFreeLoss graph_free_objective_gradient(FlowPolicy& policy, const PolicyBatc
   const int64_t *rows = rows_t.data_ptr<int64_t>(), *cond = cond_t.data_ptr<int64_t>();
   for (int64_t i = 0; i < M; ++i) {
     if (rows[i] < 0 || rows[i] >= N) throw Error("a policy term's row lies outside its batch");
-    if (cond[i] < 0 || cond[i] >= table.size(0)) throw Error("a policy term's condition is not none, positive or negative");
+    if (cond[i] < 0 || cond[i] >= table.size(0))
+      throw Error("a policy term's condition is not none, positive or negative");
   }
   const torch::Tensor time = policy->time_embedding(terms.tau).contiguous();
-  const torch::Tensor actions_t = batch.actions.to(torch::kFloat32).contiguous(), mask_t = batch.mask.to(torch::kFloat32).contiguous();
+  const torch::Tensor actions_t = batch.actions.to(torch::kFloat32).contiguous();
+  const torch::Tensor mask_t = batch.mask.to(torch::kFloat32).contiguous();
+  if (actions_t.numel() != N * chunk || mask_t.numel() != N * H)
+    throw Error("the policy batch's action chunks or mask do not match its " + std::to_string(N) + " rows");
   const torch::Tensor eps_t = terms.eps.contiguous(), tau_t = terms.tau.to(torch::kFloat32).contiguous();
+  if (eps_t.numel() != M * chunk || tau_t.numel() != M || terms.weight.numel() != M)
+    throw Error("the policy terms' noise, times or weights do not match their " + std::to_string(M) + " rows");
   const torch::Tensor weight_t = terms.weight.to(torch::kFloat32).contiguous();
   w.input.resize(static_cast<size_t>(M * in));
   w.actions.resize(static_cast<size_t>(M * chunk));
@@ -85,7 +91,8 @@ GraphFreeLoss graph_free_objective_gradient(FlowPolicy& policy, const PolicyBatc
   // The head, forward.
   std::vector<nn::DenseLayer> layers;
   for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back({weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
+    layers.push_back(
+        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
   const size_t hidden_layers = layers.size() - 1;
   w.hidden.resize(hidden_layers);
   w.derivative.resize(hidden_layers);
@@ -126,7 +133,8 @@ GraphFreeLoss graph_free_objective_gradient(FlowPolicy& policy, const PolicyBatc
     grad_b.push_back(nn::gradient_to_write(biases[l]));
   }
   w.scratch.resize(static_cast<size_t>(std::max<int64_t>(2 * M * widest, 1)));
-  const std::vector<const float*> hidden_in(hidden.begin(), hidden.end()), derivative_in(derivative.begin(), derivative.end());
+  const std::vector<const float*> hidden_in(hidden.begin(), hidden.end());
+  const std::vector<const float*> derivative_in(derivative.begin(), derivative.end());
   nn::mlp_backward(w.input.data(), M, layers, hidden_in, derivative_in, w.grad_v.data(), grad_input, grad_w, grad_b,
                    w.scratch.data());
 

@@ -41,10 +41,9 @@ class FlowMatchingLossFunction : public torch::autograd::Function<FlowMatchingLo
     torch::Tensor diff = torch::empty_like(v);    // v - (a - eps), kept for the backward
     torch::Tensor scale = torch::empty({M}, v.options());  // weight_m / max(sum_h mask, 1)
     torch::Tensor terms = torch::empty({M}, v.options());
-    const double loss = flow_matching_loss_forward(v.data_ptr<float>(), actions.data_ptr<float>(), eps.data_ptr<float>(),
-                                                   mask.data_ptr<float>(), weight.data_ptr<float>(), M, H, A,
-                                                   diff.data_ptr<float>(), scale.data_ptr<float>(),
-                                                   terms.data_ptr<float>());
+    const double loss = flow_matching_loss_forward(
+        v.data_ptr<float>(), actions.data_ptr<float>(), eps.data_ptr<float>(), mask.data_ptr<float>(),
+        weight.data_ptr<float>(), M, H, A, diff.data_ptr<float>(), scale.data_ptr<float>(), terms.data_ptr<float>());
     ctx->save_for_backward({diff, scale, mask});
     ctx->mark_non_differentiable({terms});
     return {torch::tensor(static_cast<float>(loss)), terms};

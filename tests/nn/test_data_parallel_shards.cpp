@@ -206,12 +206,15 @@ TEST(ShardReplicas, ReadTheMastersWeightsAndSumToTheWholeBatchGradient) {
     for (auto& p : replicas.module(s)->parameters()) p.mutable_grad().fill_(5.0);
   }
   using Body = ShardReplicas<std::shared_ptr<Net>>::BodyGradients;
-  replicas.run_shards(threads, [&](int s) {
-    for (auto& p : replicas.module(s)->parameters())
-      EXPECT_EQ(p.grad().min().item<double>(), 5.0) << "a written body's gradient is not zeroed";
-    zero_gradients(replicas.module(s)->parameters());
-    shard_loss(s);
-  }, Body::kWritten);
+  replicas.run_shards(
+      threads,
+      [&](int s) {
+        for (auto& p : replicas.module(s)->parameters())
+          EXPECT_EQ(p.grad().min().item<double>(), 5.0) << "a written body's gradient is not zeroed";
+        zero_gradients(replicas.module(s)->parameters());
+        shard_loss(s);
+      },
+      Body::kWritten);
   master_gradient_is(serial, "run_shards, a body that writes");
   // Threads for another number of shards are refused before anything runs.
   ShardThreads two(2);

@@ -4,10 +4,10 @@
 // rounding, 50 x 2^-24 = 3e-6, into x - mean on both sides), over rows of widths the policy's
 // encoder uses and odd ones, with rows of large offset and nearly constant rows; and an
 // in-place backward (grad_x on grad_y) equal to the out-of-place one.
-#include "nn/layer_norm_kernel.h"
-
 #include <gtest/gtest.h>
 #include <torch/torch.h>
+
+#include "nn/layer_norm_kernel.h"
 
 namespace pace::nn {
 namespace {
@@ -40,9 +40,9 @@ TEST(LayerNormKernel, ForwardAndBackwardMatchLibTorch) {
     (y_ref * upstream).sum().backward();
 
     torch::Tensor y = torch::empty_like(x), x_hat = torch::empty_like(x), rstd = torch::empty({c.rows});
-    layer_norm_forward(x.data_ptr<float>(), c.rows, c.cols, norm->weight.data_ptr<float>(), norm->bias.data_ptr<float>(),
-                       static_cast<float>(norm->options.eps()), y.data_ptr<float>(), x_hat.data_ptr<float>(),
-                       rstd.data_ptr<float>());
+    layer_norm_forward(x.data_ptr<float>(), c.rows, c.cols, norm->weight.data_ptr<float>(),
+                       norm->bias.data_ptr<float>(), static_cast<float>(norm->options.eps()), y.data_ptr<float>(),
+                       x_hat.data_ptr<float>(), rstd.data_ptr<float>());
     EXPECT_LE(max_error(y, y_ref.detach()), 1e-5) << what;
     torch::Tensor grad_x = torch::empty_like(x), grad_gamma = torch::full({c.cols}, 7.0f),
                   grad_beta = torch::full({c.cols}, 7.0f);  // written, not added
