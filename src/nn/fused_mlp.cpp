@@ -14,15 +14,6 @@ torch::Tensor contiguous_float(const torch::Tensor& t, const char* what) {
   return t.contiguous();
 }
 
-std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights,
-                                     const std::vector<torch::Tensor>& biases) {
-  std::vector<DenseLayer> layers;
-  for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back(
-        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
-  return layers;
-}
-
 // The input's column blocks concatenated into one [rows, in] tensor (one block: itself).
 torch::Tensor concatenated_input(torch::TensorList blocks) {
   if (blocks.size() == 1) return contiguous_float(blocks[0], "the input");
@@ -138,6 +129,15 @@ class FusedMlpFunction : public torch::autograd::Function<FusedMlpFunction> {
 };
 
 }  // namespace
+
+std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights,
+                                     const std::vector<torch::Tensor>& biases) {
+  std::vector<DenseLayer> layers;
+  for (size_t l = 0; l < weights.size(); ++l)
+    layers.push_back(
+        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
+  return layers;
+}
 
 torch::Tensor fused_mlp(const std::vector<torch::Tensor>& x_blocks, const std::vector<torch::Tensor>& weights,
                         const std::vector<torch::Tensor>& biases) {

@@ -13,7 +13,14 @@
 
 #include <vector>
 
+#include "nn/mlp_kernel.h"
+
 namespace pace::nn {
+
+// The layers nn/mlp_kernel.h's passes read, from LibTorch's Linear weights [out, in] and biases
+// [out] in order (contiguous float tensors; the pointers live as long as the tensors).
+std::vector<DenseLayer> dense_layers(const std::vector<torch::Tensor>& weights,
+                                     const std::vector<torch::Tensor>& biases);
 
 // x [N, in] float CPU; weights[l] [out_l, in_l], biases[l] [out_l] (LibTorch's Linear
 // parameters, in order), a GELU after every layer but the last. Returns [N, out of the last].

@@ -177,4 +177,35 @@ void mlp_backward(const float* x, int64_t rows, const std::vector<DenseLayer>& l
   }
 }
 
+void MlpTape::forward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers, bool for_backward,
+                      float* out) {
+  const size_t hidden_layers = layers.size() - 1;
+  hidden.resize(hidden_layers);
+  derivative.resize(for_backward ? hidden_layers : 0);
+  std::vector<float*> hidden_ptr, derivative_ptr;
+  for (size_t l = 0; l < hidden_layers; ++l) {
+    hidden[l].resize(static_cast<size_t>(rows * layers[l].out));
+    hidden_ptr.push_back(hidden[l].data());
+    if (for_backward) {
+      derivative[l].resize(static_cast<size_t>(rows * layers[l].out));
+      derivative_ptr.push_back(derivative[l].data());
+    }
+  }
+  mlp_forward(x, rows, layers, hidden_ptr, derivative_ptr, out);
+}
+
+void MlpTape::backward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers, const float* grad_out,
+                       const std::vector<InputGradBlock>& grad_x, const std::vector<float*>& grad_weight,
+                       const std::vector<float*>& grad_bias) {
+  std::vector<const float*> hidden_ptr, derivative_ptr;
+  int64_t widest = 0;
+  for (size_t l = 0; l + 1 < layers.size(); ++l) {
+    hidden_ptr.push_back(hidden[l].data());
+    derivative_ptr.push_back(derivative[l].data());
+    widest = std::max(widest, layers[l].out);
+  }
+  scratch.resize(static_cast<size_t>(std::max<int64_t>(2 * rows * widest, 1)));
+  mlp_backward(x, rows, layers, hidden_ptr, derivative_ptr, grad_out, grad_x, grad_weight, grad_bias, scratch.data());
+}
+
 }  // namespace pace::nn

@@ -66,4 +66,18 @@ void mlp_backward(const float* x, int64_t rows, const std::vector<DenseLayer>& l
                   const float* grad_out, const std::vector<InputGradBlock>& grad_x,
                   const std::vector<float*>& grad_weight, const std::vector<float*>& grad_bias, float* scratch);
 
+// One MLP's training pass on these loops with the buffers it keeps for its backward (the hidden
+// activations, the GELUs' derivatives, the backward's scratch), reused call after call: the
+// policy's graph-free step (policy/graph_free_objective.h) holds one per MLP and thread.
+struct MlpTape {
+  std::vector<std::vector<float>> hidden, derivative;
+  std::vector<float> scratch;
+  // mlp_forward over x [rows, layers[0].in] into out; for_backward keeps the derivatives.
+  void forward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers, bool for_backward, float* out);
+  // mlp_backward of the last forward (with for_backward), x the same input.
+  void backward(const float* x, int64_t rows, const std::vector<DenseLayer>& layers, const float* grad_out,
+                const std::vector<InputGradBlock>& grad_x, const std::vector<float*>& grad_weight,
+                const std::vector<float*>& grad_bias);
+};
+
 }  // namespace pace::nn

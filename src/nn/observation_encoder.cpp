@@ -1,6 +1,7 @@
 #include "nn/observation_encoder.h"
 
 #include "core/error.h"
+#include "nn/fused_mlp.h"
 #include "nn/layer_norm_kernel.h"
 #include "nn/mean_word_embedding.h"
 #include "nn/mlp_kernel.h"
@@ -161,17 +162,6 @@ void ObservationEncoderImpl::key_layers(const std::string& key, std::vector<torc
   }
 }
 
-namespace {
-std::vector<DenseLayer> dense_layers_of(const std::vector<torch::Tensor>& weights,
-                                        const std::vector<torch::Tensor>& biases) {
-  std::vector<DenseLayer> layers;
-  for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back(
-        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
-  return layers;
-}
-}  // namespace
-
 void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_backward, EncoderTape& tape) {
   if (!supports_graph_free()) throw Error("the graph-free encoder pass needs a layout without images and plain MLPs");
   const int64_t N = batch.size(), E = options_.key_embed, F = options_.out_dim;
@@ -180,8 +170,7 @@ void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_
   tape.joint.resize(static_cast<size_t>(N * J));
   const size_t keys = options_.layout.keys.size();
   tape.inputs.resize(keys);
-  tape.hidden.resize(keys);
-  tape.derivative.resize(keys);
+  tape.branches.resize(keys);
   std::vector<float> out(static_cast<size_t>(N * E));
   std::vector<torch::Tensor> weights, biases;
   int64_t column = 0;
@@ -202,20 +191,7 @@ void ObservationEncoderImpl::forward_graph_free(const ObsBatch& batch, bool for_
     for (int64_t n = 0; n < N; ++n)
       for (int64_t d = 0; d < D; ++d) xs[static_cast<size_t>(n * D + d)] = (px[n * D + d] - mean[d]) * inv[d];
     key_layers(k.key, weights, biases);
-    const std::vector<DenseLayer> layers = dense_layers_of(weights, biases);
-    const size_t hidden_layers = layers.size() - 1;
-    tape.hidden[i].resize(hidden_layers);
-    tape.derivative[i].resize(for_backward ? hidden_layers : 0);
-    std::vector<float*> hidden_ptr, derivative_ptr;
-    for (size_t l = 0; l < hidden_layers; ++l) {
-      tape.hidden[i][l].resize(static_cast<size_t>(N * layers[l].out));
-      hidden_ptr.push_back(tape.hidden[i][l].data());
-      if (for_backward) {
-        tape.derivative[i][l].resize(static_cast<size_t>(N * layers[l].out));
-        derivative_ptr.push_back(tape.derivative[i][l].data());
-      }
-    }
-    mlp_forward(xs.data(), N, layers, hidden_ptr, derivative_ptr, out.data());
+    tape.branches[i].forward(xs.data(), N, dense_layers(weights, biases), for_backward, out.data());
     for (int64_t n = 0; n < N; ++n)
       std::copy(out.data() + n * E, out.data() + (n + 1) * E, tape.joint.data() + n * J + column);
     column += E;
@@ -261,25 +237,16 @@ void ObservationEncoderImpl::backward_graph_free(EncoderTape& tape, const float*
   int64_t column = 0;
   for (size_t i = 0; i < options_.layout.keys.size(); ++i) {
     key_layers(options_.layout.keys[i].key, weights, biases);
-    const std::vector<DenseLayer> layers = dense_layers_of(weights, biases);
+    const std::vector<DenseLayer> layers = dense_layers(weights, biases);
     for (int64_t n = 0; n < N; ++n)
       std::copy(tape.grad_joint.data() + n * J + column, tape.grad_joint.data() + n * J + column + E,
                 tape.grad_block.data() + n * E);
-    std::vector<const float*> hidden, derivative;
-    int64_t widest = 0;
-    for (size_t l = 0; l + 1 < layers.size(); ++l) {
-      hidden.push_back(tape.hidden[i][l].data());
-      derivative.push_back(tape.derivative[i][l].data());
-      widest = std::max(widest, layers[l].out);
-    }
-    tape.scratch.resize(static_cast<size_t>(std::max<int64_t>(2 * N * widest, 1)));
     std::vector<float*> grad_w, grad_b;
     for (size_t l = 0; l < layers.size(); ++l) {
       grad_w.push_back(gradient_to_write(weights[l]));
       grad_b.push_back(gradient_to_write(biases[l]));
     }
-    mlp_backward(tape.inputs[i].data(), N, layers, hidden, derivative, tape.grad_block.data(), {}, grad_w, grad_b,
-                 tape.scratch.data());
+    tape.branches[i].backward(tape.inputs[i].data(), N, layers, tape.grad_block.data(), {}, grad_w, grad_b);
     column += E;
   }
   if (options_.layout.instruction) {

@@ -14,6 +14,7 @@
 
 #include "nn/encoder_config.h"
 #include "nn/mlp.h"
+#include "nn/mlp_kernel.h"
 #include "nn/observation_layout.h"
 
 namespace pace::nn {
@@ -47,12 +48,11 @@ struct EncoderTape {
   int64_t rows = 0;
   std::vector<float> features;                          // f(o) [rows, out_dim], the pass's output
   std::vector<std::vector<float>> inputs;               // per vector key, its standardised input
-  std::vector<std::vector<std::vector<float>>> hidden;  // per vector key, per hidden layer: activation
-  std::vector<std::vector<std::vector<float>>> derivative;  // and the GELU's derivative
+  std::vector<MlpTape> branches;                        // per vector key, its MLP's (or Linear's) pass
   std::vector<float> joint;                             // the projection's input [rows, joint]
   std::vector<float> x_hat, rstd;                       // LayerNorm's normalised input and 1 / std
   torch::Tensor ids;                                    // the instruction's words [rows, L]
-  std::vector<float> grad_joint, grad_block, scratch;   // the backward's
+  std::vector<float> grad_joint, grad_block;            // the backward's
 };
 
 class ObservationEncoderImpl : public torch::nn::Module {

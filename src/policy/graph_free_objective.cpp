@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "core/error.h"
+#include "nn/fused_mlp.h"
 #include "nn/gather_rows.h"
 #include "nn/mlp_kernel.h"
 #include "nn/train_step.h"
@@ -19,9 +20,9 @@ namespace {
 // The step's buffers, one set per thread (each shard thread has its own), kept between steps.
 struct Workspace {
   nn::EncoderTape encoder;
+  nn::MlpTape head;
   std::vector<float> input, actions, mask, v, diff, scale, grad_v, grad_features_rows, grad_condition_rows,
-      grad_features, scratch;
-  std::vector<std::vector<float>> hidden, derivative;
+      grad_features;
 };
 
 }  // namespace
@@ -89,24 +90,9 @@ GraphFreeLoss graph_free_objective_gradient(FlowPolicy& policy, const PolicyBatc
                              w.input.data() + F + T + G, in);  // eq (11)
 
   // The head, forward.
-  std::vector<nn::DenseLayer> layers;
-  for (size_t l = 0; l < weights.size(); ++l)
-    layers.push_back(
-        {weights[l].data_ptr<float>(), biases[l].data_ptr<float>(), weights[l].size(1), weights[l].size(0)});
-  const size_t hidden_layers = layers.size() - 1;
-  w.hidden.resize(hidden_layers);
-  w.derivative.resize(hidden_layers);
-  std::vector<float*> hidden, derivative;
-  int64_t widest = 0;
-  for (size_t l = 0; l < hidden_layers; ++l) {
-    w.hidden[l].resize(static_cast<size_t>(M * layers[l].out));
-    w.derivative[l].resize(static_cast<size_t>(M * layers[l].out));
-    hidden.push_back(w.hidden[l].data());
-    derivative.push_back(w.derivative[l].data());
-    widest = std::max(widest, layers[l].out);
-  }
+  const std::vector<nn::DenseLayer> layers = nn::dense_layers(weights, biases);
   w.v.resize(static_cast<size_t>(M * chunk));
-  nn::mlp_forward(w.input.data(), M, layers, hidden, derivative, w.v.data());
+  w.head.forward(w.input.data(), M, layers, true, w.v.data());
 
   // eq (12) and its gradient.
   w.diff.resize(static_cast<size_t>(M * chunk));
@@ -132,11 +118,7 @@ GraphFreeLoss graph_free_objective_gradient(FlowPolicy& policy, const PolicyBatc
     grad_w.push_back(nn::gradient_to_write(weights[l]));
     grad_b.push_back(nn::gradient_to_write(biases[l]));
   }
-  w.scratch.resize(static_cast<size_t>(std::max<int64_t>(2 * M * widest, 1)));
-  const std::vector<const float*> hidden_in(hidden.begin(), hidden.end());
-  const std::vector<const float*> derivative_in(derivative.begin(), derivative.end());
-  nn::mlp_backward(w.input.data(), M, layers, hidden_in, derivative_in, w.grad_v.data(), grad_input, grad_w, grad_b,
-                   w.scratch.data());
+  w.head.backward(w.input.data(), M, layers, w.grad_v.data(), grad_input, grad_w, grad_b);
 
   // The lookups' gradients: each term's rows added to its table row, in term order.
   float* grad_table = nn::gradient_to_write(table);
