@@ -197,6 +197,34 @@ TEST(FusedPolicy, EveryObjectiveGivesTheReferenceLossGradientsAndStep) {
   }
 }
 
+// The graph-free step over other shapes: a head without hidden layers, with one and with three,
+// an encoder MLP of another width, batches of one row and of many.
+TEST(FusedPolicy, GraphFreeGradientMatchesTheReferenceOverShapes) {
+  torch::set_num_threads(1);
+  struct Shape {
+    std::vector<int64_t> hidden;
+    int64_t vector_hidden, rows;
+  };
+  for (const Shape& shape : {Shape{{}, 20, 17}, Shape{{32}, 8, 1}, Shape{{48, 40, 24}, 33, 64}}) {
+    const std::string what = "head layers " + std::to_string(shape.hidden.size()) + ", encoder width " +
+                             std::to_string(shape.vector_hidden) + ", rows " + std::to_string(shape.rows);
+    PolicyConfig ref_config = config_for(PolicyObjective::kFacd, false), fused_config = ref_config;
+    ref_config.hidden = fused_config.hidden = shape.hidden;
+    ref_config.encoder.vector_hidden = fused_config.encoder.vector_hidden = shape.vector_hidden;
+    ref_config.drop_prob = fused_config.drop_prob = 0.0;  // every row's condition kept: terms even at one row
+    fused_config.fused_kernels = true;
+    FlowPolicy reference = policy_of(ref_config, 11), fused = policy_of(fused_config, 11);
+    const PolicyBatch batch = random_batch(shape.rows, ref_config, 12);
+    at::Generator ref_gen = at::detail::createCPUGenerator(2), fused_gen = at::detail::createCPUGenerator(2);
+    reference->zero_grad();
+    const ObjectiveLoss ref_loss = objective_loss(reference, PolicyObjective::kFacd, batch, ref_config, ref_gen);
+    ref_loss.loss.backward();
+    const ObjectiveLoss got = objective_gradient(fused, PolicyObjective::kFacd, batch, fused_config, fused_gen);
+    EXPECT_NEAR(got.loss.item<double>(), ref_loss.loss.item<double>(), 1e-5 * ref_loss.loss.item<double>()) << what;
+    expect_close_gradients(gradients(fused), gradients(reference), what);
+  }
+}
+
 // objective_gradient writes every trainable parameter's gradient: the same call twice gives the
 // same gradient (not twice it), a spoiled gradient is overwritten, and the same inputs give the
 // same bits. With the encoder frozen, its parameters get none and the rest match the reference.
