@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "core/error.h"
+#include "nn/data_parallel_shards.h"
 #include "nn/gather_rows.h"
 #include "policy/flow_matching_kernel.h"
 #include "policy/graph_free_objective.h"
@@ -384,8 +385,7 @@ ObjectiveLoss objective_gradient(FlowPolicy& policy, PolicyObjective objective, 
     add_term_statistics(g.terms, d.cond, out);
     return out;
   }
-  for (auto& p : policy->trainable_parameters())
-    if (p.grad().defined()) p.mutable_grad().zero_();
+  nn::zero_gradients(policy->trainable_parameters());
   ObjectiveLoss out = objective_loss(policy, objective, batch, config, generator, shard);
   out.loss.backward();
   out.loss = out.loss.detach();

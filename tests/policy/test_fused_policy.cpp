@@ -17,6 +17,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include "core/error.h"
 #include "nn/fused_adamw.h"
 #include "policy/flow_policy.h"
 #include "policy/graph_free_objective.h"
@@ -195,6 +196,25 @@ TEST(FusedPolicy, EveryObjectiveGivesTheReferenceLossGradientsAndStep) {
       }
     }
   }
+}
+
+// Bad batches end in a pace::Error before anything is written: a key of another width, the
+// instruction's words of another row count, chunks of another row count.
+TEST(FusedPolicy, GraphFreeGradientRefusesBatchesThatDoNotMatch) {
+  torch::set_num_threads(1);
+  const PolicyConfig config = config_for(PolicyObjective::kSft, true);
+  FlowPolicy policy = policy_of(config, 7);
+  const PolicyBatch good = random_batch(9, config, 4);
+  PolicyBatch wide = good, words = good, chunks = good;
+  wide.obs.obs["state"] = torch::randn({9, 8});
+  words.obs.instruction_words = good.obs.instruction_words.slice(0, 0, 5);
+  chunks.actions = good.actions.slice(0, 0, 5);
+  for (const PolicyBatch* bad : {&wide, &words, &chunks}) {
+    at::Generator gen = at::detail::createCPUGenerator(3);
+    EXPECT_THROW(objective_gradient(policy, PolicyObjective::kSft, *bad, config, gen), Error);
+  }
+  at::Generator gen = at::detail::createCPUGenerator(3);
+  EXPECT_NO_THROW(objective_gradient(policy, PolicyObjective::kSft, good, config, gen));
 }
 
 // The graph-free step over other shapes: a head without hidden layers, with one and with three,
